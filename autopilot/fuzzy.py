@@ -1,0 +1,146 @@
+"""Single-input (eqs 24-32, Tables 1-4) and double-input (Fig. 3) fuzzy controllers.
+
+Consequents are first-order TSK lines l_i = a d + b_i (eq 27) with b_i = -1, -2/3, ..., 1:
+the spacing is 1/3, not the "b = 1/2" printed under Table 4 (NOTES.md). The single-input
+surface is evaluated two ways that must agree: the literal weighted average of eq (28), and
+the closed-form piecewise-linear f(d) = kappa_k d + gamma_k of eq (32), whose kappa_k and
+gamma_k are derived from the breakpoints (Table 3) rather than copied from Table 4, which has
+misprints in gamma_2 and gamma_5.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_left
+from dataclasses import dataclass
+
+import numpy as np
+
+from autopilot.params import sigma_limit
+
+RULE_INTERCEPTS: tuple[float, ...] = (-1.0, -2.0 / 3.0, -1.0 / 3.0, 0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0)
+
+
+def signed_distance(e_bar: float, e_bar_dot: float, lam: float) -> float:
+    """Eq (25): d = (e_bar + lambda e_bar_dot) / sqrt(1 + lambda^2), the signed distance of the
+    scaled phase-plane point (e_bar, e_bar_dot) to the switching line L_ZE of eq (24)."""
+    return (e_bar + lam * e_bar_dot) / math.sqrt(1.0 + lam * lam)
+
+
+def breakpoints(sigma: float, lam: float) -> tuple[float, ...]:
+    """Table 2 (as corrected in NOTES.md): x1..x7 of the input membership functions.
+
+    c = (1 + lambda) / sqrt(1 + lambda^2); x = (-c/2, -c/3 + sigma, -c/6 + sigma, 0,
+    c/6 - sigma, c/3 - sigma, c/2); sigma must lie in (-c/6, c/6).
+    """
+    limit = sigma_limit(lam)
+    if not -limit < sigma < limit:
+        raise ValueError(f"sigma {sigma:g} outside (-{limit:.4f}, {limit:.4f}) for lambda {lam:g}")
+    c = 6.0 * limit
+    return (-c / 2, -c / 3 + sigma, -c / 6 + sigma, 0.0, c / 6 - sigma, c / 3 - sigma, c / 2)
+
+
+@dataclass(frozen=True)
+class FuzzySurface:
+    """The piecewise-linear single-input surface of eq (32), one line per interval.
+
+    kappa[k], gamma[k] hold on interval k: (-inf, x1] is 0, (x_k, x_k+1) is k, [x7, inf) is 7.
+    """
+
+    sigma: float
+    lam: float
+    a: float
+    x: tuple[float, ...]
+    kappa: tuple[float, ...]
+    gamma: tuple[float, ...]
+
+
+def fuzzy_surface(sigma: float, lam: float, a: float = 0.2) -> FuzzySurface:
+    """Table 3: kappa_k = (b_k+1 - b_k) / (x_k+1 - x_k) + a, gamma_k = (x_k+1 b_k - x_k b_k+1)
+    / (x_k+1 - x_k) inside (x1, x7); kappa = a, gamma = b_1 or b_7 outside."""
+    x = breakpoints(sigma, lam)
+    b = RULE_INTERCEPTS
+    kappa = [a]
+    gamma = [b[0]]
+    for k in range(6):
+        width = x[k + 1] - x[k]
+        kappa.append((b[k + 1] - b[k]) / width + a)
+        gamma.append((x[k + 1] * b[k] - x[k] * b[k + 1]) / width)
+    kappa.append(a)
+    gamma.append(b[6])
+    return FuzzySurface(sigma, lam, a, x, tuple(kappa), tuple(gamma))
+
+
+def surface_output(surface: FuzzySurface, d: float) -> float:
+    """Eq (32): f(d) = kappa_k d + gamma_k on the interval k that contains d."""
+    k = bisect_left(surface.x, d)
+    return surface.kappa[k] * d + surface.gamma[k]
+
+
+def memberships(x: tuple[float, ...], d: float) -> tuple[float, ...]:
+    """Table 2 / Fig. 4: degrees mu_1..mu_7 of d in trapmf[-inf,-inf,x1,x2], trimf[x_i-1,x_i,x_i+1]
+    for i = 2..6, and trapmf[x6,x7,inf,inf]."""
+    mu = []
+    for i in range(7):
+        left = x[i - 1] if i > 0 else -math.inf
+        right = x[i + 1] if i < 6 else math.inf
+        if d <= x[i]:
+            mu.append(1.0 if i == 0 else max(0.0, (d - left) / (x[i] - left)))
+        else:
+            mu.append(1.0 if i == 6 else max(0.0, (right - d) / (right - x[i])))
+    return tuple(mu)
+
+
+def weighted_average_output(surface: FuzzySurface, d: float) -> float:
+    """Eq (28): f = sum(mu_i l_i) / sum(mu_i) with l_i = a d + b_i (eq 27), the literal TSK
+    defuzzification. Equals surface_output(surface, d) (eq 32) for every d."""
+    mu = memberships(surface.x, d)
+    return sum(m * (surface.a * d + b) for m, b in zip(mu, RULE_INTERCEPTS)) / sum(mu)
+
+
+def surface_output_array(surface_x: np.ndarray, kappa: np.ndarray, gamma: np.ndarray,
+                         d: np.ndarray) -> np.ndarray:
+    """Eq (32) for a batch: surface_x (7, N), kappa and gamma (8, N) per vehicle, d (N,)."""
+    k = (d[None, :] > surface_x).sum(axis=0)
+    columns = np.arange(d.shape[0])
+    return kappa[k, columns] * d + gamma[k, columns]
+
+
+# Double-input controller (section 3.2.1, Fig. 3): 7 triangular sets per input, centred at
+# -1, -2/3, ..., 1 on both scaled inputs (saturating at the ends), 49 rules whose consequent
+# index follows the Toeplitz pattern clamp(i + j) and whose consequents are the same TSK lines
+# a d + b as above, with d the distance to the main diagonal (lambda = 1). The single-input
+# controller with sigma = 0 and lambda = 1 is its signed-distance reduction: the two agree on
+# the rule grid and on lines parallel to the diagonal, and differ in between (product inference).
+_CENTRES: tuple[float, ...] = tuple(k / 3.0 for k in range(-3, 4))
+
+
+def _triangle_degrees(value: float) -> list[float]:
+    degrees = []
+    for i, c in enumerate(_CENTRES):
+        if (i == 0 and value <= c) or (i == 6 and value >= c):
+            degrees.append(1.0)
+        else:
+            degrees.append(max(0.0, 1.0 - abs(value - c) * 3.0))
+    return degrees
+
+
+def double_input_output(e_bar: float, e_bar_dot: float, a: float = 0.2) -> float:
+    """Fig. 3 double-input TSK controller: 7 x 7 rules with product inference and weighted
+    average defuzzification; rule (i, j) outputs a d + b_clamp(i+j) with d = (e + e_dot)/sqrt(2)."""
+    mu_e = _triangle_degrees(e_bar)
+    mu_edot = _triangle_degrees(e_bar_dot)
+    d = (e_bar + e_bar_dot) / math.sqrt(2.0)
+    num = 0.0
+    den = 0.0
+    for i, me in enumerate(mu_e):
+        if me == 0.0:
+            continue
+        for j, md in enumerate(mu_edot):
+            if md == 0.0:
+                continue
+            weight = me * md
+            index = min(6, max(0, i + j - 3))
+            num += weight * (a * d + RULE_INTERCEPTS[index])
+            den += weight
+    return num / den

@@ -1,0 +1,145 @@
+"""The one parameter table of the autopilot, and the `Gains` it produces.
+
+Every tunable of guidance (eqs 4-18), the fuzzy controllers (eqs 24-32) and the control law
+(eqs 20-26) is declared once here with its default, range, unit and meaning. The same table
+feeds MAVLink PARAM_* messages, the command line, persistence and the README's parameter
+list (`python -m tools.paramdoc`). The paper gives no gains; the defaults are the set in
+`shared/paper/NOTES.md` that converges on both of the paper's cases.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: MAVLink id (<= 16 chars), Gains field, default, range, unit, meaning."""
+
+    name: str
+    field: str
+    default: float
+    minimum: float
+    maximum: float
+    unit: str
+    meaning: str
+
+    def check(self, value: float) -> None:
+        """Raise ValueError naming the parameter if `value` is not finite or out of range."""
+        if not math.isfinite(value):
+            raise ValueError(f"{self.name}: value {value!r} is not finite")
+        if not self.minimum <= value <= self.maximum:
+            raise ValueError(
+                f"{self.name}: {value:g} outside [{self.minimum:g}, {self.maximum:g}] {self.unit}"
+            )
+
+
+_Q = math.pi / 4
+
+PARAM_TABLE: tuple[ParamSpec, ...] = (
+    ParamSpec("GUI_KX", "k_x", 0.5, 0.0, 10.0, "1/s", "eq (9)-(10): along-track gain k_x"),
+    ParamSpec("GUI_KCHI", "k_chi", _Q, 0.01, 1.57, "rad", "eq (11): max azimuth approach angle k_chi, < pi/2"),
+    ParamSpec("GUI_KY", "k_y", 1.0, 0.01, 100.0, "-", "eq (11): cross-track gain k_y"),
+    ParamSpec("GUI_DELTA_Y", "delta_y", 10.0, 0.1, 1000.0, "m", "eq (11): cross-track look-ahead Delta_y"),
+    ParamSpec("GUI_KUPS", "k_ups", _Q, 0.01, 1.57, "rad", "eq (11): max elevation approach angle k_upsilon, < pi/2"),
+    ParamSpec("GUI_KZ", "k_z", 1.0, 0.01, 100.0, "-", "eq (11): vertical-track gain k_z"),
+    ParamSpec("GUI_DELTA_Z", "delta_z", 10.0, 0.1, 1000.0, "m", "eq (11): vertical look-ahead Delta_z"),
+    ParamSpec("CTL_KTHETA", "k_theta", 1.0, 0.0, 100.0, "1/s", "eq (21): pitch error gain k_theta"),
+    ParamSpec("CTL_KPSI", "k_psi", 1.0, 0.0, 100.0, "1/s", "eq (21): yaw error gain k_psi"),
+    ParamSpec("CTL_KE_U", "k_e_u", 0.5, 0.0, 100.0, "s/m", "eq (25): surge error scaling k_eu"),
+    ParamSpec("CTL_KE_Q", "k_e_q", 2.5, 0.0, 100.0, "s/rad", "eq (25): pitch-rate error scaling k_eq"),
+    ParamSpec("CTL_KE_R", "k_e_r", 2.5, 0.0, 100.0, "s/rad", "eq (25): yaw-rate error scaling k_er"),
+    ParamSpec("CTL_KED_U", "k_edot_u", 2.5, 0.0, 100.0, "s^2/m", "eq (25): surge error-rate scaling"),
+    ParamSpec("CTL_KED_Q", "k_edot_q", 5.0, 0.0, 100.0, "s^2/rad", "eq (25): pitch-rate error-rate scaling"),
+    ParamSpec("CTL_KED_R", "k_edot_r", 5.0, 0.0, 100.0, "s^2/rad", "eq (25): yaw-rate error-rate scaling"),
+    ParamSpec("CTL_KF_U", "k_f_u", 0.6, 0.0, 100.0, "m/s^3", "eq (26): surge fuzzy output scaling k_fu"),
+    ParamSpec("CTL_KF_Q", "k_f_q", 0.8, 0.0, 100.0, "rad/s^3", "eq (26): pitch fuzzy output scaling k_fq"),
+    ParamSpec("CTL_KF_R", "k_f_r", 0.8, 0.0, 100.0, "rad/s^3", "eq (26): yaw fuzzy output scaling k_fr"),
+    ParamSpec("FUZ_A", "a", 0.2, 0.0, 10.0, "-", "eq (27): common consequent slope a"),
+    ParamSpec("FUZ_SIGMA", "sigma", 0.15, -0.5, 0.5, "-", "Table 2: asymmetry sigma, in (-c/6, c/6)"),
+    ParamSpec("FUZ_LAMBDA", "lam", 0.5, 0.01, 100.0, "-", "eq (24)-(25): switching-line slope lambda"),
+    ParamSpec("CTL_DERIV_T", "deriv_tau", 0.05, 0.0, 5.0, "s", "time constant of the filtered derivatives"),
+    ParamSpec("NAV_SPEED", "speed", 4.5, 0.1, 10.0, "m/s", "desired resultant speed U_d"),
+    ParamSpec("LIM_TAU_U", "tau_u_max", 2000.0, 1.0, 1e5, "N", "surge force saturation |tau_u|"),
+    ParamSpec("LIM_TAU_Q", "tau_q_max", 10000.0, 1.0, 1e6, "N m", "pitch moment saturation |tau_q|"),
+    ParamSpec("LIM_TAU_R", "tau_r_max", 10000.0, 1.0, 1e6, "N m", "yaw moment saturation |tau_r|"),
+)
+
+PARAMS_BY_NAME: dict[str, ParamSpec] = {p.name: p for p in PARAM_TABLE}
+_DEFAULTS: dict[str, float] = {p.field: p.default for p in PARAM_TABLE}
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Guidance and control gains; see PARAM_TABLE for units and meaning of each field."""
+
+    k_x: float = _DEFAULTS["k_x"]
+    k_chi: float = _DEFAULTS["k_chi"]
+    k_y: float = _DEFAULTS["k_y"]
+    delta_y: float = _DEFAULTS["delta_y"]
+    k_ups: float = _DEFAULTS["k_ups"]
+    k_z: float = _DEFAULTS["k_z"]
+    delta_z: float = _DEFAULTS["delta_z"]
+    k_theta: float = _DEFAULTS["k_theta"]
+    k_psi: float = _DEFAULTS["k_psi"]
+    k_e_u: float = _DEFAULTS["k_e_u"]
+    k_e_q: float = _DEFAULTS["k_e_q"]
+    k_e_r: float = _DEFAULTS["k_e_r"]
+    k_edot_u: float = _DEFAULTS["k_edot_u"]
+    k_edot_q: float = _DEFAULTS["k_edot_q"]
+    k_edot_r: float = _DEFAULTS["k_edot_r"]
+    k_f_u: float = _DEFAULTS["k_f_u"]
+    k_f_q: float = _DEFAULTS["k_f_q"]
+    k_f_r: float = _DEFAULTS["k_f_r"]
+    a: float = _DEFAULTS["a"]
+    sigma: float = _DEFAULTS["sigma"]
+    lam: float = _DEFAULTS["lam"]
+    deriv_tau: float = _DEFAULTS["deriv_tau"]
+    speed: float = _DEFAULTS["speed"]
+    tau_u_max: float = _DEFAULTS["tau_u_max"]
+    tau_q_max: float = _DEFAULTS["tau_q_max"]
+    tau_r_max: float = _DEFAULTS["tau_r_max"]
+
+    def __post_init__(self) -> None:
+        check_gains(self)
+
+    def with_params(self, **params: float) -> Gains:
+        """A copy with MAVLink-named parameters changed (`GUI_KX=0.4`), range-checked."""
+        changes: dict[str, float] = {}
+        for name, value in params.items():
+            spec = PARAMS_BY_NAME.get(name)
+            if spec is None:
+                raise KeyError(f"unknown parameter {name!r}")
+            changes[spec.field] = float(value)
+        return replace(self, **changes)
+
+    def as_params(self) -> dict[str, float]:
+        """{MAVLink name: value} for every parameter in table order."""
+        values = asdict(self)
+        return {p.name: float(values[p.field]) for p in PARAM_TABLE}
+
+
+def sigma_limit(lam: float) -> float:
+    """Table 2: sigma must lie in (-c/6, c/6) with c = (1 + lambda) / sqrt(1 + lambda^2)."""
+    return (1.0 + lam) / math.sqrt(1.0 + lam * lam) / 6.0
+
+
+def check_gains(gains: Gains) -> None:
+    """Raise ValueError with the parameter's name if any gain is non-finite, out of range,
+    or if sigma is outside the open interval that Table 2 allows for the chosen lambda."""
+    by_field = {p.field: p for p in PARAM_TABLE}
+    for f in fields(gains):
+        by_field[f.name].check(getattr(gains, f.name))
+    limit = sigma_limit(gains.lam)
+    if not -limit < gains.sigma < limit:
+        raise ValueError(
+            f"FUZ_SIGMA: {gains.sigma:g} must lie in (-{limit:.4f}, {limit:.4f}) for "
+            f"FUZ_LAMBDA={gains.lam:g} (Table 2)"
+        )
+
+
+def gains_from_params(values: dict[str, Any], base: Gains | None = None) -> Gains:
+    """Gains from a {MAVLink name: value} mapping; missing names keep `base` (default Gains())."""
+    return (base or Gains()).with_params(**values)

@@ -1,0 +1,152 @@
+"""Path segments: position p_P(w) and its derivative p_P'(w) along the path parameter w.
+
+Guidance (eqs 4-10) needs only these two functions of w; the parameterisation is free because
+eq (10) divides by |p_P'(w)|. Lines are parameterised by arc length, helices by the angle
+travelled around the centre (rad). All positions are NED metres, z = depth (positive down).
+Functions accept floats, or numpy arrays of w (pass `xp=numpy`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Protocol
+
+Vec3 = tuple[float, float, float]
+
+
+class Segment(Protocol):
+    """A path primitive with parameter domain [0, w_end] (w_end may be math.inf)."""
+
+    @property
+    def w_end(self) -> float: ...
+
+    def position(self, w: float, xp: ModuleType = math) -> Vec3: ...
+
+    def derivative(self, w: float, xp: ModuleType = math) -> Vec3: ...
+
+
+@dataclass(frozen=True)
+class Line:
+    """Straight segment from `start` to `end` (NED m); w is arc length from `start` [m].
+
+    With `extend=True` the line continues past `end` (w_end = inf), as the paper's line case.
+    """
+
+    start: Vec3
+    end: Vec3
+    extend: bool = False
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(c) for c in (*self.start, *self.end)):
+            raise ValueError(f"line endpoints must be finite: {self.start} -> {self.end}")
+        if self.length < 1e-9:
+            raise ValueError(f"line from {self.start} to {self.end} has zero length")
+
+    @property
+    def length(self) -> float:
+        return math.dist(self.start, self.end)
+
+    @property
+    def w_end(self) -> float:
+        return math.inf if self.extend else self.length
+
+    @property
+    def direction(self) -> Vec3:
+        n = self.length
+        return (
+            (self.end[0] - self.start[0]) / n,
+            (self.end[1] - self.start[1]) / n,
+            (self.end[2] - self.start[2]) / n,
+        )
+
+    def position(self, w: float, xp: ModuleType = math) -> Vec3:
+        dx, dy, dz = self.direction
+        return (self.start[0] + w * dx, self.start[1] + w * dy, self.start[2] + w * dz)
+
+    def derivative(self, w: float, xp: ModuleType = math) -> Vec3:
+        dx, dy, dz = self.direction
+        one = w * 0.0 + 1.0  # same shape as w
+        return (dx * one, dy * one, dz * one)
+
+
+@dataclass(frozen=True)
+class Helix:
+    """Constant-pitch helix around a vertical axis through (centre_x, centre_y).
+
+    Angle phi(w) = start_angle + s w, with s = +1 clockwise seen from above (north towards
+    east in NED) and s = -1 counter-clockwise; w >= 0 is the angle travelled [rad].
+    p_P(w) = (cx + R cos(phi), cy + R sin(phi), start_z + dz_per_rad w). A climbing helix has
+    dz_per_rad < 0 (depth decreases). `turns` bounds w to 2 pi turns (math.inf: endless).
+    The paper's case (section 4.2) is Helix(0, 0, 80, True, 0, 50, -0.5 / 0.2618).
+    """
+
+    centre_x: float
+    centre_y: float
+    radius: float
+    clockwise: bool
+    start_angle: float
+    start_z: float
+    dz_per_rad: float
+    turns: float = math.inf
+
+    def __post_init__(self) -> None:
+        values = (self.centre_x, self.centre_y, self.radius, self.start_angle, self.start_z,
+                  self.dz_per_rad)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f"helix parameters must be finite: {values}")
+        if self.radius <= 0.0:
+            raise ValueError(f"helix radius must be > 0 m, got {self.radius}")
+        if not self.turns > 0.0:
+            raise ValueError(f"helix turns must be > 0, got {self.turns}")
+
+    @property
+    def w_end(self) -> float:
+        return 2.0 * math.pi * self.turns
+
+    @property
+    def end_z(self) -> float:
+        return self.start_z + self.dz_per_rad * self.w_end
+
+    def _angle(self, w: float) -> float:
+        return self.start_angle + (w if self.clockwise else -w)
+
+    def position(self, w: float, xp: ModuleType = math) -> Vec3:
+        phi = self._angle(w)
+        return (
+            self.centre_x + self.radius * xp.cos(phi),
+            self.centre_y + self.radius * xp.sin(phi),
+            self.start_z + self.dz_per_rad * w,
+        )
+
+    def derivative(self, w: float, xp: ModuleType = math) -> Vec3:
+        phi = self._angle(w)
+        s = self.radius if self.clockwise else -self.radius
+        return (-s * xp.sin(phi), s * xp.cos(phi), self.dz_per_rad + w * 0.0)
+
+
+@dataclass(frozen=True)
+class PathSequence:
+    """Segments flown one after the other; the hand-over happens when w reaches w_end.
+
+    The parameter restarts at 0 on the next segment (mission paths are built so that each
+    segment starts where the previous one ends, so the virtual target does not jump).
+    """
+
+    segments: tuple[Segment, ...]
+
+    def __post_init__(self) -> None:
+        if not self.segments:
+            raise ValueError("a path needs at least one segment")
+
+    def advance(self, index: int, w: float) -> tuple[int, float]:
+        """(segment index, w) after hand-overs for a parameter that may have passed w_end."""
+        while index < len(self.segments) - 1 and w >= self.segments[index].w_end:
+            w -= self.segments[index].w_end
+            index += 1
+        return index, w
+
+    def finished(self, index: int, w: float) -> bool:
+        """True once the last segment's parameter has reached its end."""
+        return index == len(self.segments) - 1 and w >= self.segments[index].w_end

@@ -1,0 +1,68 @@
+"""The vehicle description both sides of the wire agree on.
+
+The plant integrates the *true* vehicle with one `VehicleParams` instance; the autopilot's
+feedback-linearising law (terms under eq 23) uses a *nominal* instance. Both default to
+Table 7 of the paper (Do and Pan 2009), and they can differ to study model mismatch.
+`VehicleState` and `Wrench` are the two snapshots that cross the CAN bus.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Table 7: 5-DOF model coefficients of eq (2).
+
+    G [N] weight (= buoyancy), h [m] = z_g - z_b metacentric height, m11..m66 [kg, kg m^2]
+    inertia including added mass, d11..d66 [kg/s, kg m^2/s] linear damping.
+    """
+
+    G: float = 10681.0
+    h: float = 0.0065
+    m11: float = 1116.0
+    m22: float = 2133.0
+    m33: float = 2133.0
+    m55: float = 4061.0
+    m66: float = 4061.0
+    d11: float = 25.5
+    d22: float = 138.0
+    d33: float = 138.0
+    d55: float = 490.0
+    d66: float = 490.0
+
+
+TABLE7 = VehicleParams()
+
+
+class VehicleState(NamedTuple):
+    """Navigation state of eq (1)-(2) in the NED frame.
+
+    x, y, z [m] position (z is depth, positive down); theta, psi [rad] pitch and yaw;
+    u, v, w [m/s] body surge, sway, heave speeds; q, r [rad/s] pitch and yaw rates.
+    Elements are floats, or numpy arrays of equal shape for a batch of vehicles.
+    """
+
+    x: float
+    y: float
+    z: float
+    theta: float
+    psi: float
+    u: float
+    v: float
+    w: float
+    q: float
+    r: float
+
+
+class Wrench(NamedTuple):
+    """Actuator command: surge force tau_u [N], pitch moment tau_q [N m], yaw moment tau_r [N m]."""
+
+    tau_u: float
+    tau_q: float
+    tau_r: float
+
+
+ZERO_WRENCH = Wrench(0.0, 0.0, 0.0)

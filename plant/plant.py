@@ -1,0 +1,46 @@
+"""The emulated vehicle and water: state, clock and fixed-step RK4 over one control period."""
+
+from __future__ import annotations
+
+import math
+
+from link.vehicle import TABLE7, VehicleParams, VehicleState, Wrench
+from plant.disturbance import Disturbance, NoProfile, Profile
+from plant.dynamics import rk4_step
+
+
+class Plant:
+    """Integrates eqs (1)-(2) with RK4 at `step` [s]; `advance(wrench, period)` holds the
+    wrench over one control period (an integer number of RK4 steps)."""
+
+    def __init__(self, initial: VehicleState, vehicle: VehicleParams = TABLE7,
+                 profile: Profile | None = None, step: float = 0.01, t0: float = 0.0,
+                 disturbance_scale: float = 1.0) -> None:
+        if not step > 0.0:
+            raise ValueError(f"RK4 step must be > 0 s, got {step}")
+        if not all(math.isfinite(v) for v in initial):
+            raise ValueError(f"initial state must be finite: {initial}")
+        self.vehicle = vehicle
+        self.disturbance = Disturbance(vehicle, profile or NoProfile(), scale=disturbance_scale)
+        self.step_size = step
+        self.state = VehicleState(*map(float, initial))
+        self.t = t0
+        self.steps = 0
+
+    def substeps(self, period: float) -> int:
+        n = round(period / self.step_size)
+        if n < 1 or abs(n * self.step_size - period) > 1e-9:
+            raise ValueError(f"control period {period} s is not a multiple of the RK4 step "
+                             f"{self.step_size} s")
+        return n
+
+    def advance(self, wrench: Wrench, period: float) -> VehicleState:
+        """Integrate over `period` [s] with `wrench` held; returns the new state."""
+        h = self.step_size
+        s = self.state
+        for _ in range(self.substeps(period)):
+            self.steps += 1
+            s = rk4_step(s, self.t, h, wrench, self.disturbance, self.vehicle)
+            self.t = self.steps * h
+        self.state = s
+        return s

@@ -1,0 +1,46 @@
+"""The paper's two cases of section 4 (initial state, path, disturbance), as data."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from autopilot.path import Helix, Line, PathSequence
+from link.vehicle import VehicleState
+from plant.disturbance import Profile, SineProfile, StepProfile
+
+#: Angular rate 0.2618 rad per unit of w and climb 0.5 m per unit of w (section 4.2).
+PAPER_HELIX_RATE = 0.2618
+PAPER_HELIX_CLIMB = 0.5
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    path: PathSequence
+    initial: VehicleState
+    profile: Profile
+    duration: float
+
+
+def line_case() -> Case:
+    """Section 4.1: x_P = w, y_P = 10, z_P = 50; start [5, 15, 55, 0, 0], [3, 0, 0, 0, 0];
+    d(t) = 1 on [0, 60] s."""
+    path = PathSequence((Line((0.0, 10.0, 50.0), (1.0, 10.0, 50.0), extend=True),))
+    initial = VehicleState(5.0, 15.0, 55.0, 0.0, 0.0, 3.0, 0.0, 0.0, 0.0, 0.0)
+    return Case("line", path, initial, StepProfile(0.0, 60.0), 150.0)
+
+
+def paper_helix() -> Helix:
+    """Section 4.2: x_P = 80 cos(0.2618 w), y_P = 80 sin(0.2618 w), z_P = 50 - 0.5 w, as a
+    helix parameterised by angle: 80 m radius, clockwise, climbing 0.5 / 0.2618 m per rad."""
+    return Helix(0.0, 0.0, 80.0, True, 0.0, 50.0, -PAPER_HELIX_CLIMB / PAPER_HELIX_RATE)
+
+
+def helix_case() -> Case:
+    """Section 4.2: start [90, -5, 55, 0, 3 pi / 4], [3, 0, 0, 0, 0]; d(t) = 1 + 0.1 sin(0.2 t)."""
+    initial = VehicleState(90.0, -5.0, 55.0, 0.0, 3.0 * math.pi / 4.0, 3.0, 0.0, 0.0, 0.0, 0.0)
+    return Case("helix", PathSequence((paper_helix(),)), initial, SineProfile(1.0, 0.1, 0.2), 300.0)
+
+
+CASES = {"line": line_case, "helix": helix_case}
