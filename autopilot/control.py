@@ -15,13 +15,18 @@ import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from autopilot.fuzzy import (FuzzySurface, double_input_output, fuzzy_surface, signed_distance,
-                             surface_output)
+from autopilot.fuzzy import (
+    FuzzySurface,
+    double_input_output,
+    fuzzy_surface,
+    signed_distance,
+    surface_output,
+)
 from autopilot.geometry import wrap_angle
 from autopilot.guidance import Guidance, guidance
 from autopilot.params import Gains
 from autopilot.path import PathSequence
-from link.vehicle import TABLE7, VehicleParams, VehicleState, Wrench
+from link.vehicle import TABLE7, ZERO_WRENCH, VehicleParams, VehicleState, Wrench
 
 SINGLE_INPUT = "single"
 DOUBLE_INPUT = "double"
@@ -56,6 +61,9 @@ def saturate(value: float, limit: float) -> float:
     return -limit if value < -limit else (limit if value > limit else value)
 
 
+NAN_GUIDANCE = Guidance(*(math.nan,) * len(Guidance._fields))
+
+
 class ControlOutput(NamedTuple):
     """Everything one control step computed: guidance, law signals and the wrench."""
 
@@ -78,17 +86,43 @@ class ControlOutput(NamedTuple):
     wrench: Wrench
 
 
-@dataclass
-class _Derivative:
-    """Filtered derivative state of one signal (see module docstring)."""
+class FilteredRate:
+    """Filtered derivative of one sampled signal (see module docstring), with its memory."""
 
-    previous: float = 0.0
-    rate: float = 0.0
+    __slots__ = ("previous", "rate", "angle")
+
+    def __init__(self, angle: bool = False) -> None:
+        self.previous = 0.0
+        self.rate = 0.0
+        self.angle = angle
+
+    def start(self, value: float) -> float:
+        """First sample: remember it, rate 0."""
+        self.previous, self.rate = value, 0.0
+        return 0.0
+
+    def update(self, value: float, keep: float, gain: float) -> float:
+        """D_k = keep D_k-1 + gain (x_k - x_k-1) with keep = T / (T + dt), gain = 1 / (T + dt)."""
+        change = value - self.previous
+        if self.angle:
+            change = wrap_angle(change)
+        self.previous = value
+        self.rate = keep * self.rate + gain * change
+        return self.rate
+
+
+#: Filtered signals, in the order the controller differentiates them.
+FILTERED = ("theta_d", "psi_d", "e_u", "e_q", "e_r", "u_d", "q_d", "r_d")
+
+
+def _new_filters() -> tuple[FilteredRate, ...]:
+    return tuple(FilteredRate(angle=name in ("theta_d", "psi_d")) for name in FILTERED)
 
 
 @dataclass
 class ControllerState:
-    """Mutable state of the discrete controller: path position and the per-channel memories."""
+    """Mutable state of the discrete controller: path position and the per-channel memories
+    (integrals of eq 26 and the filtered derivatives, in FILTERED order)."""
 
     path_index: int = 0
     w: float = 0.0
@@ -96,10 +130,7 @@ class ControllerState:
     integral_q: float = 0.0
     integral_r: float = 0.0
     started: bool = False
-    filters: dict[str, _Derivative] = field(default_factory=dict)
-
-
-_FILTERED = ("theta_d", "psi_d", "u_d", "q_d", "r_d", "e_u", "e_q", "e_r")
+    filters: tuple[FilteredRate, ...] = field(default_factory=_new_filters)
 
 
 class Controller:
@@ -119,12 +150,14 @@ class Controller:
         self.dt = dt
         self.model = model
         self.kind = controller
-        self.state = ControllerState(filters={name: _Derivative() for name in _FILTERED})
+        self.state = ControllerState()
         self.set_gains(gains or Gains())
 
     def set_gains(self, gains: Gains) -> None:
         self.gains = gains
         self.surface: FuzzySurface = fuzzy_surface(gains.sigma, gains.lam, gains.a)
+        self._keep = gains.deriv_tau / (gains.deriv_tau + self.dt)
+        self._gain = 1.0 / (gains.deriv_tau + self.dt)
 
     def set_path(self, path: PathSequence, index: int = 0, w: float = 0.0) -> None:
         """Follow a new path from segment `index` at parameter `w`; the memories are kept."""
@@ -134,70 +167,71 @@ class Controller:
 
     def reset(self) -> None:
         """Forget integrators and filters (after a period without control)."""
-        self.state = ControllerState(path_index=self.state.path_index, w=self.state.w,
-                                     filters={name: _Derivative() for name in _FILTERED})
-
-    def _fuzzy(self, e_bar: float, e_bar_dot: float) -> tuple[float, float]:
-        if self.kind == SINGLE_INPUT:
-            d = signed_distance(e_bar, e_bar_dot, self.gains.lam)
-            return d, surface_output(self.surface, d)
-        return e_bar, double_input_output(e_bar, e_bar_dot, self.gains.a)
+        self.state = ControllerState(path_index=self.state.path_index, w=self.state.w)
 
     def step(self, state: VehicleState, speed_d: float | None = None) -> ControlOutput:
         """One control period on the sampled `state`; returns the saturated wrench and all
         intermediate signals. `speed_d` overrides the desired resultant speed U_d [m/s]."""
         g = self.gains
         cs = self.state
-        dt = self.dt
-        filters = cs.filters
+        if not math.isfinite(sum(state)):
+            # a non-finite sample: command nothing and keep every memory as it was
+            return ControlOutput(NAN_GUIDANCE, cs.path_index, cs.w, *(math.nan,) * 13, ZERO_WRENCH)
         speed = g.speed if speed_d is None else speed_d
         segment = self.path.segments[cs.path_index]
         gd = guidance((state.x, state.y, state.z), state.u, state.v, state.w,
                       segment.position(cs.w), segment.derivative(cs.w), g, speed)
         e_theta = wrap_angle(gd.theta_d - state.theta)                              # eq (20)
         e_psi = wrap_angle(gd.psi_d - state.psi)
-        first = not cs.started
-        theta_d_dot = self._rate(filters["theta_d"], gd.theta_d, first, True)
-        psi_d_dot = self._rate(filters["psi_d"], gd.psi_d, first, True)
+        f_theta, f_psi, f_eu, f_eq, f_er, f_ud, f_qd, f_rd = cs.filters
+        if cs.started:
+            keep, gain = self._keep, self._gain
+            theta_d_dot = f_theta.update(gd.theta_d, keep, gain)
+            psi_d_dot = f_psi.update(gd.psi_d, keep, gain)
+        else:
+            theta_d_dot = f_theta.start(gd.theta_d)
+            psi_d_dot = f_psi.start(gd.psi_d)
         q_d, r_d = desired_rates(theta_d_dot, psi_d_dot, e_theta, e_psi, state.theta,
                                  state.r, g.k_theta, g.k_psi)                       # eq (21)
         e_u = gd.u_d - state.u                                                      # eq (22)
         e_q = q_d - state.q
         e_r = r_d - state.r
-        d_u, f_u = self._fuzzy(g.k_e_u * e_u, g.k_edot_u * self._rate(filters["e_u"], e_u, first))
-        d_q, f_q = self._fuzzy(g.k_e_q * e_q, g.k_edot_q * self._rate(filters["e_q"], e_q, first))
-        d_r, f_r = self._fuzzy(g.k_e_r * e_r, g.k_edot_r * self._rate(filters["e_r"], e_r, first))
+        if cs.started:
+            rates = (f_eu.update(e_u, keep, gain), f_eq.update(e_q, keep, gain),
+                     f_er.update(e_r, keep, gain), f_ud.update(gd.u_d, keep, gain),
+                     f_qd.update(q_d, keep, gain), f_rd.update(r_d, keep, gain))
+        else:
+            rates = (f_eu.start(e_u), f_eq.start(e_q), f_er.start(e_r), f_ud.start(gd.u_d),
+                     f_qd.start(q_d), f_rd.start(r_d))
+        e_u_dot, e_q_dot, e_r_dot, u_d_dot, q_d_dot, r_d_dot = rates
+        if self.kind == SINGLE_INPUT:                                               # eq (25), (32)
+            surface, lam = self.surface, g.lam
+            d_u = signed_distance(g.k_e_u * e_u, g.k_edot_u * e_u_dot, lam)
+            d_q = signed_distance(g.k_e_q * e_q, g.k_edot_q * e_q_dot, lam)
+            d_r = signed_distance(g.k_e_r * e_r, g.k_edot_r * e_r_dot, lam)
+            f_u = surface_output(surface, d_u)
+            f_q = surface_output(surface, d_q)
+            f_r = surface_output(surface, d_r)
+        else:
+            d_u, d_q, d_r = g.k_e_u * e_u, g.k_e_q * e_q, g.k_e_r * e_r
+            f_u = double_input_output(d_u, g.k_edot_u * e_u_dot, g.a)
+            f_q = double_input_output(d_q, g.k_edot_q * e_q_dot, g.a)
+            f_r = double_input_output(d_r, g.k_edot_r * e_r_dot, g.a)
+        dt = self.dt
         cs.integral_u += g.k_f_u * f_u * dt                                        # eq (26)
         cs.integral_q += g.k_f_q * f_q * dt
         cs.integral_r += g.k_f_r * f_r * dt
         tau_u0, tau_q0, tau_r0 = feedforward_terms(self.model, state.theta, state.u, state.v,
                                                    state.w, state.q, state.r)
         m = self.model
-        wrench = Wrench(
-            saturate(tau_u0 + m.m11 * (self._rate(filters["u_d"], gd.u_d, first)
-                                       + cs.integral_u), g.tau_u_max),
-            saturate(tau_q0 + m.m55 * (self._rate(filters["q_d"], q_d, first)
-                                       + cs.integral_q), g.tau_q_max),
-            saturate(tau_r0 + m.m66 * (self._rate(filters["r_d"], r_d, first)
-                                       + cs.integral_r), g.tau_r_max),
-        )
+        wrench = Wrench(saturate(tau_u0 + m.m11 * (u_d_dot + cs.integral_u), g.tau_u_max),
+                        saturate(tau_q0 + m.m55 * (q_d_dot + cs.integral_q), g.tau_q_max),
+                        saturate(tau_r0 + m.m66 * (r_d_dot + cs.integral_r), g.tau_r_max))
         index, w = cs.path_index, cs.w
         cs.path_index, cs.w = self.path.advance(index, w + gd.w_dot * dt)          # eq (10)
         cs.started = True
         return ControlOutput(gd, index, w, e_theta, e_psi, q_d, r_d, e_u, e_q, e_r,
                              d_u, d_q, d_r, f_u, f_q, f_r, wrench)
-
-    def _rate(self, memory: _Derivative, value: float, first: bool, angle: bool = False) -> float:
-        if first:
-            memory.previous, memory.rate = value, 0.0
-            return 0.0
-        change = value - memory.previous
-        if angle:
-            change = wrap_angle(change)
-        tau = self.gains.deriv_tau
-        memory.rate = (tau * memory.rate + change) / (tau + self.dt)
-        memory.previous = value
-        return memory.rate
 
     @property
     def finished(self) -> bool:

@@ -111,7 +111,8 @@ def surface_output_array(surface_x: np.ndarray, kappa: np.ndarray, gamma: np.nda
 # index follows the Toeplitz pattern clamp(i + j) and whose consequents are the same TSK lines
 # a d + b as above, with d the distance to the main diagonal (lambda = 1). The single-input
 # controller with sigma = 0 and lambda = 1 is its signed-distance reduction: the two agree on
-# the rule grid and on lines parallel to the diagonal, and differ in between (product inference).
+# the rule grid and along the main diagonal, and differ in between (product inference) and
+# where the Toeplitz index is clamped.
 _CENTRES: tuple[float, ...] = tuple(k / 3.0 for k in range(-3, 4))
 
 

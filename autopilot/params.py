@@ -62,9 +62,9 @@ PARAM_TABLE: tuple[ParamSpec, ...] = (
     ParamSpec("FUZ_LAMBDA", "lam", 0.5, 0.01, 100.0, "-", "eq (24)-(25): switching-line slope lambda"),
     ParamSpec("CTL_DERIV_T", "deriv_tau", 0.05, 0.0, 5.0, "s", "time constant of the filtered derivatives"),
     ParamSpec("NAV_SPEED", "speed", 4.5, 0.1, 10.0, "m/s", "desired resultant speed U_d"),
-    ParamSpec("LIM_TAU_U", "tau_u_max", 2000.0, 1.0, 1e5, "N", "surge force saturation |tau_u|"),
-    ParamSpec("LIM_TAU_Q", "tau_q_max", 10000.0, 1.0, 1e6, "N m", "pitch moment saturation |tau_q|"),
-    ParamSpec("LIM_TAU_R", "tau_r_max", 10000.0, 1.0, 1e6, "N m", "yaw moment saturation |tau_r|"),
+    ParamSpec("LIM_TAU_U", "tau_u_max", 2000.0, 1.0, 1e5, "N", "surge force saturation, +- limit on tau_u"),
+    ParamSpec("LIM_TAU_Q", "tau_q_max", 10000.0, 1.0, 1e6, "N m", "pitch moment saturation, +- limit on tau_q"),
+    ParamSpec("LIM_TAU_R", "tau_r_max", 10000.0, 1.0, 1e6, "N m", "yaw moment saturation, +- limit on tau_r"),
 )
 
 PARAMS_BY_NAME: dict[str, ParamSpec] = {p.name: p for p in PARAM_TABLE}

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.control import SINGLE_INPUT, ControlOutput, Controller
+from autopilot.control import SINGLE_INPUT, Controller, ControlOutput
 from autopilot.geometry import azimuth_elevation, wrap_angle
 from autopilot.params import Gains
 from link.vehicle import TABLE7, VehicleParams, VehicleState

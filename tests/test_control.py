@@ -1,0 +1,70 @@
+import math
+
+import pytest
+
+from autopilot.control import Controller, FilteredRate, desired_rates, feedforward_terms, saturate
+from autopilot.params import Gains
+from autopilot.path import Line, PathSequence
+from link.vehicle import TABLE7, VehicleState, Wrench
+from plant.dynamics import state_derivative
+
+CALM = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_feedforward_terms_cancel_the_model_so_each_channel_follows_its_input():
+    s = VehicleState(0, 0, 0, 0.2, 0.1, 3.0, 0.4, -0.3, 0.05, -0.07)
+    tau_u0, tau_q0, tau_r0 = feedforward_terms(TABLE7, s.theta, s.u, s.v, s.w, s.q, s.r)
+    a_u, a_q, a_r = 0.1, -0.02, 0.03
+    wrench = Wrench(tau_u0 + TABLE7.m11 * a_u, tau_q0 + TABLE7.m55 * a_q, tau_r0 + TABLE7.m66 * a_r)
+    d = state_derivative(s, wrench, CALM, TABLE7)
+    assert (d[5], d[8], d[9]) == pytest.approx((a_u, a_q, a_r))
+
+
+def test_desired_yaw_rate_eq21_gives_psi_dot_equal_to_the_reference_when_tracked():
+    theta, psi_d_dot, e_psi, k_psi = 0.3, 0.02, 0.1, 1.0
+    r = math.cos(theta) * (psi_d_dot + k_psi * e_psi)
+    q_d, r_d = desired_rates(0.0, psi_d_dot, 0.0, e_psi, theta, r, 1.0, k_psi)
+    assert r_d == pytest.approx(r)          # eq (21) is consistent at r = r_d
+    assert r_d / math.cos(theta) == pytest.approx(psi_d_dot + k_psi * e_psi)  # psi' of eq (1)
+
+
+def test_saturate_clamps_and_never_passes_a_non_finite_value():
+    assert saturate(5.0, 2.0) == 2.0 and saturate(-5.0, 2.0) == -2.0 and saturate(1.0, 2.0) == 1.0
+    assert saturate(math.nan, 2.0) == 0.0 and saturate(math.inf, 2.0) == 0.0
+
+
+def test_filtered_rate_follows_a_ramp_and_ignores_angle_wrap():
+    f = FilteredRate()
+    f.start(0.0)
+    dt, tau = 0.02, 0.05
+    for k in range(1, 200):
+        rate = f.update(0.5 * k * dt, tau / (tau + dt), 1 / (tau + dt))
+    assert rate == pytest.approx(0.5)
+    a = FilteredRate(angle=True)
+    a.start(math.pi - 0.01)
+    assert a.update(-math.pi + 0.01, tau / (tau + dt), 1 / (tau + dt)) == pytest.approx(0.02 / (tau + dt))
+
+
+def test_controller_turns_a_non_finite_state_into_zero_forces():
+    ctl = Controller(PathSequence((Line((0, 0, 10), (100, 0, 10)),)))
+    ctl.step(VehicleState(0, 0, 10, 0, 0, 2, 0, 0, 0, 0))
+    memory = (ctl.state.w, ctl.state.integral_u, ctl.state.integral_r)
+    for bad in (math.nan, math.inf):
+        out = ctl.step(VehicleState(bad, 0, 10, 0, 0, 2, 0, 0, 0, 0))
+        assert out.wrench == Wrench(0.0, 0.0, 0.0)
+    assert (ctl.state.w, ctl.state.integral_u, ctl.state.integral_r) == memory  # memories untouched
+
+
+def test_controller_saturates_to_the_parameter_limits():
+    gains = Gains(tau_u_max=5.0)
+    ctl = Controller(PathSequence((Line((0, 0, 10), (100, 0, 10)),)), gains)
+    out = ctl.step(VehicleState(0, 0, 10, 0, 0, 0.0, 0, 0, 0, 0))
+    assert out.wrench.tau_u == 5.0
+
+
+def test_controller_rejects_bad_configuration():
+    path = PathSequence((Line((0, 0, 10), (100, 0, 10)),))
+    with pytest.raises(ValueError, match="period"):
+        Controller(path, dt=0.0)
+    with pytest.raises(ValueError, match="controller"):
+        Controller(path, controller="triple")

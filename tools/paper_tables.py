@@ -1,0 +1,104 @@
+"""`auv-paper`: the paper's comparisons, reproduced beside the paper's own numbers.
+
+Tables 5 and 6 are exact checks of the fuzzy surface (a = 0.2). Tables 8 and 9 are response
+criteria of the line case (definitions in tools.metrics); the paper gives no gains, so its
+numbers are magnitudes and its orderings are claims: each ordering is checked and reported.
+Last, the single- and double-input controllers are compared (response and cost per call).
+"""
+
+from __future__ import annotations
+
+import argparse
+import timeit
+from dataclasses import astuple
+
+from autopilot.control import DOUBLE_INPUT
+from autopilot.fuzzy import double_input_output, fuzzy_surface, signed_distance, surface_output
+from autopilot.params import Gains
+from tools.cases import line_case
+from tools.metrics import LineCriteria, line_criteria
+from tools.simulate import simulate
+
+SIGMAS = (-0.15, 0.0, 0.15)
+TABLE5 = {0.5: (0.0546, 0.0845, 0.2364)}
+TABLE6 = {1.0: (0.0532, 0.0807, 0.2045), 1.5: (0.0537, 0.0821, 0.2154)}
+CRITERIA = ("Off-track error drop [m]", "Elevation angle error drop [deg]",
+            "Elevation angle recovery time [s]", "Azimuth angle error drop [deg]",
+            "Azimuth angle recovery time [s]")
+TABLE8 = {-0.15: (0.3283, 0.9673, 12.2, 2.903, 14.2), 0.0: (0.2318, 0.741, 11.4, 2.318, 12.2),
+          0.15: (0.1184, 0.512, 9.5, 1.433, 10.7)}
+TABLE9 = {1.5: (0.5035, 2.708, 18.0, 2.764, 16.2), 1.0: (0.2566, 1.152, 12.0, 2.192, 13.1),
+          0.5: (0.1184, 0.512, 8.5, 1.422, 10.4)}
+
+
+def fuzzy_table(lam: float, paper: tuple[float, ...]) -> list[str]:
+    lines = [f"lambda = {lam:g}: f(d) for sigma = -0.15 / 0 / +0.15 (paper in brackets)"]
+    for d in (-0.05, 0.0, 0.05):
+        ours = [surface_output(fuzzy_surface(s, lam, 0.2), d) for s in SIGMAS]
+        sign = -1.0 if d < 0 else (0.0 if d == 0 else 1.0)
+        cells = "  ".join(f"{o:+.4f} [{sign * p:+.4f}]" for o, p in zip(ours, paper))
+        lines.append(f"  d = {d:+.2f}: {cells}")
+    return lines
+
+
+def ordering_verdict(best_first: list[float]) -> str:
+    """'holds' if the values grow strictly from the setting the paper calls best to the worst,
+    'holds weakly (tie)' if they only never decrease, else 'does NOT hold'."""
+    pairs = list(zip(best_first, best_first[1:]))
+    if all(a < b for a, b in pairs):
+        return "holds"
+    if all(a <= b for a, b in pairs):
+        return "holds weakly (tie)"
+    return "does NOT hold"
+
+
+def criteria_table(title: str, label: str, settings: dict[float, LineCriteria],
+                   paper: dict[float, tuple[float, ...]], better_first: list[float]) -> list[str]:
+    """Rows of a criteria table, plus which of the paper's orderings hold here.
+
+    `better_first` lists the settings from the one the paper says is best to the worst."""
+    keys = list(paper)
+    head = "".join(f"{f'{label} = {k:g}':<17}ours / paper      " for k in keys)
+    lines = [title, "  " + " " * 36 + head]
+    for row, name in enumerate(CRITERIA):
+        cells = "".join(f"{astuple(settings[k])[row]:16.4f} / {paper[k][row]:<16.4g}"
+                        for k in keys)
+        ours = [astuple(settings[k])[row] for k in better_first]
+        lines.append(f"  {name:<36}{cells}ordering {ordering_verdict(ours)}")
+    return lines
+
+
+def controller_comparison() -> list[str]:
+    single = line_criteria(simulate(line_case(), Gains(sigma=0.0, lam=1.0)))
+    double = line_criteria(simulate(line_case(), Gains(sigma=0.0, lam=1.0),
+                                    controller=DOUBLE_INPUT))
+    surface = fuzzy_surface(0.0, 1.0, 0.2)
+    n = 20000
+    t_single = timeit.timeit(lambda: surface_output(surface, signed_distance(0.03, -0.02, 1.0)),
+                             number=n) / n
+    t_double = timeit.timeit(lambda: double_input_output(0.03, -0.02, 0.2), number=n) / n
+    lines = ["Single-input (7 rules, sigma 0, lambda 1) vs double-input (49 rules), line case"]
+    for name, a, b in zip(CRITERIA, astuple(single), astuple(double)):
+        lines.append(f"  {name:<36} single {a:9.4f}   double {b:9.4f}")
+    lines.append(f"  cost per call: single {t_single * 1e6:.2f} us, double {t_double * 1e6:.2f} us "
+                 f"({t_double / t_single:.1f}x)")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    argparse.ArgumentParser(prog="auv-paper", description=__doc__).parse_args(argv)
+    out = ["Table 5 (a = 0.2)"] + fuzzy_table(0.5, TABLE5[0.5])
+    out += ["Table 6 (a = 0.2)"] + fuzzy_table(1.0, TABLE6[1.0]) + fuzzy_table(1.5, TABLE6[1.5])
+    sig = {s: line_criteria(simulate(line_case(), Gains(sigma=s))) for s in SIGMAS}
+    out += criteria_table("Table 8: line case, lambda = 0.5", "sigma", sig, TABLE8,
+                          [0.15, 0.0, -0.15])
+    lam = {x: line_criteria(simulate(line_case(), Gains(lam=x))) for x in (1.5, 1.0, 0.5)}
+    out += criteria_table("Table 9: line case, sigma = 0.15", "lambda", lam, TABLE9,
+                          [0.5, 1.0, 1.5])
+    out += controller_comparison()
+    print("\n".join(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

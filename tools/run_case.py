@@ -1,0 +1,80 @@
+"""`auv-case`: fly one of the paper's cases in-process, print its figures, write the time
+series (CSV) and PNG figures like the paper's Figs. 6-12."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from pathlib import Path
+
+from autopilot.control import DOUBLE_INPUT, SINGLE_INPUT
+from autopilot.params import Gains
+from tools.cases import CASES
+from tools.metrics import format_steady, line_criteria, steady_figures
+from tools.simulate import COLUMNS, Run, simulate
+
+
+def write_csv(run: Run, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(COLUMNS)
+        writer.writerows(zip(*(run[c].tolist() for c in COLUMNS)))
+    return path
+
+
+def case_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="auv-case", description=__doc__)
+    p.add_argument("case", choices=sorted(CASES), help="section 4 case")
+    p.add_argument("--sigma", type=float, default=None, help="asymmetry sigma (Table 2)")
+    p.add_argument("--lambda", dest="lam", type=float, default=None, help="slope lambda (eq 24)")
+    p.add_argument("--controller", choices=(SINGLE_INPUT, DOUBLE_INPUT), default=SINGLE_INPUT)
+    p.add_argument("--control-period", type=float, default=0.02, help="[s]")
+    p.add_argument("--plant-step", type=float, default=0.01, help="RK4 step [s]")
+    p.add_argument("--duration", type=float, default=None, help="[s], default: the case's")
+    p.add_argument("--disturbance-scale", type=float, default=1.0)
+    p.add_argument("--out", type=Path, default=Path("runs"), help="output folder")
+    p.add_argument("--no-figures", action="store_true")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = case_parser().parse_args(argv)
+    changes = {}
+    if args.sigma is not None:
+        changes["FUZ_SIGMA"] = args.sigma
+    if args.lam is not None:
+        changes["FUZ_LAMBDA"] = args.lam
+    try:
+        gains = Gains().with_params(**changes)
+        case = CASES[args.case]()
+        t0 = time.perf_counter()
+        run = simulate(case, gains, args.controller, args.control_period, args.plant_step,
+                       args.duration, disturbance_scale=args.disturbance_scale)
+        wall = time.perf_counter() - t0
+    except ValueError as exc:
+        print(f"auv-case: {exc}", file=sys.stderr)
+        return 2
+    duration = float(run["t"][-1])
+    print(f"{case.name}: {duration:.0f} s simulated in {wall:.2f} s wall "
+          f"({args.controller}-input, sigma {gains.sigma:g}, lambda {gains.lam:g})")
+    print(format_steady(steady_figures(run, min(100.0, 0.5 * duration))))
+    if case.name == "line" and duration > 60.0:
+        c = line_criteria(run)
+        print(f"after the disturbance vanishes at 60 s: off-track drop {c.off_track_drop:.4f} m, "
+              f"elevation drop {c.elevation_drop:.3f} deg (recovery {c.elevation_recovery:.1f} s), "
+              f"azimuth drop {c.azimuth_drop:.3f} deg (recovery {c.azimuth_recovery:.1f} s)")
+    stem = f"{case.name}_{args.controller}"
+    print(f"time series: {write_csv(run, args.out / f'{stem}.csv')}")
+    if not args.no_figures:
+        from tools.figures import write_figures
+
+        for path in write_figures(run, args.out):
+            print(f"figure: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
