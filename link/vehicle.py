@@ -8,8 +8,11 @@ Table 7 of the paper (Do and Pan 2009), and they can differ to study model misma
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -66,3 +69,15 @@ class Wrench(NamedTuple):
 
 
 ZERO_WRENCH = Wrench(0.0, 0.0, 0.0)
+
+
+def kinematics(s: VehicleState) -> tuple[float, float, float, float, float]:
+    """Eq (1): (x', y', z', theta', psi') from the body speeds of `s` [m/s, rad/s].
+
+    x' = c(th)c(psi)u - s(psi)v + s(th)c(psi)w; y' = c(th)s(psi)u + c(psi)v + s(th)s(psi)w;
+    z' = -s(th)u + c(th)w; th' = q; psi' = r / c(th). Floats or numpy arrays.
+    """
+    _, _, _, theta, psi, u, v, w, q, r = s
+    xp = np if isinstance(theta, np.ndarray) else math
+    ct, st, cp, sp = xp.cos(theta), xp.sin(theta), xp.cos(psi), xp.sin(psi)
+    return (ct * cp * u - sp * v + st * cp * w, ct * sp * u + cp * v + st * sp * w, -st * u + ct * w, q, r / ct)

@@ -11,7 +11,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from link.vehicle import VehicleParams, VehicleState, Wrench
+from link.vehicle import VehicleParams, VehicleState, Wrench, kinematics
 
 State = Sequence[float]
 Disturbance = tuple[float, float, float, float, float]
@@ -21,23 +21,17 @@ def state_derivative(s: State, tau: Wrench, tau_e: Disturbance, p: VehicleParams
     """Eqs (1)-(2): d/dt of the state under control `tau` = (tau_u, tau_q, tau_r) [N, N m]
     and environmental disturbance `tau_e` = (tau_Eu, tau_Ev, tau_Ew, tau_Eq, tau_Er).
 
-    x' = c(th)c(psi)u - s(psi)v + s(th)c(psi)w; y' = c(th)s(psi)u + c(psi)v + s(th)s(psi)w;
-    z' = -s(th)u + c(th)w; th' = q; psi' = r / c(th);
+    Kinematics eq (1) is `link.vehicle.kinematics`; dynamics eq (2):
     m11 u' = m22 v r - m33 w q - d11 u + tau_u + tau_Eu; m22 v' = -m11 u r - d22 v + tau_Ev;
     m33 w' = m11 u q - d33 w + tau_Ew; m55 q' = (m33 - m11) u w - d55 q - G h s(th) + tau_q + tau_Eq;
     m66 r' = (m11 - m22) u v - d66 r + tau_r + tau_Er.
     """
-    _, _, _, theta, psi, u, v, w, q, r = s
-    xp = np if isinstance(theta, np.ndarray) else math
-    ct, st, cp, sp = xp.cos(theta), xp.sin(theta), xp.cos(psi), xp.sin(psi)
+    theta, u, v, w, q, r = s[3], s[5], s[6], s[7], s[8], s[9]
+    st = np.sin(theta) if isinstance(theta, np.ndarray) else math.sin(theta)
     tau_u, tau_q, tau_r = tau
     e_u, e_v, e_w, e_q, e_r = tau_e
     return (
-        ct * cp * u - sp * v + st * cp * w,
-        ct * sp * u + cp * v + st * sp * w,
-        -st * u + ct * w,
-        q,
-        r / ct,
+        *kinematics(s),
         (p.m22 * v * r - p.m33 * w * q - p.d11 * u + tau_u + e_u) / p.m11,
         (-p.m11 * u * r - p.d22 * v + e_v) / p.m22,
         (p.m11 * u * q - p.d33 * w + e_w) / p.m33,

@@ -11,9 +11,10 @@ from pathlib import Path
 
 from autopilot.control import DOUBLE_INPUT, SINGLE_INPUT
 from autopilot.params import Gains
+from autopilot.record import COLUMNS
 from tools.cases import CASES
 from tools.metrics import format_steady, line_criteria, steady_figures
-from tools.simulate import COLUMNS, Run, simulate
+from tools.simulate import Run, simulate
 
 
 def write_csv(run: Run, path: Path) -> Path:
