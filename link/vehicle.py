@@ -9,6 +9,7 @@ Table 7 of the paper (Do and Pan 2009), and they can differ to study model misma
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -81,3 +82,9 @@ def kinematics(s: VehicleState) -> tuple[float, float, float, float, float]:
     xp = np if isinstance(theta, np.ndarray) else math
     ct, st, cp, sp = xp.cos(theta), xp.sin(theta), xp.cos(psi), xp.sin(psi)
     return (ct * cp * u - sp * v + st * cp * w, ct * sp * u + cp * v + st * sp * w, -st * u + ct * w, q, r / ct)
+
+
+def float32_round(values: tuple[float, ...]) -> tuple[float, ...]:
+    """`values` as they come out of the CAN frames' IEEE float32 signals (round to nearest)."""
+    fmt = f"<{len(values)}f"
+    return struct.unpack(fmt, struct.pack(fmt, *values))

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 from autopilot.path import Helix, Line, PathSequence
+from autopilot.scenario import path_from_dicts, path_to_dicts
 from link.vehicle import VehicleState
 from plant.disturbance import Profile, SineProfile, StepProfile
+from plant.scenario import PlantSetup
 
 #: Angular rate 0.2618 rad per unit of w and climb 0.5 m per unit of w (section 4.2).
 PAPER_HELIX_RATE = 0.2618
@@ -44,3 +49,29 @@ def helix_case() -> Case:
 
 
 CASES = {"line": line_case, "helix": helix_case}
+
+
+def case_to_scenario(case: Case, control_period: float = 0.02, rk4_step: float = 0.01,
+                     disturbance_scale: float = 1.0) -> dict[str, Any]:
+    """The JSON scenario both processes read: the plant's part and the autopilot's path."""
+    plant = PlantSetup(case.initial, case.profile, disturbance_scale, rk4_step)
+    return {"name": case.name, "duration": case.duration, "control_period": control_period,
+            "plant": plant.to_dict(), "path": path_to_dicts(case.path)}
+
+
+def case_from_scenario(data: dict[str, Any]) -> Case:
+    setup = PlantSetup.from_dict(data["plant"])
+    return Case(str(data.get("name", "scenario")), path_from_dicts(data["path"]), setup.initial,
+                setup.profile, float(data["duration"]))
+
+
+def load_scenario(path: Path) -> dict[str, Any]:
+    """A scenario file, or the name of a paper case ("helix", "line")."""
+    if str(path) in CASES:
+        return case_to_scenario(CASES[str(path)]())
+    try:
+        return json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ValueError(f"scenario file {path} does not exist (or name a case: {sorted(CASES)})") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"scenario file {path} is not valid JSON: {exc}") from None

@@ -14,7 +14,8 @@ import numpy as np
 from autopilot.control import SINGLE_INPUT, Controller
 from autopilot.params import Gains
 from autopilot.record import COLUMNS, record_row
-from link.vehicle import TABLE7, VehicleParams
+from link.vehicle import TABLE7, VehicleParams, VehicleState, Wrench, float32_round
+from plant.node import published_values
 from plant.plant import Plant
 from tools.cases import Case
 
@@ -37,8 +38,12 @@ class Run:
 def simulate(case: Case, gains: Gains | None = None, controller: str = SINGLE_INPUT,
              control_period: float = 0.02, plant_step: float = 0.01,
              duration: float | None = None, vehicle: VehicleParams = TABLE7,
-             disturbance_scale: float = 1.0, record: bool = True) -> Run:
-    """Fly `case` in-process for `duration` [s] (default: the case's) and record every step."""
+             disturbance_scale: float = 1.0, record: bool = True, wire_float32: bool = False) -> Run:
+    """Fly `case` in-process for `duration` [s] (default: the case's) and record every step.
+
+    `wire_float32` passes the state and the wrench through exactly what the CAN frames do to
+    them (psi wrapped, float32 rounding): the reference a lockstep run over CAN must match.
+    """
     gains = gains or Gains()
     ctl = Controller(case.path, gains, control_period, vehicle, controller)
     plant = Plant(case.initial, vehicle, case.profile, plant_step,
@@ -47,10 +52,11 @@ def simulate(case: Case, gains: Gains | None = None, controller: str = SINGLE_IN
     rows = []
     for k in range(steps + 1):
         t = k * control_period
-        out = ctl.step(plant.state)
+        sample = VehicleState(*float32_round(published_values(plant.state))) if wire_float32 else plant.state
+        out = ctl.step(sample)
         if record:
-            rows.append(record_row(t, plant.state, out, ctl.path, gains.speed))
+            rows.append(record_row(t, sample, out, ctl.path, gains.speed))
         if k < steps:
-            plant.advance(out.wrench, control_period)
+            plant.advance(Wrench(*float32_round(out.wrench)) if wire_float32 else out.wrench, control_period)
     array = np.array(rows, dtype=float).reshape(-1, len(COLUMNS))
     return Run(case.name, {name: array[:, i] for i, name in enumerate(COLUMNS)})

@@ -1,0 +1,271 @@
+"""The autopilot on a CAN bus: reads navigation-state frames, runs the brain, sends actuators.
+
+- lockstep: event driven; each new state frame k is answered with the actuator frame k. A state
+  frame that repeats k (the plant re-announcing after a lost frame) is answered with the same
+  actuator frame again; a counter that goes back means the plant restarted: the controller's
+  memories are reset.
+- real time: a fixed-rate loop (default 50 Hz, `speedup` to run faster than the wall clock)
+  that uses the newest state frame. When no new state has arrived for `stale_periods` control
+  periods the plant is declared silent: zero forces are commanded, the status frame reports
+  RX_TIMEOUT and an event is logged; control resumes (with fresh memories) when state returns.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Protocol
+
+from autopilot.control import Controller, ControlOutput
+from autopilot.record import COLUMNS, record_row
+from link.can_contract import (
+    ActuatorFlags,
+    Decoder,
+    Fault,
+    LockstepCommand,
+    LockstepFrame,
+    NodeId,
+    NodeMode,
+    StateFrame,
+    encode_actuator,
+    encode_status,
+    message_bits,
+)
+from link.loop import LoopStats, Pacer
+from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
+
+log = logging.getLogger("autopilot")
+
+
+class Brain(Protocol):
+    """What the node asks of whatever decides the forces (path follower, MAVLink vehicle)."""
+
+    def step(self, t: float, state: VehicleState) -> tuple[Wrench, ControlOutput | None]: ...
+
+    def plant_lost(self, t: float) -> None: ...
+
+    def plant_back(self, t: float, restarted: bool) -> None: ...
+
+    def finished(self, t: float) -> bool: ...
+
+    def poll(self, now: float) -> None: ...
+
+    @property
+    def armed(self) -> bool: ...
+
+
+class PathFollower:
+    """The brain of a scenario run: follow a fixed path with the paper's controller until
+    `duration` [s] (no MAVLink; the vehicle counts as armed)."""
+
+    armed = True
+
+    def __init__(self, controller: Controller, duration: float | None = None) -> None:
+        self.controller = controller
+        self.duration = duration
+
+    def step(self, t: float, state: VehicleState) -> tuple[Wrench, ControlOutput | None]:
+        out = self.controller.step(state)
+        return out.wrench, out
+
+    def plant_lost(self, t: float) -> None:
+        log.warning("t=%.2f s: navigation state lost: zero forces", t)
+
+    def plant_back(self, t: float, restarted: bool) -> None:
+        log.info("t=%.2f s: navigation state back%s", t, " (plant restarted)" if restarted else "")
+        self.controller.reset()
+
+    def finished(self, t: float) -> bool:
+        return self.duration is not None and t >= self.duration - 1e-9
+
+    def poll(self, now: float) -> None:
+        return None
+
+
+class AutopilotNode:
+    """One autopilot process's loop over a python-can bus (see module docstring)."""
+
+    def __init__(self, bus, brain: Brain, period: float = 0.02, profile: str = "fd", lockstep: bool = True,
+                 speedup: float = 1.0, stale_periods: float = 2.5, lockstep_timeout: float = 1.0,
+                 log_path: Path | None = None, path_of: Callable[[], object] | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.bus = bus
+        self.brain = brain
+        self.period = period
+        self.profile = profile
+        self.lockstep = lockstep
+        self.speedup = speedup
+        self.stale_wall = stale_periods * period / speedup
+        self.lockstep_timeout = lockstep_timeout
+        self.clock = clock
+        self.decoder = Decoder(profile)
+        self.stats = LoopStats("autopilot", "lockstep" if lockstep else f"realtime x{speedup:g}")
+        self.faults = 0
+        self.last_counter: int | None = None
+        self.last_t = 0.0
+        self.lost = False
+        self.lost_events = 0
+        self.zero_commands = 0
+        self.detect_delays: list[float] = []
+        self.compute_times: list[float] = []
+        self._last_frames: list = []
+        self._last_status = -math.inf
+        self._path_of = path_of
+        self._rows: list[tuple] = []
+        self._writer = None
+        if log_path is not None:
+            log_path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = log_path.open("w", newline="")
+            self._writer = csv.writer(self._file)
+            self._writer.writerow(COLUMNS)
+
+    # ---------------------------------------------------------------- wire
+    def _send(self, messages) -> None:
+        for msg in messages:
+            if self.bus.send(msg) is False:
+                self.stats.send_failures += 1
+                self.faults |= Fault.TX_FAILED
+            else:
+                self.stats.frames_sent += 1
+                self.stats.bus_time_1mbit_s += message_bits(msg).seconds(1e6, 1e6)
+
+    def _send_actuator(self, counter: int, t: float, wrench: Wrench) -> None:
+        flags = ActuatorFlags.LOCKSTEP if self.lockstep else 0
+        if self.brain.armed:
+            flags |= ActuatorFlags.ARMED
+        if self.lost:
+            flags |= ActuatorFlags.FAILSAFE
+        self._last_frames = encode_actuator(self.profile, counter, t, *wrench, flags=int(flags))
+        self._send(self._last_frames)
+
+    def _status(self, now: float) -> None:
+        if now - self._last_status >= 1.0:
+            self._last_status = now
+            mode = NodeMode.FAULT if self.lost else NodeMode.RUNNING
+            self._send(encode_status(self.profile, NodeId.AUTOPILOT, mode, self.faults,
+                                     self.decoder.rejected_total))
+
+    def _receive(self, timeout: float):
+        msg = self.bus.recv(timeout)
+        if msg is None:
+            return None
+        self.stats.frames_received += 1
+        frame = self.decoder.feed(msg)
+        if self.decoder.rejected_total != self.stats.frames_rejected:
+            self.stats.frames_rejected = self.decoder.rejected_total
+            self.faults |= Fault.RX_REJECTED
+            log.warning("rejected CAN frame: %s", self.decoder.last_rejection_detail)
+        return frame
+
+    # --------------------------------------------------------------- control
+    def _control(self, frame: StateFrame) -> None:
+        state = VehicleState(*frame.values)
+        started = time.perf_counter()
+        wrench, out = self.brain.step(frame.t, state)
+        self.compute_times.append(time.perf_counter() - started) if len(self.compute_times) < 200_000 else None
+        self._send_actuator(frame.counter, frame.t, wrench)
+        self.last_counter, self.last_t = frame.counter, frame.t
+        self.stats.steps += 1
+        if self._writer is not None and out is not None and self._path_of is not None:
+            self._rows.append(record_row(frame.t, state, out, self._path_of(), self.brain_speed()))
+            if len(self._rows) >= 500:
+                self.flush()
+
+    def brain_speed(self) -> float:
+        controller = getattr(self.brain, "controller", None)
+        return controller.gains.speed if controller is not None else math.nan
+
+    def _on_state(self, frame: StateFrame, now: float) -> bool:
+        """Handle a state frame; True when the brain says the run is finished."""
+        restarted = self.last_counter is not None and frame.counter < self.last_counter
+        if self.lost or restarted:
+            self.lost = False
+            self.faults &= ~Fault.RX_TIMEOUT
+            self.brain.plant_back(frame.t, restarted)
+        if frame.counter == self.last_counter and self._last_frames:
+            self._send(self._last_frames)  # the plant re-announced: our frame was lost
+            return False
+        self._control(frame)
+        return self.brain.finished(frame.t)
+
+    def _declare_lost(self, since: float, now: float) -> None:
+        if not self.lost:
+            self.lost = True
+            self.lost_events += 1
+            self.detect_delays.append(now - since)
+            self.faults |= Fault.RX_TIMEOUT
+            self.brain.plant_lost(self.last_t)
+        self._send_actuator(self.last_counter or 0, self.last_t, ZERO_WRENCH)
+        self.zero_commands += 1
+
+    def flush(self) -> None:
+        if self._writer is not None and self._rows:
+            self._writer.writerows(self._rows)
+            self._rows.clear()
+            self._file.flush()
+
+    # ------------------------------------------------------------------ loops
+    def run(self, should_stop: Callable[[], bool] = lambda: False) -> LoopStats:
+        start = self.clock()
+        try:
+            if self.lockstep:
+                self._run_lockstep(should_stop)
+            else:
+                self._run_realtime(should_stop)
+        finally:
+            self.flush()
+            self.stats.wall_time_s = self.clock() - start
+            self.stats.sim_time_s = self.last_t
+            ms = sorted(c * 1e3 for c in self.compute_times)
+            self.stats.extra = {
+                "plant_lost_events": self.lost_events,
+                "zero_force_commands": self.zero_commands,
+                "plant_lost_detect_ms": [d * 1e3 for d in self.detect_delays],
+                "compute_p50_ms": ms[len(ms) // 2] if ms else math.nan,
+                "compute_p99_ms": ms[int(0.99 * (len(ms) - 1))] if ms else math.nan,
+                "rejected_by_reason": {k: v for k, v in self.decoder.rejected.items() if v},
+            }
+        return self.stats
+
+    def _run_lockstep(self, should_stop: Callable[[], bool]) -> None:
+        last_state = self.clock()
+        while not should_stop():
+            now = self.clock()
+            self.brain.poll(now)
+            self._status(now)
+            frame = self._receive(min(0.05, self.lockstep_timeout))
+            now = self.clock()
+            if isinstance(frame, StateFrame):
+                last_state = now
+                if self._on_state(frame, now):
+                    return
+            elif isinstance(frame, LockstepFrame) and frame.command == LockstepCommand.END:
+                log.info("plant ended the run at step %d", frame.step)
+                return
+            elif now - last_state > self.lockstep_timeout:
+                self._declare_lost(last_state, now)
+                last_state = now
+
+    def _run_realtime(self, should_stop: Callable[[], bool]) -> None:
+        pacer = Pacer(self.period, self.speedup, self.clock)
+        last_state = self.clock()
+        while not should_stop():
+            now = pacer.wait()
+            self.brain.poll(now)
+            self._status(now)
+            newest: StateFrame | None = None
+            while (frame := self._receive(0.0)) is not None:
+                if isinstance(frame, StateFrame):
+                    newest = frame
+            if newest is not None and (newest.counter != self.last_counter or self.lost):
+                last_state = now
+                if self._on_state(newest, now):
+                    break
+            elif now - last_state > self.stale_wall:
+                self._declare_lost(last_state, now)
+        self.stats.overruns = pacer.overruns
+        self.stats.add_periods(pacer.periods, pacer.interval)

@@ -1,0 +1,222 @@
+"""The plant on a CAN bus: reads actuator frames, integrates, answers with navigation state.
+
+Counter semantics (the contract of link/auv.dbc): the plant publishes NavigationState with
+counter k for the state at t = k * period; an ActuatorCommand with counter k is the command
+computed on that state and is applied from t_k to t_k+1.
+- lockstep: the plant advances from k to k+1 only when the command for k has arrived; while it
+  waits it re-publishes state k every `announce_interval` wall seconds, so a lost frame, a
+  restarted autopilot or a restarted hub costs time, never a step.
+- real time: the plant advances every period (wall clock / speedup) with the last valid
+  command; when no new command has arrived for `command_timeout` simulated seconds it applies
+  zero forces (fault RX_TIMEOUT) until commands return.
+Malformed frames are rejected by the decoder, counted and reported in the status frame.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from link.can_contract import (
+    ActuatorFrame,
+    Decoder,
+    Fault,
+    LockstepCommand,
+    NodeId,
+    NodeMode,
+    encode_lockstep,
+    encode_state,
+    encode_status,
+    message_bits,
+)
+from link.loop import LoopStats, Pacer, percentile
+from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
+from plant.plant import Plant
+
+log = logging.getLogger("plant")
+
+PLANT_COLUMNS = ("t", "x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r",
+                 "tau_u", "tau_q", "tau_r", "command_counter")
+
+
+def published_values(state: VehicleState) -> tuple[float, ...]:
+    """The 10 state values the plant puts on the wire: psi wrapped to [-pi, pi] so the float32
+    signal keeps its resolution however many turns the vehicle has made."""
+    return (*state[:4], math.remainder(state.psi, 2 * math.pi), *state[5:])
+
+
+class PlantNode:
+    """One plant process's loop over a python-can bus (see module docstring)."""
+
+    def __init__(self, bus, plant: Plant, period: float = 0.02, profile: str = "fd", lockstep: bool = True,
+                 speedup: float = 1.0, command_timeout: float = 0.1, announce_interval: float = 0.25,
+                 duration: float | None = None, log_path: Path | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        plant.substeps(period)  # validates period against the RK4 step
+        self.bus = bus
+        self.plant = plant
+        self.period = period
+        self.profile = profile
+        self.lockstep = lockstep
+        self.speedup = speedup
+        self.command_timeout = command_timeout
+        self.announce_interval = announce_interval
+        self.duration = duration
+        self.clock = clock
+        self.decoder = Decoder(profile)
+        self.k = 0
+        self.stats = LoopStats("plant", "lockstep" if lockstep else f"realtime x{speedup:g}")
+        self.faults = 0
+        self.stale_commands = 0
+        self.round_trips: list[float] = []
+        self._published_at: dict[int, float] = {}
+        self._log_path = log_path
+        self._rows: list[tuple] = []
+        self._writer = None
+        self._last_status = -math.inf
+        if log_path is not None:
+            log_path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = log_path.open("w", newline="")
+            self._writer = csv.writer(self._file)
+            self._writer.writerow(PLANT_COLUMNS)
+
+    # ---------------------------------------------------------------- wire
+    def _send(self, messages) -> None:
+        for msg in messages:
+            if self.bus.send(msg) is False:
+                self.stats.send_failures += 1
+            else:
+                self.stats.frames_sent += 1
+                self.stats.bus_time_1mbit_s += message_bits(msg).seconds(1e6, 1e6)
+
+    def publish_state(self) -> None:
+        self._published_at.setdefault(self.k, self.clock())
+        self._send(encode_state(self.profile, self.k, self.plant.t, published_values(self.plant.state)))
+
+    def _status(self, now: float, mode: NodeMode) -> None:
+        if now - self._last_status >= 1.0:
+            self._last_status = now
+            self._send(encode_status(self.profile, NodeId.PLANT, mode, self.faults,
+                                     self.decoder.rejected_total))
+
+    def _receive(self, timeout: float) -> ActuatorFrame | None:
+        msg = self.bus.recv(timeout)
+        if msg is None:
+            return None
+        self.stats.frames_received += 1
+        frame = self.decoder.feed(msg)
+        if self.decoder.rejected_total != self.stats.frames_rejected:
+            self.stats.frames_rejected = self.decoder.rejected_total
+            self.faults |= Fault.RX_REJECTED
+            log.warning("rejected CAN frame: %s", self.decoder.last_rejection_detail)
+        return frame if isinstance(frame, ActuatorFrame) else None
+
+    # --------------------------------------------------------------- physics
+    def _advance(self, wrench: Wrench, counter: int) -> None:
+        self._log_row(wrench, counter)
+        self.plant.advance(wrench, self.period)
+        self._published_at.pop(self.k, None)
+        self.k += 1
+        self.stats.steps += 1
+
+    def _log_row(self, wrench: Wrench, counter: int) -> None:
+        if self._writer is not None:
+            self._rows.append((self.plant.t, *self.plant.state, *wrench, counter))
+            if len(self._rows) >= 500:
+                self.flush()
+
+    def flush(self) -> None:
+        if self._writer is not None and self._rows:
+            self._writer.writerows(self._rows)
+            self._rows.clear()
+            self._file.flush()
+
+    def _done(self) -> bool:
+        return self.duration is not None and self.plant.t >= self.duration - 1e-9
+
+    # ------------------------------------------------------------------ loops
+    def run(self, should_stop: Callable[[], bool] = lambda: False) -> LoopStats:
+        start = self.clock()
+        try:
+            if self.lockstep:
+                self._run_lockstep(should_stop)
+            else:
+                self._run_realtime(should_stop)
+        finally:
+            self.flush()
+            self.stats.wall_time_s = self.clock() - start
+            self.stats.sim_time_s = self.plant.t
+            self.stats.extra = {
+                "stale_commands": self.stale_commands,
+                "round_trip_p50_ms": percentile(self.round_trips, 0.5) * 1e3,
+                "round_trip_p99_ms": percentile(self.round_trips, 0.99) * 1e3,
+                "rejected_by_reason": {k: v for k, v in self.decoder.rejected.items() if v},
+            }
+            self._send(encode_lockstep(self.profile, self.k, LockstepCommand.END, self.period))
+        return self.stats
+
+    def _accept_round_trip(self, frame: ActuatorFrame) -> None:
+        sent = self._published_at.get(frame.counter)
+        if sent is not None and len(self.round_trips) < 200_000:
+            self.round_trips.append(self.clock() - sent)
+
+    def _run_lockstep(self, should_stop: Callable[[], bool]) -> None:
+        self._send(encode_lockstep(self.profile, self.k, LockstepCommand.READY, self.period))
+        self.publish_state()
+        last_publish = self.clock()
+        while not should_stop() and not self._done():
+            now = self.clock()
+            self._status(now, NodeMode.RUNNING)
+            wait = self.announce_interval - (now - last_publish)
+            frame = self._receive(max(0.0, wait))
+            if frame is None:
+                if self.clock() - last_publish >= self.announce_interval:
+                    self._send(encode_lockstep(self.profile, self.k, LockstepCommand.READY, self.period))
+                    self.publish_state()
+                    last_publish = self.clock()
+                continue
+            if frame.counter != self.k:
+                self.stale_commands += 1
+                continue
+            self._accept_round_trip(frame)
+            self._advance(Wrench(frame.tau_u, frame.tau_q, frame.tau_r), frame.counter)
+            self.publish_state()
+            last_publish = self.clock()
+
+    def _run_realtime(self, should_stop: Callable[[], bool]) -> None:
+        pacer = Pacer(self.period, self.speedup, self.clock)
+        timeout_wall = self.command_timeout / self.speedup
+        command: ActuatorFrame | None = None
+        command_time = -math.inf
+        timed_out = True
+        self.publish_state()
+        while not should_stop() and not self._done():
+            now = pacer.wait()
+            while (frame := self._receive(0.0)) is not None:
+                newer = command is None or frame.counter > command.counter or frame.counter + 50 < command.counter
+                if newer:
+                    self._accept_round_trip(frame)
+                    command, command_time = frame, now
+                else:
+                    self.stale_commands += 1
+            if command is None or now - command_time > timeout_wall:
+                if not timed_out:
+                    log.warning("no actuator command for %.3f s: zero forces", self.command_timeout)
+                timed_out = True
+                self.faults |= Fault.RX_TIMEOUT
+                wrench, counter = ZERO_WRENCH, -1
+            else:
+                if timed_out and command is not None:
+                    log.info("actuator commands resumed at counter %d", command.counter)
+                timed_out = False
+                self.faults &= ~Fault.RX_TIMEOUT
+                wrench, counter = Wrench(command.tau_u, command.tau_q, command.tau_r), command.counter
+            self._status(now, NodeMode.FAULT if timed_out else NodeMode.RUNNING)
+            self._advance(wrench, counter)
+            self.publish_state()
+        self.stats.overruns = pacer.overruns
+        self.stats.add_periods(pacer.periods, pacer.interval)

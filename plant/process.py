@@ -1,0 +1,56 @@
+"""`auv-plant`: the emulated vehicle and water as a process on a CAN bus."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from link.can_bus import add_can_arguments, bus_from_args
+from link.runtime import StopFlag, add_run_arguments, read_scenario, setup_logging, write_json
+from plant.node import PlantNode
+from plant.scenario import PlantSetup
+
+log = logging.getLogger("plant")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="auv-plant", description=__doc__)
+    add_run_arguments(p)
+    add_can_arguments(p)
+    p.add_argument("--command-timeout", type=float, default=0.1,
+                   help="real time: zero forces after this many simulated seconds without a command")
+    p.add_argument("--announce-interval", type=float, default=0.25,
+                   help="lockstep: re-publish the waiting state every N wall seconds")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    setup_logging("plant", args.log_level)
+    stop = StopFlag()
+    try:
+        scenario = read_scenario(args.scenario)
+        setup = PlantSetup.from_dict(scenario["plant"])
+        period = args.control_period or float(scenario.get("control_period", 0.02))
+        duration = args.duration if args.duration is not None else scenario.get("duration")
+        plant = setup.build()
+        bus = bus_from_args(args)
+    except (ValueError, KeyError) as exc:
+        print(f"auv-plant: {exc}", file=sys.stderr)
+        return 2
+    node = PlantNode(bus, plant, period, bus.profile, args.lockstep, args.speedup, args.command_timeout,
+                     args.announce_interval, None if duration is None else float(duration),
+                     args.run_dir / "plant.csv")
+    log.info("plant %s on %s (%s), period %.3f s", node.stats.mode, bus.channel_info, bus.profile, period)
+    try:
+        stats = node.run(stop)
+    finally:
+        bus.shutdown()
+    write_json(args.run_dir / "plant_stats.json", stats.__dict__)
+    log.info("plant stopped at t=%.2f s after %d steps", stats.sim_time_s, stats.steps)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

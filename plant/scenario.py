@@ -1,0 +1,61 @@
+"""The plant's part of a scenario as plain data: initial state, disturbance, vehicle, RK4 step.
+
+JSON form: `{"initial": {"x": .., "y": .., ..., "r": ..}, "disturbance": {"profile": "sine",
+"mean": 1, "amplitude": 0.1, "omega": 0.2} | {"profile": "step", "t_start": 0, "t_end": 60} |
+{"profile": "none"}, "disturbance_scale": 1.0, "rk4_step": 0.01, "vehicle": {Table 7 overrides}}`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+from link.vehicle import TABLE7, VehicleParams, VehicleState
+from plant.disturbance import NoProfile, Profile, SineProfile, StepProfile
+from plant.plant import Plant
+
+_PROFILES: dict[str, type] = {"sine": SineProfile, "step": StepProfile, "none": NoProfile}
+
+
+@dataclass(frozen=True)
+class PlantSetup:
+    initial: VehicleState
+    profile: Profile = field(default_factory=NoProfile)
+    disturbance_scale: float = 1.0
+    rk4_step: float = 0.01
+    vehicle: VehicleParams = TABLE7
+
+    def build(self) -> Plant:
+        return Plant(self.initial, self.vehicle, self.profile, self.rk4_step,
+                     disturbance_scale=self.disturbance_scale)
+
+    def to_dict(self) -> dict[str, Any]:
+        name = next(k for k, v in _PROFILES.items() if isinstance(self.profile, v))
+        return {"initial": self.initial._asdict(), "disturbance": {"profile": name, **asdict(self.profile)},
+                "disturbance_scale": self.disturbance_scale, "rk4_step": self.rk4_step,
+                "vehicle": asdict(self.vehicle)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PlantSetup:
+        """ValueError naming the missing or bad entry."""
+        try:
+            initial = data["initial"]
+            missing = [f for f in VehicleState._fields if f not in initial]
+            if missing:
+                raise ValueError(f"initial state lacks {missing}")
+            state = VehicleState(*(float(initial[f]) for f in VehicleState._fields))
+            dist = dict(data.get("disturbance", {"profile": "none"}))
+            kind = dist.pop("profile", "none")
+            if kind not in _PROFILES:
+                raise ValueError(f"disturbance profile must be one of {sorted(_PROFILES)}, got {kind!r}")
+            profile = _PROFILES[kind](**{k: float(v) for k, v in dist.items()})
+            known = {f.name for f in fields(VehicleParams)}
+            overrides = data.get("vehicle", {})
+            unknown = set(overrides) - known
+            if unknown:
+                raise ValueError(f"unknown vehicle parameters {sorted(unknown)}")
+            vehicle = VehicleParams(**{k: float(v) for k, v in overrides.items()})
+            return cls(state, profile, float(data.get("disturbance_scale", 1.0)),
+                       float(data.get("rk4_step", 0.01)), vehicle)
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"plant scenario: {exc!r}") from exc
