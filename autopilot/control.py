@@ -15,12 +15,16 @@ import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+import numpy as np
+
 from autopilot.fuzzy import (
     FuzzySurface,
+    SurfaceTable,
     double_input_output,
     fuzzy_surface,
     signed_distance,
     surface_output,
+    surface_output_array,
 )
 from autopilot.geometry import wrap_angle
 from autopilot.guidance import Guidance, guidance
@@ -55,7 +59,10 @@ def desired_rates(theta_d_dot: float, psi_d_dot: float, e_theta: float, e_psi: f
 
 
 def saturate(value: float, limit: float) -> float:
-    """value clamped to [-limit, limit]; a non-finite value becomes 0 (never reaches a wire)."""
+    """value clamped to [-limit, limit]; a non-finite value becomes 0 (never reaches a wire).
+    Element-wise for numpy arrays."""
+    if isinstance(value, np.ndarray):
+        return np.where(np.isfinite(value), np.clip(value, -limit, limit), 0.0)
     if not math.isfinite(value):
         return 0.0
     return -limit if value < -limit else (limit if value > limit else value)
@@ -138,24 +145,33 @@ class Controller:
 
     `controller` selects the single-input fuzzy surface (eq 32) or the 7x7 double-input one.
     The gains may be swapped between steps (`set_gains`); the memories are kept.
+
+    With `batch=N` the same step runs on numpy arrays of N vehicles at once (state elements and
+    any gain may be arrays of shape (N,)): single-input controller and one-segment paths only.
     """
 
     def __init__(self, path: PathSequence, gains: Gains | None = None, dt: float = 0.02,
-                 model: VehicleParams = TABLE7, controller: str = SINGLE_INPUT) -> None:
+                 model: VehicleParams = TABLE7, controller: str = SINGLE_INPUT, batch: int | None = None) -> None:
         if not dt > 0.0:
             raise ValueError(f"control period must be > 0 s, got {dt}")
         if controller not in (SINGLE_INPUT, DOUBLE_INPUT):
             raise ValueError(f"controller must be {SINGLE_INPUT!r} or {DOUBLE_INPUT!r}")
+        if batch is not None and (controller != SINGLE_INPUT or len(path.segments) != 1):
+            raise ValueError("a batch runs the single-input controller on a one-segment path")
         self.path = path
         self.dt = dt
         self.model = model
         self.kind = controller
+        self.batch = batch
+        self._xp = math if batch is None else np
         self.state = ControllerState()
         self.set_gains(gains or Gains())
 
     def set_gains(self, gains: Gains) -> None:
         self.gains = gains
         self.surface: FuzzySurface = fuzzy_surface(gains.sigma, gains.lam, gains.a)
+        if self.batch is not None:
+            self._table = SurfaceTable.of(self.surface, self.batch)
         self._keep = gains.deriv_tau / (gains.deriv_tau + self.dt)
         self._gain = 1.0 / (gains.deriv_tau + self.dt)
 
@@ -174,13 +190,14 @@ class Controller:
         intermediate signals. `speed_d` overrides the desired resultant speed U_d [m/s]."""
         g = self.gains
         cs = self.state
-        if not math.isfinite(sum(state)):
+        xp = self._xp
+        if xp is math and not math.isfinite(sum(state)):
             # a non-finite sample: command nothing and keep every memory as it was
             return ControlOutput(NAN_GUIDANCE, cs.path_index, cs.w, *(math.nan,) * 13, ZERO_WRENCH)
         speed = g.speed if speed_d is None else speed_d
         segment = self.path.segments[cs.path_index]
         gd = guidance((state.x, state.y, state.z), state.u, state.v, state.w,
-                      segment.position(cs.w), segment.derivative(cs.w), g, speed)
+                      segment.position(cs.w, xp), segment.derivative(cs.w, xp), g, speed, xp)
         e_theta = wrap_angle(gd.theta_d - state.theta)                              # eq (20)
         e_psi = wrap_angle(gd.psi_d - state.psi)
         f_theta, f_psi, f_eu, f_eq, f_er, f_ud, f_qd, f_rd = cs.filters
@@ -192,7 +209,7 @@ class Controller:
             theta_d_dot = f_theta.start(gd.theta_d)
             psi_d_dot = f_psi.start(gd.psi_d)
         q_d, r_d = desired_rates(theta_d_dot, psi_d_dot, e_theta, e_psi, state.theta,
-                                 state.r, g.k_theta, g.k_psi)                       # eq (21)
+                                 state.r, g.k_theta, g.k_psi, xp.cos)               # eq (21)
         e_u = gd.u_d - state.u                                                      # eq (22)
         e_q = q_d - state.q
         e_r = r_d - state.r
@@ -209,9 +226,12 @@ class Controller:
             d_u = signed_distance(g.k_e_u * e_u, g.k_edot_u * e_u_dot, lam)
             d_q = signed_distance(g.k_e_q * e_q, g.k_edot_q * e_q_dot, lam)
             d_r = signed_distance(g.k_e_r * e_r, g.k_edot_r * e_r_dot, lam)
-            f_u = surface_output(surface, d_u)
-            f_q = surface_output(surface, d_q)
-            f_r = surface_output(surface, d_r)
+            if xp is math:
+                f_u = surface_output(surface, d_u)
+                f_q = surface_output(surface, d_q)
+                f_r = surface_output(surface, d_r)
+            else:
+                f_u, f_q, f_r = (surface_output_array(self._table, d) for d in (d_u, d_q, d_r))
         else:
             d_u, d_q, d_r = g.k_e_u * e_u, g.k_e_q * e_q, g.k_e_r * e_r
             f_u = double_input_output(d_u, g.k_edot_u * e_u_dot, g.a)
@@ -222,13 +242,16 @@ class Controller:
         cs.integral_q += g.k_f_q * f_q * dt
         cs.integral_r += g.k_f_r * f_r * dt
         tau_u0, tau_q0, tau_r0 = feedforward_terms(self.model, state.theta, state.u, state.v,
-                                                   state.w, state.q, state.r)
+                                                   state.w, state.q, state.r, xp.sin)
         m = self.model
         wrench = Wrench(saturate(tau_u0 + m.m11 * (u_d_dot + cs.integral_u), g.tau_u_max),
                         saturate(tau_q0 + m.m55 * (q_d_dot + cs.integral_q), g.tau_q_max),
                         saturate(tau_r0 + m.m66 * (r_d_dot + cs.integral_r), g.tau_r_max))
         index, w = cs.path_index, cs.w
-        cs.path_index, cs.w = self.path.advance(index, w + gd.w_dot * dt)          # eq (10)
+        if xp is math:
+            cs.path_index, cs.w = self.path.advance(index, w + gd.w_dot * dt)      # eq (10)
+        else:
+            cs.w = w + gd.w_dot * dt
         cs.started = True
         return ControlOutput(gd, index, w, e_theta, e_psi, q_d, r_d, e_u, e_q, e_r,
                              d_u, d_q, d_r, f_u, f_q, f_r, wrench)

@@ -24,7 +24,7 @@ RULE_INTERCEPTS: tuple[float, ...] = (-1.0, -2.0 / 3.0, -1.0 / 3.0, 0.0, 1.0 / 3
 def signed_distance(e_bar: float, e_bar_dot: float, lam: float) -> float:
     """Eq (25): d = (e_bar + lambda e_bar_dot) / sqrt(1 + lambda^2), the signed distance of the
     scaled phase-plane point (e_bar, e_bar_dot) to the switching line L_ZE of eq (24)."""
-    return (e_bar + lam * e_bar_dot) / math.sqrt(1.0 + lam * lam)
+    return (e_bar + lam * e_bar_dot) / (1.0 + lam * lam) ** 0.5
 
 
 def breakpoints(sigma: float, lam: float) -> tuple[float, ...]:
@@ -34,7 +34,10 @@ def breakpoints(sigma: float, lam: float) -> tuple[float, ...]:
     c/6 - sigma, c/3 - sigma, c/2); sigma must lie in (-c/6, c/6).
     """
     limit = sigma_limit(lam)
-    if not -limit < sigma < limit:
+    if isinstance(sigma, np.ndarray) or isinstance(lam, np.ndarray):
+        if not np.all(np.abs(sigma) < limit):
+            raise ValueError("sigma outside (-c/6, c/6) for some vehicles of the batch")
+    elif not -limit < sigma < limit:
         raise ValueError(f"sigma {sigma:g} outside (-{limit:.4f}, {limit:.4f}) for lambda {lam:g}")
     c = 6.0 * limit
     return (-c / 2, -c / 3 + sigma, -c / 6 + sigma, 0.0, c / 6 - sigma, c / 3 - sigma, c / 2)
@@ -98,12 +101,28 @@ def weighted_average_output(surface: FuzzySurface, d: float) -> float:
     return sum(m * (surface.a * d + b) for m, b in zip(mu, RULE_INTERCEPTS)) / sum(mu)
 
 
-def surface_output_array(surface_x: np.ndarray, kappa: np.ndarray, gamma: np.ndarray,
-                         d: np.ndarray) -> np.ndarray:
-    """Eq (32) for a batch: surface_x (7, N), kappa and gamma (8, N) per vehicle, d (N,)."""
-    k = (d[None, :] > surface_x).sum(axis=0)
+@dataclass(frozen=True)
+class SurfaceTable:
+    """A FuzzySurface of a batch as arrays: x (7, N), kappa and gamma (8, N), one column per
+    vehicle (a surface shared by all vehicles is broadcast to N columns)."""
+
+    x: np.ndarray
+    kappa: np.ndarray
+    gamma: np.ndarray
+
+    @classmethod
+    def of(cls, surface: FuzzySurface, n: int) -> SurfaceTable:
+        def table(values: tuple) -> np.ndarray:
+            return np.stack([np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in values])
+
+        return cls(table(surface.x), table(surface.kappa), table(surface.gamma))
+
+
+def surface_output_array(table: SurfaceTable, d: np.ndarray) -> np.ndarray:
+    """Eq (32) for a batch: f = kappa_k d + gamma_k with each vehicle's own interval k."""
+    k = (d[None, :] > table.x).sum(axis=0)
     columns = np.arange(d.shape[0])
-    return kappa[k, columns] * d + gamma[k, columns]
+    return table.kappa[k, columns] * d + table.gamma[k, columns]
 
 
 # Double-input controller (section 3.2.1, Fig. 3): 7 triangular sets per input, centred at

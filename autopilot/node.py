@@ -77,7 +77,8 @@ class PathFollower:
 
     def plant_back(self, t: float, restarted: bool) -> None:
         log.info("t=%.2f s: navigation state back%s", t, " (plant restarted)" if restarted else "")
-        self.controller.reset()
+        if restarted:  # a new plant: integrals and filters of the old one no longer apply
+            self.controller.reset()
 
     def finished(self, t: float) -> bool:
         return self.duration is not None and t >= self.duration - 1e-9
@@ -99,7 +100,9 @@ class AutopilotNode:
         self.profile = profile
         self.lockstep = lockstep
         self.speedup = speedup
-        self.stale_wall = stale_periods * period / speedup
+        # a floor of 25 ms wall keeps scheduling hiccups of a loaded machine at high speedups
+        # from reading as a lost plant; at speedup 1 the 2.5 periods (50 ms) apply as such
+        self.stale_wall = max(stale_periods * period / speedup, 0.025)
         self.lockstep_timeout = lockstep_timeout
         self.clock = clock
         self.decoder = Decoder(profile)
@@ -193,6 +196,8 @@ class AutopilotNode:
         return self.brain.finished(frame.t)
 
     def _declare_lost(self, since: float, now: float) -> None:
+        if self.last_counter is None:
+            return  # no plant seen yet: nothing to answer, nothing lost
         if not self.lost:
             self.lost = True
             self.lost_events += 1
@@ -258,14 +263,20 @@ class AutopilotNode:
             self.brain.poll(now)
             self._status(now)
             newest: StateFrame | None = None
+            ended = False
             while (frame := self._receive(0.0)) is not None:
                 if isinstance(frame, StateFrame):
                     newest = frame
+                elif isinstance(frame, LockstepFrame) and frame.command == LockstepCommand.END:
+                    ended = True
             if newest is not None and (newest.counter != self.last_counter or self.lost):
                 last_state = now
                 if self._on_state(newest, now):
                     break
             elif now - last_state > self.stale_wall:
                 self._declare_lost(last_state, now)
+            if ended:
+                log.info("plant ended the run at t=%.2f s", self.last_t)
+                break
         self.stats.overruns = pacer.overruns
         self.stats.add_periods(pacer.periods, pacer.interval)

@@ -13,6 +13,8 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class ParamSpec:
@@ -27,7 +29,13 @@ class ParamSpec:
     meaning: str
 
     def check(self, value: float) -> None:
-        """Raise ValueError naming the parameter if `value` is not finite or out of range."""
+        """Raise ValueError naming the parameter if `value` is not finite or out of range
+        (element-wise for a numpy array of values, one per vehicle of a batch)."""
+        if isinstance(value, np.ndarray):
+            if not (np.all(np.isfinite(value)) and np.all((value >= self.minimum) & (value <= self.maximum))):
+                raise ValueError(f"{self.name}: some values are not finite or outside "
+                                 f"[{self.minimum:g}, {self.maximum:g}] {self.unit}")
+            return
         if not math.isfinite(value):
             raise ValueError(f"{self.name}: value {value!r} is not finite")
         if not self.minimum <= value <= self.maximum:
@@ -123,7 +131,7 @@ class Gains:
 
 def sigma_limit(lam: float) -> float:
     """Table 2: sigma must lie in (-c/6, c/6) with c = (1 + lambda) / sqrt(1 + lambda^2)."""
-    return (1.0 + lam) / math.sqrt(1.0 + lam * lam) / 6.0
+    return (1.0 + lam) / (1.0 + lam * lam) ** 0.5 / 6.0
 
 
 def check_gains(gains: Gains) -> None:
@@ -133,7 +141,10 @@ def check_gains(gains: Gains) -> None:
     for f in fields(gains):
         by_field[f.name].check(getattr(gains, f.name))
     limit = sigma_limit(gains.lam)
-    if not -limit < gains.sigma < limit:
+    if isinstance(gains.sigma, np.ndarray) or isinstance(gains.lam, np.ndarray):
+        if not np.all(np.abs(gains.sigma) < limit):
+            raise ValueError("FUZ_SIGMA: some vehicles' sigma lie outside (-c/6, c/6) for their lambda (Table 2)")
+    elif not -limit < gains.sigma < limit:
         raise ValueError(
             f"FUZ_SIGMA: {gains.sigma:g} must lie in (-{limit:.4f}, {limit:.4f}) for "
             f"FUZ_LAMBDA={gains.lam:g} (Table 2)"

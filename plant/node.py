@@ -6,8 +6,8 @@ computed on that state and is applied from t_k to t_k+1.
 - lockstep: the plant advances from k to k+1 only when the command for k has arrived; while it
   waits it re-publishes state k every `announce_interval` wall seconds, so a lost frame, a
   restarted autopilot or a restarted hub costs time, never a step.
-- real time: the plant advances every period (wall clock / speedup) with the last valid
-  command; when no new command has arrived for `command_timeout` simulated seconds it applies
+- real time: the plant holds its initial state until the first command answers it, then
+  advances every period (wall clock / speedup) with the last valid command; when no new command has arrived for `command_timeout` simulated seconds it applies
   zero forces (fault RX_TIMEOUT) until commands return.
 Malformed frames are rejected by the decoder, counted and reported in the status frame.
 """
@@ -187,13 +187,26 @@ class PlantNode:
             self.publish_state()
             last_publish = self.clock()
 
+    def _wait_first_command(self, should_stop: Callable[[], bool]) -> ActuatorFrame | None:
+        """Hold the initial state (re-published every announce_interval) until the autopilot
+        answers it: the simulated clock starts when there is someone to fly the vehicle."""
+        last_publish = -math.inf
+        while not should_stop():
+            if self.clock() - last_publish >= self.announce_interval:
+                self.publish_state()
+                last_publish = self.clock()
+            frame = self._receive(0.05)
+            if frame is not None and frame.counter == self.k:
+                self._accept_round_trip(frame)
+                return frame
+        return None
+
     def _run_realtime(self, should_stop: Callable[[], bool]) -> None:
-        pacer = Pacer(self.period, self.speedup, self.clock)
         timeout_wall = self.command_timeout / self.speedup
-        command: ActuatorFrame | None = None
-        command_time = -math.inf
         timed_out = True
-        self.publish_state()
+        command = self._wait_first_command(should_stop)
+        command_time = self.clock()
+        pacer = Pacer(self.period, self.speedup, self.clock)
         while not should_stop() and not self._done():
             now = pacer.wait()
             while (frame := self._receive(0.0)) is not None:

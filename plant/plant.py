@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+import numpy as np
 
 from link.vehicle import TABLE7, VehicleParams, VehicleState, Wrench
 from plant.disturbance import Disturbance, NoProfile, Profile
@@ -11,19 +11,22 @@ from plant.dynamics import rk4_step
 
 class Plant:
     """Integrates eqs (1)-(2) with RK4 at `step` [s]; `advance(wrench, period)` holds the
-    wrench over one control period (an integer number of RK4 steps)."""
+    wrench over one control period (an integer number of RK4 steps). Initial state elements (and
+    the disturbance scale) may be numpy arrays: a batch of vehicles integrated together."""
 
     def __init__(self, initial: VehicleState, vehicle: VehicleParams = TABLE7,
                  profile: Profile | None = None, step: float = 0.01, t0: float = 0.0,
                  disturbance_scale: float = 1.0) -> None:
         if not step > 0.0:
             raise ValueError(f"RK4 step must be > 0 s, got {step}")
-        if not all(math.isfinite(v) for v in initial):
+        batch = any(isinstance(v, np.ndarray) for v in (*initial, disturbance_scale))
+        if not all(np.all(np.isfinite(v)) for v in initial):
             raise ValueError(f"initial state must be finite: {initial}")
         self.vehicle = vehicle
         self.disturbance = Disturbance(vehicle, profile or NoProfile(), scale=disturbance_scale)
         self.step_size = step
-        self.state = VehicleState(*map(float, initial))
+        # a batch of vehicles: every state element an array of the same shape
+        self.state = VehicleState(*(np.array(v, dtype=float) if batch else float(v) for v in initial))
         self.t = t0
         self.steps = 0
 

@@ -142,7 +142,7 @@ def run(args: argparse.Namespace) -> dict:
             if args.timeout is not None and time.monotonic() - started > args.timeout:
                 outcome = "timed out"
                 break
-            others = [c for c in fleet.dead() if c is not autopilot]
+            others = [c for c in fleet.dead() if c is not autopilot and (c.proc.returncode != 0 or c.name == "hub")]
             if others:
                 outcome = f"{others[0].name} died (exit {others[0].proc.returncode}); see {others[0].log_path}"
                 break
