@@ -1,6 +1,7 @@
 """The autopilot on a CAN bus: reads navigation-state frames, runs the brain, sends actuators.
 
-- lockstep: event driven; each new state frame k is answered with the actuator frame k. A state
+- lockstep: event driven; each new state frame k is answered with the actuator frame k (not
+  while the brain is disarmed: the plant then waits, so simulated time runs only armed). A state
   frame that repeats k (the plant re-announcing after a lost frame) is answered with the same
   actuator frame again; a counter that goes back means the plant restarted: the controller's
   memories are reset.
@@ -54,6 +55,8 @@ class Brain(Protocol):
 
     def poll(self, now: float) -> None: ...
 
+    def observe(self, t: float, state: VehicleState) -> None: ...
+
     @property
     def armed(self) -> bool: ...
 
@@ -86,6 +89,9 @@ class PathFollower:
     def poll(self, now: float) -> None:
         return None
 
+    def observe(self, t: float, state: VehicleState) -> None:
+        return None
+
 
 class AutopilotNode:
     """One autopilot process's loop over a python-can bus (see module docstring)."""
@@ -116,6 +122,7 @@ class AutopilotNode:
         self.detect_delays: list[float] = []
         self.compute_times: list[float] = []
         self._last_frames: list = []
+        self._waiting: StateFrame | None = None
         self._last_status = -math.inf
         self._path_of = path_of
         self._rows: list[tuple] = []
@@ -165,16 +172,22 @@ class AutopilotNode:
         return frame
 
     # --------------------------------------------------------------- control
+    def sample_time(self, frame: StateFrame) -> float:
+        """t_k = k * period: exact in both profiles (the classic profile carries t as float32)."""
+        return frame.counter * self.period
+
     def _control(self, frame: StateFrame) -> None:
         state = VehicleState(*frame.values)
+        t = self.sample_time(frame)
         started = time.perf_counter()
-        wrench, out = self.brain.step(frame.t, state)
+        wrench, out = self.brain.step(t, state)
         self.compute_times.append(time.perf_counter() - started) if len(self.compute_times) < 200_000 else None
-        self._send_actuator(frame.counter, frame.t, wrench)
-        self.last_counter, self.last_t = frame.counter, frame.t
+        self._send_actuator(frame.counter, t, wrench)
+        self.last_counter, self.last_t = frame.counter, t
         self.stats.steps += 1
         if self._writer is not None and out is not None and self._path_of is not None:
-            self._rows.append(record_row(frame.t, state, out, self._path_of(), self.brain_speed()))
+            self._rows.append(record_row(t, state, out, self._path_of(), self.brain_speed(),
+                                         getattr(self.brain, "current_item", -1)))
             if len(self._rows) >= 500:
                 self.flush()
 
@@ -184,16 +197,21 @@ class AutopilotNode:
 
     def _on_state(self, frame: StateFrame, now: float) -> bool:
         """Handle a state frame; True when the brain says the run is finished."""
+        if self.lockstep and not self.brain.armed:
+            # lockstep holds the plant while disarmed: simulated time starts at arming
+            self.brain.observe(self.sample_time(frame), VehicleState(*frame.values))
+            self._waiting = frame
+            return False
         restarted = self.last_counter is not None and frame.counter < self.last_counter
         if self.lost or restarted:
             self.lost = False
             self.faults &= ~Fault.RX_TIMEOUT
-            self.brain.plant_back(frame.t, restarted)
+            self.brain.plant_back(self.sample_time(frame), restarted)
         if frame.counter == self.last_counter and self._last_frames:
             self._send(self._last_frames)  # the plant re-announced: our frame was lost
             return False
         self._control(frame)
-        return self.brain.finished(frame.t)
+        return self.brain.finished(self.sample_time(frame))
 
     def _declare_lost(self, since: float, now: float) -> None:
         if self.last_counter is None:
@@ -242,6 +260,11 @@ class AutopilotNode:
             now = self.clock()
             self.brain.poll(now)
             self._status(now)
+            if self._waiting is not None and self.brain.armed:
+                frame, self._waiting = self._waiting, None
+                if self._on_state(frame, now):
+                    return
+                continue
             frame = self._receive(min(0.05, self.lockstep_timeout))
             now = self.clock()
             if isinstance(frame, StateFrame):
@@ -251,7 +274,7 @@ class AutopilotNode:
             elif isinstance(frame, LockstepFrame) and frame.command == LockstepCommand.END:
                 log.info("plant ended the run at step %d", frame.step)
                 return
-            elif now - last_state > self.lockstep_timeout:
+            elif now - last_state > self.lockstep_timeout and self.brain.armed:
                 self._declare_lost(last_state, now)
                 last_state = now
 

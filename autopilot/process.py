@@ -1,14 +1,21 @@
-"""`auv-autopilot`: the autopilot as a process: fixed-rate loop, CAN to the plant."""
+"""`auv-autopilot`: the autopilot as a process: a MAVLink vehicle with a fixed-rate loop, CAN to
+the plant. Ground stations fly it (missions, modes, parameters); `--follow-scenario` instead
+flies a scenario file's path from the start with no MAVLink."""
 
 from __future__ import annotations
 
 import argparse
 import logging
 import sys
+from pathlib import Path
 
+from autopilot.brain import MissionBrain
 from autopilot.control import DOUBLE_INPUT, SINGLE_INPUT, Controller
+from autopilot.mavlink_vehicle import DEFAULT_CONNECTIONS, MavlinkVehicle
+from autopilot.modes import Identity
 from autopilot.node import AutopilotNode, PathFollower
 from autopilot.params import Gains
+from autopilot.path import Line, PathSequence
 from autopilot.scenario import path_from_dicts
 from link.can_bus import add_can_arguments, bus_from_args
 from link.runtime import StopFlag, add_run_arguments, read_scenario, setup_logging, write_json
@@ -18,8 +25,19 @@ log = logging.getLogger("autopilot")
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="auv-autopilot", description=__doc__)
-    add_run_arguments(p)
+    add_run_arguments(p, scenario_required=False)
     add_can_arguments(p)
+    m = p.add_argument_group("MAVLink vehicle")
+    m.add_argument("--mavlink", action="append", default=None, metavar="CONNECTION",
+                   help=f"pymavlink connection string, repeatable (default: {' and '.join(DEFAULT_CONNECTIONS)})")
+    m.add_argument("--identity", choices=[i.value for i in Identity], default=Identity.ARDUSUB.value,
+                   help="ardusub: ArduSub mode numbers (MAVProxy, QGroundControl); generic: PX4 layout (MAVSDK)")
+    m.add_argument("--sysid", type=int, default=1)
+    m.add_argument("--state-dir", type=Path, default=None, help="missions and parameters (default RUN_DIR/state)")
+    m.add_argument("--home", default="43.0,5.0,0.0", metavar="LAT,LON,ALT",
+                   help="home position [deg, deg, m AMSL] for global mission frames (default 43,5,0)")
+    m.add_argument("--follow-scenario", action="store_true",
+                   help="no MAVLink: fly the scenario's path from the start (batch and wire tests)")
     p.add_argument("--controller", choices=(SINGLE_INPUT, DOUBLE_INPUT), default=SINGLE_INPUT)
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set a parameter of the table, e.g. FUZ_SIGMA=0.1 (repeatable)")
@@ -38,21 +56,48 @@ def parse_params(items: list[str]) -> dict[str, float]:
     return values
 
 
+def open_vehicle(args: argparse.Namespace, overrides: dict[str, float]) -> MavlinkVehicle:
+    """The MAVLink side from the flags; `--param` values are set (and persisted) first."""
+    try:
+        lat, lon, alt = (float(v) for v in args.home.split(","))
+    except ValueError:
+        raise ValueError(f"--home expects LAT,LON,ALT, got {args.home!r}") from None
+    state_dir = args.state_dir or args.run_dir / "state"
+    state_dir.mkdir(parents=True, exist_ok=True)
+    vehicle = MavlinkVehicle(args.mavlink or DEFAULT_CONNECTIONS, identity=args.identity, sysid=args.sysid,
+                             state_dir=state_dir, home=(lat, lon, alt))
+    for name, value in overrides.items():
+        vehicle.params.set(name, value)
+    return vehicle
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     setup_logging("autopilot", args.log_level)
     stop = StopFlag()
+    vehicle = None
     try:
-        scenario = read_scenario(args.scenario)
+        scenario = read_scenario(args.scenario) if args.scenario is not None else {}
         period = args.control_period or float(scenario.get("control_period", 0.02))
         duration = args.duration if args.duration is not None else scenario.get("duration")
-        gains = Gains().with_params(**parse_params(args.param))
-        controller = Controller(path_from_dicts(scenario["path"]), gains, period, controller=args.controller)
+        overrides = parse_params(args.param)
+        if args.follow_scenario:
+            if "path" not in scenario:
+                raise ValueError("--follow-scenario needs a --scenario with a path")
+            gains = Gains().with_params(**overrides)
+            controller = Controller(path_from_dicts(scenario["path"]), gains, period, controller=args.controller)
+            brain = PathFollower(controller, None if duration is None else float(duration))
+        else:
+            vehicle = open_vehicle(args, overrides)
+            placeholder = PathSequence((Line((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), extend=True),))
+            controller = Controller(placeholder, vehicle.params.gains(), period, controller=args.controller)
+            brain = MissionBrain(vehicle, controller)
         bus = bus_from_args(args)
-    except (ValueError, KeyError) as exc:
+    except (ValueError, KeyError, OSError) as exc:
         print(f"auv-autopilot: {exc}", file=sys.stderr)
+        if vehicle is not None:
+            vehicle.close()
         return 2
-    brain = PathFollower(controller, None if duration is None else float(duration))
     node = AutopilotNode(bus, brain, period, bus.profile, args.lockstep, args.speedup, args.stale_periods,
                          log_path=args.run_dir / "autopilot.csv", path_of=lambda: controller.path)
     log.info("autopilot %s on %s (%s), period %.3f s", node.stats.mode, bus.channel_info, bus.profile, period)
@@ -60,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
         stats = node.run(stop)
     finally:
         bus.shutdown()
+        if vehicle is not None:
+            vehicle.close()
     write_json(args.run_dir / "autopilot_stats.json", stats.__dict__)
     log.info("autopilot stopped at t=%.2f s after %d steps", stats.sim_time_s, stats.steps)
     return 0

@@ -15,13 +15,14 @@ COLUMNS = (
     "path_index", "path_w", "x_p", "y_p", "z_p", "x_e", "y_e", "z_e", "off_track",
     "chi_p", "ups_p", "chi", "ups", "chi_d", "ups_d", "azimuth_error", "elevation_error",
     "speed", "speed_d", "alpha", "beta", "u_d", "theta_d", "psi_d", "q_d", "r_d",
-    "e_u", "e_q", "e_r", "d_u", "d_q", "d_r", "f_u", "f_q", "f_r", "tau_u", "tau_q", "tau_r",
+    "e_u", "e_q", "e_r", "d_u", "d_q", "d_r", "f_u", "f_q", "f_r", "tau_u", "tau_q", "tau_r", "item",
 )
 
 
 def record_row(t: float, s: VehicleState, out: ControlOutput, path: PathSequence,
-               speed_d: float) -> tuple[float, ...]:
-    """One row of COLUMNS from a state sample and the control output computed on it."""
+               speed_d: float, item: int = -1) -> tuple[float, ...]:
+    """One row of COLUMNS from a state sample and the control output computed on it; `item` is
+    the mission item being flown (-1 outside a mission)."""
     g = out.guidance
     xp_, yp_, zp_ = path.segments[out.path_index].position(out.w)
     chi, ups = azimuth_elevation(*kinematics(s)[:3])                                  # eq (19)
@@ -30,4 +31,4 @@ def record_row(t: float, s: VehicleState, out: ControlOutput, path: PathSequence
             g.chi_p, g.ups_p, chi, ups, g.chi_d, g.ups_d, wrap_angle(g.chi_p - chi),
             g.ups_p - ups, g.speed, speed_d, g.alpha, g.beta, g.u_d, g.theta_d, g.psi_d,
             out.q_d, out.r_d, out.e_u, out.e_q, out.e_r, out.d_u, out.d_q, out.d_r,
-            out.f_u, out.f_q, out.f_r, *out.wrench)
+            out.f_u, out.f_q, out.f_r, *out.wrench, item)

@@ -11,9 +11,10 @@ from pathlib import Path
 from typing import Any
 
 
-def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+def add_run_arguments(parser: argparse.ArgumentParser, scenario_required: bool = True) -> None:
     group = parser.add_argument_group("run")
-    group.add_argument("--scenario", type=Path, required=True, help="scenario JSON file (auv-run writes one)")
+    group.add_argument("--scenario", type=Path, required=scenario_required,
+                       help="scenario JSON file (auv-run writes one)")
     group.add_argument("--run-dir", type=Path, default=Path("runs/latest"), help="where logs and figures go")
     clock = group.add_mutually_exclusive_group()
     clock.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,

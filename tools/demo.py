@@ -1,17 +1,120 @@
-"""The main job: fly the paper's helix and print the path-following figures.
+"""The main job (`auv-demo`, `python3 dev.py demo`): the paper's helix flown as a MAVLink mission.
 
-(Until the processes exist this is the in-process helix case.)
+Starts the CAN hub, the plant and the autopilot as separate processes, acts as the ground
+station over MAVLink (upload `examples/helix.waypoints`, download and compare it, arm,
+MISSION_START), follows the mission to its end, disarms, stops everything and prints the
+path-following figures with the paths of the files it wrote. Lockstep by default (deterministic,
+as fast as the machine allows); `--realtime` and `--speedup N` run on the wall clock.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import socket
 import sys
+import time
+from pathlib import Path
 
-from tools.run_case import main as run_case
+import numpy as np
+
+from autopilot.record import COLUMNS
+from tools.cases import case_to_scenario, helix_case
+from tools.gcs import GcsError, GroundStation, fly, read_mission
+from tools.launch import Fleet, start_hub
+from tools.metrics import format_steady, steady_figures
+from tools.simulate import Run
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_MISSION = ROOT / "examples" / "helix.waypoints"
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="auv-demo", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--mission", type=Path, default=DEFAULT_MISSION, help="QGC WPL 110 or .plan file")
+    p.add_argument("--run-dir", type=Path, default=None, help="default runs/mission-<time>")
+    clock = p.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", dest="lockstep", action="store_true", default=True)
+    clock.add_argument("--realtime", dest="lockstep", action="store_false")
+    p.add_argument("--speedup", type=float, default=1.0)
+    p.add_argument("--identity", choices=("ardusub", "generic"), default="ardusub")
+    p.add_argument("--home", default="43.0,5.0,0.0", help="LAT,LON,ALT of home (the mission file's frame)")
+    p.add_argument("--timeout", type=float, default=900.0, help="wall seconds for the whole mission")
+    p.add_argument("--can-fd", action=argparse.BooleanOptionalAction, default=True)
+    return p
+
+
+def mission_figures(csv_path: Path, settle: float = 60.0) -> list[str]:
+    """Path-following figures of the last mission item flown (the helix), after `settle` s on it."""
+    data = np.genfromtxt(csv_path, delimiter=",", names=True)
+    if data.size < 2:
+        return ["no control steps were logged"]
+    run = Run("mission", {name: np.asarray(data[name]) for name in COLUMNS})
+    flown = run["item"][run["item"] >= 0]
+    if flown.size == 0:
+        return ["no mission item was flown"]
+    last = flown[-1]
+    on_item = run["t"][run["item"] == last]
+    lines = [f"item {last:.0f} flown from t = {on_item[0]:.1f} s to {on_item[-1]:.1f} s (simulated)"]
+    if on_item[-1] > on_item[0] + settle + 10.0:
+        rows = run["item"] == last
+        settled = Run("item", {k: v[rows] for k, v in run.data.items()})
+        lines.append(format_steady(steady_figures(settled, on_item[0] + settle)))
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_case(["helix", *(sys.argv[1:] if argv is None else argv)])
+    args = parser().parse_args(argv)
+    run_dir = args.run_dir or Path("runs") / f"mission-{time.strftime('%Y%m%d-%H%M%S')}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    scenario = case_to_scenario(helix_case())  # the paper's start state and disturbance
+    scenario["duration"] = None
+    scenario_path = run_dir / "scenario.json"
+    scenario_path.write_text(json.dumps(scenario, indent=2))
+    gcs_port = free_udp_port()
+    clock = ["--lockstep"] if args.lockstep else ["--realtime", "--speedup", str(args.speedup)]
+    can = [] if args.can_fd else ["--no-can-fd"]
+    fleet = Fleet(run_dir)
+    gcs = None
+    result = 1
+    started = time.monotonic()
+    try:
+        url = start_hub(fleet)
+        common = ["--scenario", str(scenario_path), "--run-dir", str(run_dir), "--can-interface", "remote",
+                  "--can-channel", url, *clock, *can]
+        fleet.start("plant", ["-m", "plant.process", *common])
+        fleet.start("autopilot", ["-m", "autopilot.process", *common, "--identity", args.identity,
+                                  "--home", args.home, "--mavlink", f"udpout:127.0.0.1:{gcs_port}",
+                                  "--mavlink", f"udpin:127.0.0.1:{free_udp_port()}"])
+        gcs = GroundStation(f"udpin:127.0.0.1:{gcs_port}", printer=lambda text: print(f"gcs: {text}", flush=True))
+        gcs.wait_heartbeat(30.0)
+        items = read_mission(args.mission)
+        figures = fly(gcs, items, args.timeout)
+        print(f"mission of {len(items)} items flown; items reached: {figures['reached']}")
+        result = 0
+    except (GcsError, RuntimeError) as exc:
+        print(f"auv-demo: {exc}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("auv-demo: interrupted", file=sys.stderr)
+    finally:
+        if gcs is not None:
+            gcs.close()
+        fleet.stop()
+    print(f"wall time {time.monotonic() - started:.1f} s; run folder {run_dir}")
+    csv_path = run_dir / "autopilot.csv"
+    if csv_path.exists():
+        print("\n".join(mission_figures(csv_path)))
+    for name in ("autopilot.csv", "plant.csv", "autopilot.log", "plant.log", "hub.log", "scenario.json"):
+        if (run_dir / name).exists():
+            print(f"wrote {run_dir / name}")
+    return result
 
 
 if __name__ == "__main__":

@@ -137,7 +137,7 @@ def run(args: argparse.Namespace) -> dict:
         url = args.can_channel or start_hub(fleet)
         plant = fleet.start("plant", node_args("plant.process", scenario_path, args, url))
         autopilot = fleet.start("autopilot", node_args("autopilot.process", scenario_path, args, url)
-                                + args.autopilot_arg)
+                                + ["--follow-scenario"] + args.autopilot_arg)
         while autopilot.proc.poll() is None:
             if args.timeout is not None and time.monotonic() - started > args.timeout:
                 outcome = "timed out"

@@ -1,0 +1,281 @@
+"""What each mode does to the vehicle: the brain between MAVLink and the control loop.
+
+`MissionBrain` owns the `Controller` and reacts to what a ground station asks through
+`MavlinkVehicle` (see its module for the event model). Per mode, while armed:
+- AUTO: fly the mission's legs (`autopilot.mission.build_plan`) with the paper's guidance and
+  fuzzy control, one leg at a time; MISSION_CURRENT follows the leg being flown and
+  MISSION_ITEM_REACHED is sent as each item completes; a hold time (NAV_DELAY, waypoint p1) is
+  spent loitering. At the end the vehicle reports the mission complete and leaves AUTO.
+- ALT_HOLD, STABILIZE: keep depth and heading: a straight line from where the mode was entered,
+  along the heading, at that depth (an underactuated AUV cannot hover).
+- POSHOLD, GUIDED: keep position as an AUV can: a circle of `hold_radius` through the vehicle,
+  turning towards its heading, at the current depth.
+- SURFACE: climb along the heading at no more than `surface_climb` to depth 0, then stay there.
+- MANUAL: zero forces unless MANUAL_CONTROL is fresh: x -> tau_u, z (500 neutral) -> tau_q,
+  r -> tau_r, each scaled to its saturation limit.
+Disarmed, every force is zero. In lockstep the node does not advance the plant while disarmed,
+so a run's simulated time starts when the vehicle is armed (deterministic runs).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.control import Controller, ControlOutput
+from autopilot.mavlink_vehicle import (
+    ArmedChanged,
+    ManualInput,
+    MavlinkVehicle,
+    MissionStart,
+    ModeChanged,
+    ParamChanged,
+    SpeedChange,
+    TelemetrySnapshot,
+)
+from autopilot.mission import Leg, MissionPlan
+from autopilot.mission_protocol import CurrentItemSet
+from autopilot.modes import Mode
+from autopilot.path import Helix, Line, PathSequence, Segment
+from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
+
+log = logging.getLogger("autopilot")
+
+MANUAL_TIMEOUT = 1.0  # s of wall clock after which MANUAL_CONTROL input is stale
+
+
+@dataclass
+class _Hold:
+    """Time left loitering at the end of a leg [s of simulated time]."""
+
+    until: float
+
+
+def hold_circle(state: VehicleState, radius: float) -> Helix:
+    """A level circle through the vehicle, tangent to its heading, turning clockwise."""
+    # centre to the right of the heading; the vehicle sits at angle psi - pi/2 seen from it
+    cx = state.x + radius * math.cos(state.psi + math.pi / 2)
+    cy = state.y + radius * math.sin(state.psi + math.pi / 2)
+    return Helix(cx, cy, radius, True, state.psi - math.pi / 2, state.z, 0.0)
+
+
+def heading_line(state: VehicleState, depth: float | None = None, length: float = 1000.0) -> Line:
+    """A line from the vehicle along its heading at `depth` (default: its own), extended."""
+    z = state.z if depth is None else depth
+    start = (state.x, state.y, z)
+    end = (state.x + length * math.cos(state.psi), state.y + length * math.sin(state.psi), z)
+    return Line(start, end, extend=True)
+
+
+def surface_path(state: VehicleState, max_climb: float) -> PathSequence:
+    """Climb along the heading at most `max_climb` [rad] to depth 0, then stay at the surface."""
+    if state.z <= 0.5:
+        return PathSequence((heading_line(state, 0.0),))
+    run = state.z / math.tan(max_climb)
+    top = (state.x + run * math.cos(state.psi), state.y + run * math.sin(state.psi), 0.0)
+    climb = Line((state.x, state.y, state.z), top)
+    level = Line(top, (top[0] + 1000.0 * math.cos(state.psi), top[1] + 1000.0 * math.sin(state.psi), 0.0),
+                 extend=True)
+    return PathSequence((climb, level))
+
+
+class MissionBrain:
+    """The Brain of the autopilot process when a ground station flies it (module docstring)."""
+
+    def __init__(self, vehicle: MavlinkVehicle, controller: Controller, hold_radius: float = 20.0,
+                 surface_climb: float = math.radians(15.0)) -> None:
+        self.vehicle = vehicle
+        self.controller = controller
+        self.hold_radius = hold_radius
+        self.surface_climb = surface_climb
+        self.mode = vehicle.mode
+        self.state: VehicleState | None = None
+        self.t = 0.0
+        self.plan: MissionPlan | None = None
+        self.leg_index = 0
+        self.hold: _Hold | None = None
+        self.behaviour: PathSequence | None = None  # the path of a hold/surface mode
+        self.manual: ManualInput | None = None
+        self.speed_override: float | None = None
+        self.last_output: ControlOutput | None = None
+
+    # ---------------------------------------------------------------- Brain protocol
+    @property
+    def armed(self) -> bool:
+        return self.vehicle.armed
+
+    @property
+    def current_item(self) -> int:
+        """The mission item being flown in AUTO, else -1."""
+        leg = self._leg() if self.mode is Mode.AUTO else None
+        return leg.seq if leg is not None else -1
+
+    def poll(self, now: float) -> None:
+        for event in self.vehicle.poll(now):
+            self._on_event(event, now)
+
+    def plant_lost(self, t: float) -> None:
+        self.vehicle.statustext(mavlink.MAV_SEVERITY_CRITICAL, "navigation state lost: zero forces")
+
+    def plant_back(self, t: float, restarted: bool) -> None:
+        self.vehicle.statustext(mavlink.MAV_SEVERITY_NOTICE,
+                                "navigation state back" + (" (plant restarted)" if restarted else ""))
+        if restarted:
+            self.controller.reset()
+
+    def finished(self, t: float) -> bool:
+        return False  # a vehicle runs until it is stopped
+
+    def observe(self, t: float, state: VehicleState) -> None:
+        """A state sample that is not acted on (lockstep while disarmed): telemetry only."""
+        self.t, self.state = t, state
+        self._telemetry(None, ZERO_WRENCH)
+
+    def step(self, t: float, state: VehicleState) -> tuple[Wrench, ControlOutput | None]:
+        self.t, self.state = t, state
+        out: ControlOutput | None = None
+        if not self.vehicle.armed:
+            wrench = ZERO_WRENCH
+        elif self.mode is Mode.MANUAL:
+            wrench = self._manual_wrench()
+        elif self.mode is Mode.AUTO and self.plan is not None:
+            out = self._fly_mission(t, state)
+            wrench = out.wrench if out is not None else ZERO_WRENCH
+        else:
+            if self.behaviour is None:
+                self._enter_behaviour(state)
+            out = self.controller.step(state) if self.behaviour is not None else None
+            wrench = out.wrench if out is not None else ZERO_WRENCH
+        self.last_output = out
+        self._telemetry(out, wrench)
+        return wrench, out
+
+    # ---------------------------------------------------------------- events
+    def _on_event(self, event, now: float) -> None:
+        if isinstance(event, ArmedChanged):
+            log.info("%s", "armed" if event.armed else "disarmed")
+            if not event.armed:
+                self.plan = None
+                self.behaviour = None
+        elif isinstance(event, ModeChanged):
+            log.info("mode %s -> %s", event.previous.value, event.mode.value)
+            self.mode = event.mode
+            self.behaviour = None
+            if event.mode is not Mode.AUTO:
+                self.plan = None
+        elif isinstance(event, MissionStart):
+            self._start_mission(event.first, event.last)
+        elif isinstance(event, CurrentItemSet):
+            if self.mode is Mode.AUTO and self.plan is not None:
+                self._start_mission(event.seq, None)
+        elif isinstance(event, SpeedChange):
+            self.speed_override = event.speed
+        elif isinstance(event, ManualInput):
+            self.manual = event
+        elif isinstance(event, ParamChanged):
+            self.controller.set_gains(self.vehicle.params.gains())
+
+    def _start_mission(self, first: int, last: int | None) -> None:
+        if self.state is None:
+            self.vehicle.statustext(mavlink.MAV_SEVERITY_WARNING, "mission start: no navigation state yet")
+            return
+        try:
+            plan = self.vehicle.plan((self.state.x, self.state.y, self.state.z), first, last)
+        except ValueError as exc:
+            self.vehicle.statustext(mavlink.MAV_SEVERITY_WARNING, f"mission start refused: {exc}")
+            return
+        self.plan, self.leg_index, self.hold = plan, -1, None
+        self.speed_override = None
+        log.info("mission: %d legs from item %d", len(plan.legs), first)
+        self._next_leg()
+
+    # ---------------------------------------------------------------- AUTO
+    def _leg(self) -> Leg | None:
+        if self.plan is None or not 0 <= self.leg_index < len(self.plan.legs):
+            return None
+        return self.plan.legs[self.leg_index]
+
+    def _next_leg(self) -> None:
+        assert self.plan is not None
+        self.leg_index += 1
+        leg = self._leg()
+        if leg is None:
+            self.plan = None
+            self.vehicle.mission_finished()
+            return
+        self.vehicle.set_current_item(leg.seq)
+        if leg.segment is not None:
+            self.controller.set_path(PathSequence((leg.segment,)))
+        else:
+            self._begin_hold(leg)
+
+    def _begin_hold(self, leg: Leg) -> None:
+        if leg.hold > 0.0 and self.state is not None:
+            self.hold = _Hold(self.t + leg.hold)
+            self.controller.set_path(PathSequence((hold_circle(self.state, self.hold_radius),)))
+        else:
+            self._leg_done(leg)
+
+    def _leg_done(self, leg: Leg) -> None:
+        if leg.reached:
+            self.vehicle.item_reached(leg.seq)
+        self.hold = None
+        self._next_leg()
+
+    def _fly_mission(self, t: float, state: VehicleState) -> ControlOutput | None:
+        leg = self._leg()
+        if leg is None:
+            return None
+        speed = self.speed_override if self.speed_override is not None else leg.speed
+        out = self.controller.step(state, speed)
+        if self.hold is not None:
+            if t >= self.hold.until:
+                self._leg_done(leg)
+        elif self.controller.finished:
+            if leg.hold > 0.0:
+                self._begin_hold(leg)
+            else:
+                self._leg_done(leg)
+        return out
+
+    # ---------------------------------------------------------------- other modes
+    def _enter_behaviour(self, state: VehicleState) -> None:
+        if self.mode in (Mode.ALT_HOLD, Mode.STABILIZE):
+            path = PathSequence((heading_line(state),))
+        elif self.mode in (Mode.POSHOLD, Mode.GUIDED):
+            path = PathSequence((hold_circle(state, self.hold_radius),))
+        elif self.mode is Mode.SURFACE:
+            path = surface_path(state, self.surface_climb)
+        else:  # AUTO without a plan: keep position until a mission is started
+            path = PathSequence((hold_circle(state, self.hold_radius),))
+        self.behaviour = path
+        self.controller.set_path(path)
+
+    def _manual_wrench(self) -> Wrench:
+        m = self.manual
+        if m is None or self.vehicle_time() - m.time > MANUAL_TIMEOUT:
+            return ZERO_WRENCH
+        g = self.controller.gains
+        return Wrench(m.x / 1000.0 * g.tau_u_max, (m.z - 500) / 500.0 * g.tau_q_max, m.r / 1000.0 * g.tau_r_max)
+
+    def vehicle_time(self) -> float:
+        return self.vehicle._clock()
+
+    # ---------------------------------------------------------------- telemetry
+    def _telemetry(self, out: ControlOutput | None, wrench: Wrench) -> None:
+        s = self.state
+        if s is None:
+            return
+        values = dict(time=self.t, x=s.x, y=s.y, z=s.z, theta=s.theta, psi=s.psi, u=s.u, v=s.v, w=s.w, q=s.q,
+                      r=s.r, tau_u=wrench.tau_u, tau_q=wrench.tau_q, tau_r=wrench.tau_r)
+        if out is not None and math.isfinite(out.guidance.x_e):
+            g = out.guidance
+            segment: Segment = self.controller.path.segments[out.path_index]
+            end = segment.position(segment.w_end) if math.isfinite(segment.w_end) else None
+            values.update(speed_d=self.controller.gains.speed if self.speed_override is None else self.speed_override,
+                          theta_d=g.theta_d, psi_d=g.psi_d, cross_track=g.y_e, vertical_track=g.z_e,
+                          wp_dist=math.dist((s.x, s.y, s.z), end) if end is not None else math.nan)
+        self.vehicle.update_telemetry(TelemetrySnapshot(**values))

@@ -1,0 +1,274 @@
+"""Embedded virtual CAN hub: python-can-remote's server on python-can's ``virtual`` bus.
+
+Every client (``can.Bus(interface="remote", channel="ws://127.0.0.1:PORT/")``) gets its own
+server-side ``virtual`` bus instance on one channel private to this hub, so a frame sent by
+one client reaches every other client (not the sender: ``virtual`` does not echo by default).
+The hub listens on 127.0.0.1 only; nothing here binds a wildcard address.
+
+Run it::
+
+    python -m link.can_hub --port 0      # free port; prints the URL line and serves
+    python -m link.can_hub               # can_remote's default port 54701
+
+It prints exactly one line ``CAN hub listening on ws://127.0.0.1:PORT/`` (flushed) once the
+socket accepts connections, then serves until SIGINT/SIGTERM. In-process::
+
+    hub = start_hub(port=0); ...; hub.stop()
+
+A plain HTTP GET on the URL serves python-can-remote's web trace page.
+
+CAN FD through the hub (checked against python-can-remote 0.3.0 sources and by the tests):
+the client negotiates the ``can.binary+json.v1`` websocket subprotocol, whose binary message
+header (``protocol.BINARY_MSG_STRUCT`` = ``>dIBB``: timestamp, arbitration id, dlc, flags)
+carries the flags IS_FD, IS_BRS and IS_ESI, followed by the raw data bytes of any length; the
+``dlc`` byte holds python-can's ``Message.dlc``, which for FD frames is the data length (up to
+64), so 64-byte frames, ``is_fd`` and ``bitrate_switch`` survive end to end. The JSON fallback
+subprotocol (``can.json.v1``, only used if a client does not offer the binary one) also
+carries ``is_fd``/``bitrate_switch`` (from the source; not exercised here). The ``virtual`` bus
+copies messages unchanged. No patch is needed; the only thing FD does not get is a per-client
+FD capability check (the hub forwards FD frames to every client, as a real FD bus would).
+
+Clients that vanish (killed process, reset connection): in python-can-remote 0.3.0 a reset
+makes the server's close raise, so the dead client is never unlisted and its ``virtual`` bus
+never shut down (its queue keeps collecting every frame), and a send to it kills the sender
+thread with a traceback. The hub serves clients with a small protocol subclass that ends such
+a client cleanly instead (``_HubProtocol``; tested by resetting a client's connection).
+
+Stopping: python-can-remote's server has no "close all clients" call. ``Hub.stop`` stops the
+accept loop, closes the listening socket (so the port can be reused at once), sends every
+client a websocket close frame, shuts the client sockets down and waits (bounded) for the
+per-client threads (woken by one frame on the hub's channel), which then shut their
+``virtual`` buses down.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import socket
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from types import FrameType
+
+import can
+from can_remote import RemoteServer
+from can_remote.server import ClientRequestHandler, RemoteServerProtocol
+from can_remote.websocket import WebSocket, get_accept_key
+
+HUB_HOST = "127.0.0.1"
+"""The only address the hub binds."""
+
+DEFAULT_HUB_PORT = 54701
+"""python-can-remote's default port (``can_remote.DEFAULT_PORT``)."""
+
+_log = logging.getLogger(__name__)
+
+
+def hub_url(port: int, host: str = HUB_HOST) -> str:
+    """Websocket URL a ``remote`` client uses as its channel, e.g. ``ws://127.0.0.1:5/``."""
+    return f"ws://{host}:{port}/"
+
+
+class _HubProtocol(RemoteServerProtocol):
+    """Server side of one client. python-can-remote 0.3.0 lets a send to a vanished client
+    (killed process, reset connection) kill the sender thread with a traceback and never shut
+    that client's ``virtual`` bus down, so the dead client's queue would collect every later
+    frame for ever. Here a failed send or close ends the client cleanly instead."""
+
+    def send_msg(self, msg: can.Message) -> None:
+        try:
+            super().send_msg(msg)
+        except OSError as exc:
+            self._gone(exc)
+
+    def send_error(self, exc: Exception) -> None:
+        try:
+            super().send_error(exc)
+        except OSError as error:
+            self._gone(error)
+
+    def terminate(self, exc: Exception) -> None:
+        try:
+            super().terminate(exc)
+        except OSError as error:
+            self._gone(error)
+
+    def _gone(self, exc: OSError) -> None:
+        if self.running:
+            _log.info("CAN hub: client gone (%s)", exc)
+        self.running = False  # the sender thread leaves its loop and shuts the bus down
+
+
+class _HubHandler(ClientRequestHandler):
+    """The websocket upgrade of ``ClientRequestHandler.start_websocket`` (python-can-remote
+    0.3.0), serving each client with :class:`_HubProtocol` and always unlisting it."""
+
+    def start_websocket(self) -> None:
+        self.send_response(101)
+        self.send_header("Upgrade", "WebSocket")
+        self.send_header("Connection", "Upgrade")
+        self.send_header("Sec-WebSocket-Accept", get_accept_key(self.headers["Sec-WebSocket-Key"]))
+        offered = [p.strip() for p in self.headers.get("Sec-WebSocket-Protocol", "can.json.v1").split(",")]
+        subprotocol = "can.binary+json.v1" if "can.binary+json.v1" in offered else "can.json.v1"
+        self.send_header("Sec-WebSocket-Protocol", subprotocol)
+        self.end_headers()
+        client = _HubProtocol(self.server.config, WebSocket(None, subprotocol, sock=self.request))
+        self.server.clients.append(client)
+        try:
+            client.run()
+        finally:
+            self.server.clients.remove(client)
+
+
+class _HubServer(RemoteServer):
+    """RemoteServer that remembers its client sockets and handler threads (to close them)."""
+
+    def __init__(self, port: int, channel: str) -> None:
+        self.channel = channel
+        self._lock = threading.Lock()
+        self._requests: set[socket.socket] = set()
+        self._handlers: set[threading.Thread] = set()
+        super().__init__(host=HUB_HOST, port=port, interface="virtual", channel=channel)
+        self.RequestHandlerClass = _HubHandler
+
+    def process_request(self, request: socket.socket, client_address: object) -> None:  # type: ignore[override]
+        with self._lock:
+            self._requests.add(request)
+        super().process_request(request, client_address)
+
+    def process_request_thread(self, request: socket.socket, client_address: object) -> None:  # type: ignore[override]
+        with self._lock:
+            self._handlers.add(threading.current_thread())
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            with self._lock:
+                self._handlers.discard(threading.current_thread())
+                self._requests.discard(request)
+
+    def handle_error(self, request: object, client_address: object) -> None:
+        # A client that vanished mid-handshake is routine for a hub: log, don't print a trace.
+        _log.info("CAN hub: client %s dropped: %s", client_address, sys.exc_info()[1])
+
+    def close_clients(self, timeout: float) -> None:
+        """Close every client connection and wait up to ``timeout`` s for their threads."""
+        for protocol in list(self.clients):
+            protocol.running = False
+            try:
+                protocol.close()  # websocket close frame; later sends become no-ops
+            except OSError:
+                pass
+        with self._lock:
+            requests = list(self._requests)
+            handlers = list(self._handlers)
+        for request in requests:
+            try:
+                request.shutdown(socket.SHUT_RDWR)
+            except OSError:
+                pass
+        # Each client's sender thread sits in its virtual bus's recv(0.5); one frame on the
+        # hub's channel wakes them all now (their websockets are closed: nothing is sent).
+        with can.Bus(interface="virtual", channel=self.channel, ignore_config=True) as waker:
+            waker.send(can.Message(arbitration_id=0, is_extended_id=False))
+        deadline = time.monotonic() + timeout
+        for thread in handlers:
+            thread.join(max(0.0, deadline - time.monotonic()))
+
+
+@dataclass
+class Hub:
+    """A running in-process hub. ``url`` is the channel for ``interface="remote"`` clients."""
+
+    port: int
+    channel: str
+    _server: _HubServer = field(repr=False)
+    _thread: threading.Thread = field(repr=False)
+
+    @property
+    def url(self) -> str:
+        """``ws://127.0.0.1:PORT/``."""
+        return hub_url(self.port)
+
+    @property
+    def client_count(self) -> int:
+        """Number of connected clients."""
+        return len(self._server.clients)
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop accepting, free the port, disconnect every client (bounded wait, seconds)."""
+        if not self._thread.is_alive():
+            return
+        self._server.shutdown()
+        self._server.server_close()
+        self._server.close_clients(timeout)
+        self._thread.join(timeout)
+
+    def __enter__(self) -> Hub:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def start_hub(port: int = 0) -> Hub:
+    """Start a hub on 127.0.0.1:``port`` (0: a free port) in a daemon thread and return it.
+
+    Raises OSError if the port is taken.
+    """
+    channel = f"auv-hub-{uuid.uuid4().hex}"
+    server = _HubServer(port, channel)
+    actual_port = server.server_address[1]
+    thread = threading.Thread(
+        target=server.serve_forever,
+        kwargs={"poll_interval": 0.1},
+        name=f"can-hub-{actual_port}",
+        daemon=True,
+    )
+    thread.start()
+    return Hub(port=actual_port, channel=channel, _server=server, _thread=thread)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line: ``python -m link.can_hub [--port N]``; serves until SIGINT/SIGTERM."""
+    parser = argparse.ArgumentParser(
+        prog="python -m link.can_hub",
+        description="Embedded virtual CAN hub (python-can-remote server on 127.0.0.1).",
+    )
+    parser.add_argument(
+        "--port",
+        type=int,
+        default=DEFAULT_HUB_PORT,
+        help=f"TCP port on 127.0.0.1 (0: pick a free one; default {DEFAULT_HUB_PORT})",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="log connections")
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(asctime)s %(name)s %(message)s",
+    )
+    try:
+        hub = start_hub(args.port)
+    except OSError as exc:
+        print(f"CAN hub: cannot listen on {HUB_HOST}:{args.port}: {exc}", file=sys.stderr)
+        return 1
+    stop = threading.Event()
+
+    def _on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _on_signal)
+    signal.signal(signal.SIGINT, _on_signal)
+    print(f"CAN hub listening on {hub.url}", flush=True)
+    while not stop.wait(0.5):
+        pass
+    hub.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
