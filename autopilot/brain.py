@@ -129,6 +129,10 @@ class MissionBrain:
     def finished(self, t: float) -> bool:
         return False  # a vehicle runs until it is stopped
 
+    def plant_ended(self, t: float) -> bool:
+        self.vehicle.statustext(mavlink.MAV_SEVERITY_CRITICAL, "plant ended: no navigation state")
+        return False
+
     def observe(self, t: float, state: VehicleState) -> None:
         """A state sample that is not acted on (lockstep while disarmed): telemetry only."""
         self.t, self.state = t, state

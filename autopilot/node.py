@@ -32,6 +32,7 @@ from link.can_contract import (
     NodeId,
     NodeMode,
     StateFrame,
+    StatusFrame,
     encode_actuator,
     encode_status,
     message_bits,
@@ -56,6 +57,8 @@ class Brain(Protocol):
     def poll(self, now: float) -> None: ...
 
     def observe(self, t: float, state: VehicleState) -> None: ...
+
+    def plant_ended(self, t: float) -> bool: ...
 
     @property
     def armed(self) -> bool: ...
@@ -92,6 +95,10 @@ class PathFollower:
     def observe(self, t: float, state: VehicleState) -> None:
         return None
 
+    def plant_ended(self, t: float) -> bool:
+        """The plant finished the scenario: so does the run."""
+        return True
+
 
 class AutopilotNode:
     """One autopilot process's loop over a python-can bus (see module docstring)."""
@@ -123,6 +130,7 @@ class AutopilotNode:
         self.compute_times: list[float] = []
         self._last_frames: list = []
         self._waiting: StateFrame | None = None
+        self.plant_faults = 0
         self._last_status = -math.inf
         self._path_of = path_of
         self._rows: list[tuple] = []
@@ -213,6 +221,12 @@ class AutopilotNode:
         self._control(frame)
         return self.brain.finished(self.sample_time(frame))
 
+    def _plant_status(self, frame: StatusFrame) -> None:
+        if frame.node_id == NodeId.PLANT and frame.faults != self.plant_faults:
+            self.plant_faults = frame.faults
+            names = [f.name for f in Fault if f & frame.faults] or ["none"]
+            log.warning("plant status %s, faults: %s", NodeMode(frame.mode).name, ", ".join(map(str, names)))
+
     def _declare_lost(self, since: float, now: float) -> None:
         if self.last_counter is None:
             return  # no plant seen yet: nothing to answer, nothing lost
@@ -273,7 +287,10 @@ class AutopilotNode:
                     return
             elif isinstance(frame, LockstepFrame) and frame.command == LockstepCommand.END:
                 log.info("plant ended the run at step %d", frame.step)
-                return
+                if self.brain.plant_ended(self.last_t):
+                    return
+            elif isinstance(frame, StatusFrame):
+                self._plant_status(frame)
             elif now - last_state > self.lockstep_timeout and self.brain.armed:
                 self._declare_lost(last_state, now)
                 last_state = now
@@ -291,7 +308,9 @@ class AutopilotNode:
                 if isinstance(frame, StateFrame):
                     newest = frame
                 elif isinstance(frame, LockstepFrame) and frame.command == LockstepCommand.END:
-                    ended = True
+                    ended = self.brain.plant_ended(self.last_t)
+                elif isinstance(frame, StatusFrame):
+                    self._plant_status(frame)
             if newest is not None and (newest.counter != self.last_counter or self.lost):
                 last_state = now
                 if self._on_state(newest, now):

@@ -7,8 +7,12 @@ computed on that state and is applied from t_k to t_k+1.
   waits it re-publishes state k every `announce_interval` wall seconds, so a lost frame, a
   restarted autopilot or a restarted hub costs time, never a step.
 - real time: the plant holds its initial state until the first command answers it, then
-  advances every period (wall clock / speedup) with the last valid command; when no new command has arrived for `command_timeout` simulated seconds it applies
-  zero forces (fault RX_TIMEOUT) until commands return.
+  advances every period (wall clock / speedup) with the last valid command; when no new
+  command has arrived for `command_timeout` simulated seconds it applies zero forces (fault
+  RX_TIMEOUT) until commands return.
+- a state the model cannot represent (non-finite, |pitch| > 85 deg where eq (1) is singular,
+  beyond the CAN contract's ranges) is never published: the plant holds its last valid state,
+  reports NON_FINITE in its status frame and keeps answering.
 Malformed frames are rejected by the decoder, counted and reported in the status frame.
 """
 
@@ -49,6 +53,22 @@ def published_values(state: VehicleState) -> tuple[float, ...]:
     return (*state[:4], math.remainder(state.psi, 2 * math.pi), *state[5:])
 
 
+#: |pitch| beyond which eqs (1)-(2) are not a model of the vehicle (psi' = r / cos(theta) is
+#: singular at 90 deg)
+MAX_PITCH = math.radians(85.0)
+
+
+def invalid_state(state: VehicleState) -> str | None:
+    """Why `state` is outside what the 5-DOF model and the wire can carry, or None."""
+    if not all(math.isfinite(v) for v in state):
+        return "non-finite state"
+    if abs(state.theta) > MAX_PITCH:
+        return f"pitch {math.degrees(state.theta):.1f} deg beyond +-{math.degrees(MAX_PITCH):.0f} deg"
+    if max(abs(state.x), abs(state.y)) > 1e6 or abs(state.z) > 1e5 or max(map(abs, state[5:])) > 1000:
+        return "state outside the CAN contract's ranges"
+    return None
+
+
 class PlantNode:
     """One plant process's loop over a python-can bus (see module docstring)."""
 
@@ -72,6 +92,7 @@ class PlantNode:
         self.stats = LoopStats("plant", "lockstep" if lockstep else f"realtime x{speedup:g}")
         self.faults = 0
         self.stale_commands = 0
+        self.diverged: str | None = None
         self.round_trips: list[float] = []
         self._published_at: dict[int, float] = {}
         self._log_path = log_path
@@ -117,8 +138,18 @@ class PlantNode:
 
     # --------------------------------------------------------------- physics
     def _advance(self, wrench: Wrench, counter: int) -> None:
+        if self.diverged is not None:
+            return  # the model left its domain: hold the last valid state, keep answering
         self._log_row(wrench, counter)
+        before = (self.plant.state, self.plant.t, self.plant.steps)
         self.plant.advance(wrench, self.period)
+        problem = invalid_state(self.plant.state)
+        if problem is not None:
+            self.plant.state, self.plant.t, self.plant.steps = before
+            self.diverged = f"t={self.plant.t:.2f} s: {problem}; the plant holds its last valid state"
+            self.faults |= Fault.NON_FINITE
+            log.error("vehicle state invalid at %s", self.diverged)
+            return
         self._published_at.pop(self.k, None)
         self.k += 1
         self.stats.steps += 1
@@ -152,6 +183,7 @@ class PlantNode:
             self.stats.sim_time_s = self.plant.t
             self.stats.extra = {
                 "stale_commands": self.stale_commands,
+                "diverged": self.diverged,
                 "round_trip_p50_ms": percentile(self.round_trips, 0.5) * 1e3,
                 "round_trip_p99_ms": percentile(self.round_trips, 0.99) * 1e3,
                 "rejected_by_reason": {k: v for k, v in self.decoder.rejected.items() if v},
@@ -170,7 +202,7 @@ class PlantNode:
         last_publish = self.clock()
         while not should_stop() and not self._done():
             now = self.clock()
-            self._status(now, NodeMode.RUNNING)
+            self._status(now, NodeMode.FAULT if self.diverged else NodeMode.RUNNING)
             wait = self.announce_interval - (now - last_publish)
             frame = self._receive(max(0.0, wait))
             if frame is None:
@@ -184,8 +216,9 @@ class PlantNode:
                 continue
             self._accept_round_trip(frame)
             self._advance(Wrench(frame.tau_u, frame.tau_q, frame.tau_r), frame.counter)
-            self.publish_state()
-            last_publish = self.clock()
+            if self.diverged is None:  # a held state is only re-announced, not echoed at once
+                self.publish_state()
+                last_publish = self.clock()
 
     def _wait_first_command(self, should_stop: Callable[[], bool]) -> ActuatorFrame | None:
         """Hold the initial state (re-published every announce_interval) until the autopilot
@@ -228,7 +261,7 @@ class PlantNode:
                 timed_out = False
                 self.faults &= ~Fault.RX_TIMEOUT
                 wrench, counter = Wrench(command.tau_u, command.tau_q, command.tau_r), command.counter
-            self._status(now, NodeMode.FAULT if timed_out else NodeMode.RUNNING)
+            self._status(now, NodeMode.FAULT if timed_out or self.diverged else NodeMode.RUNNING)
             self._advance(wrench, counter)
             self.publish_state()
         self.stats.overruns = pacer.overruns

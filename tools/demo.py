@@ -70,30 +70,66 @@ def mission_figures(csv_path: Path, settle: float = 60.0) -> list[str]:
     return lines
 
 
+class MissionRun:
+    """Hub, plant and autopilot started for a MAVLink mission; a ground station connects to
+    `gcs_connection` (the vehicle sends its telemetry there). Use as a context manager."""
+
+    def __init__(self, run_dir: Path, lockstep: bool = True, speedup: float = 1.0, identity: str = "ardusub",
+                 home: str = "43.0,5.0,0.0", can_fd: bool = True, extra: list[str] | None = None,
+                 state_dir: Path | None = None) -> None:
+        self.run_dir = run_dir
+        run_dir.mkdir(parents=True, exist_ok=True)
+        scenario = case_to_scenario(helix_case())  # the paper's start state and disturbance
+        scenario["duration"] = None
+        self.scenario_path = run_dir / "scenario.json"
+        self.scenario_path.write_text(json.dumps(scenario, indent=2))
+        self.gcs_port = free_udp_port()
+        self.vehicle_port = free_udp_port()
+        self.clock = ["--lockstep"] if lockstep else ["--realtime", "--speedup", str(speedup)]
+        self.can = [] if can_fd else ["--no-can-fd"]
+        self.identity, self.home = identity, home
+        self.extra = extra or []
+        self.state_dir = state_dir or run_dir / "state"
+        self.fleet = Fleet(run_dir)
+
+    @property
+    def gcs_connection(self) -> str:
+        return f"udpin:127.0.0.1:{self.gcs_port}"
+
+    def start(self) -> MissionRun:
+        url = start_hub(self.fleet)
+        self.common = ["--scenario", str(self.scenario_path), "--run-dir", str(self.run_dir),
+                       "--can-interface", "remote", "--can-channel", url, *self.clock, *self.can]
+        self.fleet.start("plant", ["-m", "plant.process", *self.common])
+        self.start_autopilot()
+        return self
+
+    def start_autopilot(self, name: str = "autopilot"):
+        return self.fleet.start(name, ["-m", "autopilot.process", *self.common, "--identity", self.identity,
+                                       "--home", self.home, "--state-dir", str(self.state_dir),
+                                       "--mavlink", f"udpout:127.0.0.1:{self.gcs_port}",
+                                       "--mavlink", f"udpin:127.0.0.1:{self.vehicle_port}", *self.extra])
+
+    def stop(self) -> None:
+        self.fleet.stop()
+
+    def __enter__(self) -> MissionRun:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     run_dir = args.run_dir or Path("runs") / f"mission-{time.strftime('%Y%m%d-%H%M%S')}"
-    run_dir.mkdir(parents=True, exist_ok=True)
-    scenario = case_to_scenario(helix_case())  # the paper's start state and disturbance
-    scenario["duration"] = None
-    scenario_path = run_dir / "scenario.json"
-    scenario_path.write_text(json.dumps(scenario, indent=2))
-    gcs_port = free_udp_port()
-    clock = ["--lockstep"] if args.lockstep else ["--realtime", "--speedup", str(args.speedup)]
-    can = [] if args.can_fd else ["--no-can-fd"]
-    fleet = Fleet(run_dir)
+    mission = MissionRun(run_dir, args.lockstep, args.speedup, args.identity, args.home, args.can_fd)
     gcs = None
     result = 1
     started = time.monotonic()
     try:
-        url = start_hub(fleet)
-        common = ["--scenario", str(scenario_path), "--run-dir", str(run_dir), "--can-interface", "remote",
-                  "--can-channel", url, *clock, *can]
-        fleet.start("plant", ["-m", "plant.process", *common])
-        fleet.start("autopilot", ["-m", "autopilot.process", *common, "--identity", args.identity,
-                                  "--home", args.home, "--mavlink", f"udpout:127.0.0.1:{gcs_port}",
-                                  "--mavlink", f"udpin:127.0.0.1:{free_udp_port()}"])
-        gcs = GroundStation(f"udpin:127.0.0.1:{gcs_port}", printer=lambda text: print(f"gcs: {text}", flush=True))
+        mission.start()
+        gcs = GroundStation(mission.gcs_connection, printer=lambda text: print(f"gcs: {text}", flush=True))
         gcs.wait_heartbeat(30.0)
         items = read_mission(args.mission)
         figures = fly(gcs, items, args.timeout)
@@ -106,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if gcs is not None:
             gcs.close()
-        fleet.stop()
+        mission.stop()
     print(f"wall time {time.monotonic() - started:.1f} s; run folder {run_dir}")
     csv_path = run_dir / "autopilot.csv"
     if csv_path.exists():

@@ -130,9 +130,10 @@ def write_mission(path: Path, items: Iterable[Item]) -> None:
     Path(path).write_text("\n".join(lines) + "\n")
 
 
-def same_item(a: Item, b: Item) -> bool:
+def same_item(a: Item, b: Item, xy_tolerance: float | None = None) -> bool:
     """Field-by-field equality as a client checks a download: NaN equals NaN, x/y within the
-    int32 scaling, floats to float32 precision; `current` is not compared."""
+    int32 scaling (or `xy_tolerance`: 2e-6 deg for files MAVProxy saved with %f), floats to
+    float32 precision; `current` is not compared."""
     for f in fields(Item):
         if f.name == "current":
             continue
@@ -140,7 +141,10 @@ def same_item(a: Item, b: Item) -> bool:
         if isinstance(u, float) or isinstance(v, float):
             if math.isnan(u) and math.isnan(v):
                 continue
-            tol = 1.0 / a.scale() if f.name in ("x", "y") and a.scale() > 1 else 1e-6 * max(1.0, abs(u))
+            if f.name in ("x", "y") and a.scale() > 1:
+                tol = xy_tolerance if xy_tolerance is not None else 1.0 / a.scale()
+            else:
+                tol = 1e-6 * max(1.0, abs(u))
             if not abs(u - v) <= tol:
                 return False
         elif u != v:
@@ -159,6 +163,9 @@ class GroundStation:
         self.target_component = target_component
         self.say = printer
         self.last_heartbeat: float | None = None
+        self.current_seq = -1
+        #: (time_boot_ms, x, y, z [m NED], current mission seq) of every LOCAL_POSITION_NED seen
+        self.track: list[tuple[float, float, float, float, int]] = []
 
     def close(self) -> None:
         self.conn.close()
@@ -174,8 +181,13 @@ class GroundStation:
                 continue
             if msg.get_srcSystem() != self.target_system:
                 continue
-            if msg.get_type() == "STATUSTEXT":
+            kind = msg.get_type()
+            if kind == "STATUSTEXT":
                 self.say(f"vehicle: {msg.text}")
+            elif kind == "MISSION_CURRENT":
+                self.current_seq = msg.seq
+            elif kind == "LOCAL_POSITION_NED":
+                self.track.append((msg.time_boot_ms, msg.x, msg.y, msg.z, self.current_seq))
             if types is None or msg.get_type() in types:
                 return msg
 
@@ -193,6 +205,12 @@ class GroundStation:
             if msg.command == command:
                 return msg.result
         raise GcsError(f"no COMMAND_ACK for command {command} within {timeout} s")
+
+    def set_message_interval(self, message_id: int, rate_hz: float) -> None:
+        """SET_MESSAGE_INTERVAL: ask the vehicle to stream `message_id` at `rate_hz`."""
+        result = self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(message_id), 1e6 / rate_hz)
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            raise GcsError(f"SET_MESSAGE_INTERVAL {message_id} refused: {mavlink.enums['MAV_RESULT'][result].name}")
 
     def upload(self, items: list[Item], timeout: float = 10.0) -> float:
         """Serve the vehicle's requests until MISSION_ACK; returns the wall time [s]."""
@@ -250,7 +268,7 @@ class GroundStation:
         deadline = time.monotonic() + timeout
         last_heartbeat = time.monotonic()
         while time.monotonic() < deadline:
-            msg = self.recv(["MISSION_CURRENT", "MISSION_ITEM_REACHED", "HEARTBEAT"], 1.0)
+            msg = self.recv(None, 1.0)
             if msg is None:
                 if time.monotonic() - last_heartbeat > 5.0:
                     raise GcsError("vehicle heartbeat lost")
@@ -263,7 +281,7 @@ class GroundStation:
                 reached.append(msg.seq)
                 self.say(f"item {msg.seq} reached")
             elif kind == "MISSION_CURRENT":
-                if msg.seq != current:
+                if msg.seq != current and getattr(msg, "mission_state", 0) != mavlink.MISSION_STATE_COMPLETE:
                     current = msg.seq
                     self.say(f"current item {msg.seq} of {total}")
                 if getattr(msg, "mission_state", 0) == mavlink.MISSION_STATE_COMPLETE:

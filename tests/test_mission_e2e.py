@@ -1,0 +1,164 @@
+"""The vehicle flown end to end by real ground stations: MAVLink over UDP, CAN between processes.
+
+pymavlink (through tools.gcs) and MAVProxy itself upload the example helix mission, arm, start
+it and follow it to its end; the helix geometry is checked from telemetry alone.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import queue
+import re
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.record import COLUMNS
+from tools.demo import DEFAULT_MISSION, MissionRun
+from tools.gcs import GroundStation, fly, read_mission, same_item
+from tools.metrics import steady_figures
+from tools.simulate import Run
+
+HELIX_SEQ = 3  # examples/helix.waypoints: home, speed, entry waypoint, LOITER_TURNS
+
+
+def fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """Least-squares circle (Kasa): centre and radius."""
+    a = np.column_stack([x, y, np.ones_like(x)])
+    b = x * x + y * y
+    cx2, cy2, c = np.linalg.lstsq(a, b, rcond=None)[0]
+    cx, cy = cx2 / 2, cy2 / 2
+    return cx, cy, math.sqrt(c + cx * cx + cy * cy)
+
+
+def flown(run_dir: Path) -> Run:
+    data = np.genfromtxt(run_dir / "autopilot.csv", delimiter=",", names=True)
+    return Run("mission", {name: np.asarray(data[name]) for name in COLUMNS})
+
+
+def test_example_helix_mission_over_mavlink_and_can_converges_and_telemetry_shows_the_helix(tmp_path):
+    with MissionRun(tmp_path) as mission:
+        gcs = GroundStation(mission.gcs_connection, printer=lambda text: None)
+        try:
+            gcs.wait_heartbeat(30.0)
+            gcs.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50.0)
+            items = read_mission(DEFAULT_MISSION)
+            result = fly(gcs, items, timeout=300.0)
+        finally:
+            gcs.close()
+    assert result["reached"] == [2, HELIX_SEQ]
+    # converges like the in-process case once on the helix
+    run = flown(tmp_path)
+    on_helix = run["item"] == HELIX_SEQ
+    helix = Run("helix", {k: v[on_helix] for k, v in run.data.items()})
+    assert steady_figures(helix, helix["t"][0] + 60.0).off_track_max < 0.1
+    # geometry from telemetry alone (LOCAL_POSITION_NED while MISSION_CURRENT was the helix)
+    track = np.array([p for p in gcs.track if p[4] == HELIX_SEQ])
+    assert len(track) > 200
+    x, y, z = track[:, 1], track[:, 2], track[:, 3]
+    cx, cy, radius = fit_circle(x, y)
+    assert radius == pytest.approx(80.0, abs=1.0)
+    assert math.hypot(cx, cy) < 1.0  # centred on home, as the mission item says
+    angle = np.unwrap(np.arctan2(y - cy, x - cx))
+    assert np.all(np.diff(angle) > -0.01)  # clockwise seen from above: north towards east
+    assert (angle[-1] - angle[0]) / (2 * math.pi) == pytest.approx(3.0, abs=0.1)
+    assert z[-1] == pytest.approx(14.0, abs=0.5)  # final depth of the LOITER_TURNS item
+    settled = angle - angle[0] > math.pi  # after half a turn the vehicle is on the helix
+    climb_per_turn = -np.polyfit(angle[settled], z[settled], 1)[0] * 2 * math.pi
+    assert climb_per_turn == pytest.approx(12.0, abs=0.2)  # constant pitch: 12 m per turn
+
+
+MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("mavproxy.py"))
+
+
+class Console:
+    """MAVProxy run non-interactively, commands on stdin, output read line by line."""
+
+    def __init__(self, master: str, workdir: Path) -> None:
+        env = {**os.environ, "HOME": str(workdir)}
+        self.proc = subprocess.Popen(
+            [sys.executable, MAVPROXY, f"--master={master}", "--nowait",
+             f"--state-basedir={workdir}", "--default-modules=link,signing,log,wp,rally,fence,param,relay,"
+             "tuneopt,arm,mode,calibration,rc,auxopt,misc,cmdlong,battery,terrain,output,adsb,layout",
+             "--target-system=1", "--target-component=1"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=workdir,
+            env=env)
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.log: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.put(line.rstrip())
+
+    def send(self, command: str) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+
+    def expect(self, pattern: str, timeout: float = 30.0) -> re.Match:
+        deadline = time.monotonic() + timeout
+        regex = re.compile(pattern)
+        while time.monotonic() < deadline:
+            try:
+                line = self.lines.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            self.log.append(line)
+            if match := regex.search(line):
+                return match
+        raise AssertionError(f"MAVProxy never printed {pattern!r}; last lines:\n" + "\n".join(self.log[-30:]))
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+@pytest.mark.skipif(not Path(MAVPROXY).exists(), reason="MAVProxy is installed by dev.py set-up")
+def test_mavproxy_loads_lists_saves_arms_flies_the_helix_and_disarms(tmp_path):
+    saved = tmp_path / "saved.waypoints"
+    with MissionRun(tmp_path / "run") as mission:
+        console = Console(mission.gcs_connection, tmp_path)
+        try:
+            console.expect(r"Detected vehicle|online system 1", 30)
+            console.send(f"wp load {DEFAULT_MISSION}")
+            console.expect(r"Loaded 4 (waypoints|mission items)", 30)
+            console.expect(r"Sent all 4 (waypoints|mission items)|Flight plan received", 30)
+            console.send("wp list")
+            console.expect(r"Saved 4 (waypoints|mission items)|Requesting 4 (waypoints|mission items)", 30)
+            time.sleep(1.0)
+            console.send(f"wp save {saved}")
+            console.expect(r"Saved 4 (waypoints|mission items)", 30)
+            # lockstep runs the simulation as soon as the vehicle is armed: go to AUTO at once,
+            # before the disturbance can tumble an uncontrolled vehicle in MANUAL
+            console.send("arm throttle")
+            console.send("mode auto")
+            console.expect(r"COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", 30)
+            console.expect(r"COMMAND_ACK: DO_SET_MODE: ACCEPTED", 30)
+            console.expect(r"waypoint 3", 120)
+            console.expect(r"mission complete", 300)
+            console.send("disarm")
+            console.expect(r"COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", 30)
+        finally:
+            console.close()
+    assert any("waypoint 2" in line for line in console.log)  # MAVProxy's report of each current item
+    original, back = read_mission(DEFAULT_MISSION), read_mission(saved)
+    assert len(back) == len(original)
+    # MAVProxy's wp save writes %f: 1e-6 deg, so compare x/y within 2e-6 deg (MAVLINK-CLIENTS R5.4)
+    assert all(same_item(a, b, xy_tolerance=2e-6) for a, b in zip(original, back))
+    run = flown(tmp_path / "run")
+    assert HELIX_SEQ in set(run["item"].astype(int))
