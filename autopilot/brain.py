@@ -101,6 +101,7 @@ class MissionBrain:
         self.manual: ManualInput | None = None
         self.speed_override: float | None = None
         self.last_output: ControlOutput | None = None
+        self.telemetry = None  # a RerunTelemetry, set by the process when Rerun is on
 
     # ---------------------------------------------------------------- Brain protocol
     @property
@@ -167,6 +168,8 @@ class MissionBrain:
         elif isinstance(event, ModeChanged):
             log.info("mode %s -> %s", event.previous.value, event.mode.value)
             self.mode = event.mode
+            if self.telemetry is not None:
+                self.telemetry.mode(self.t, event.mode.value)
             self.behaviour = None
             if event.mode is not Mode.AUTO:
                 self.plan = None
@@ -266,7 +269,7 @@ class MissionBrain:
         return Wrench(m.x / 1000.0 * g.tau_u_max, (m.z - 500) / 500.0 * g.tau_q_max, m.r / 1000.0 * g.tau_r_max)
 
     def vehicle_time(self) -> float:
-        return self.vehicle._clock()
+        return self.vehicle.clock()
 
     # ---------------------------------------------------------------- telemetry
     def _telemetry(self, out: ControlOutput | None, wrench: Wrench) -> None:

@@ -106,7 +106,7 @@ class AutopilotNode:
     def __init__(self, bus, brain: Brain, period: float = 0.02, profile: str = "fd", lockstep: bool = True,
                  speedup: float = 1.0, stale_periods: float = 2.5, lockstep_timeout: float = 1.0,
                  log_path: Path | None = None, path_of: Callable[[], object] | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, telemetry=None) -> None:
         self.bus = bus
         self.brain = brain
         self.period = period
@@ -119,6 +119,8 @@ class AutopilotNode:
         self.lockstep_timeout = lockstep_timeout
         self.clock = clock
         self.decoder = Decoder(profile)
+        self.telemetry = telemetry
+        self._logged_path = None
         self.stats = LoopStats("autopilot", "lockstep" if lockstep else f"realtime x{speedup:g}")
         self.faults = 0
         self.last_counter: int | None = None
@@ -193,6 +195,12 @@ class AutopilotNode:
         self._send_actuator(frame.counter, t, wrench)
         self.last_counter, self.last_t = frame.counter, t
         self.stats.steps += 1
+        if self.telemetry is not None and out is not None and self._path_of is not None:
+            path = self._path_of()
+            if path is not self._logged_path:
+                self._logged_path = path
+                self.telemetry.log_path(path, t=t)
+            self.telemetry.autopilot_step(t, out, self.brain_speed(), state)
         if self._writer is not None and out is not None and self._path_of is not None:
             self._rows.append(record_row(t, state, out, self._path_of(), self.brain_speed(),
                                          getattr(self.brain, "current_item", -1)))

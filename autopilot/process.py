@@ -18,7 +18,16 @@ from autopilot.params import Gains
 from autopilot.path import Line, PathSequence
 from autopilot.scenario import path_from_dicts
 from link.can_bus import add_can_arguments, bus_from_args
-from link.runtime import StopFlag, add_run_arguments, read_scenario, setup_logging, write_json
+from link.runtime import (
+    StopFlag,
+    TelemetryLogHandler,
+    add_rerun_arguments,
+    add_run_arguments,
+    open_telemetry,
+    read_scenario,
+    setup_logging,
+    write_json,
+)
 
 log = logging.getLogger("autopilot")
 
@@ -27,6 +36,7 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="auv-autopilot", description=__doc__)
     add_run_arguments(p, scenario_required=False)
     add_can_arguments(p)
+    add_rerun_arguments(p)
     m = p.add_argument_group("MAVLink vehicle")
     m.add_argument("--mavlink", action="append", default=None, metavar="CONNECTION",
                    help=f"pymavlink connection string, repeatable (default: {' and '.join(DEFAULT_CONNECTIONS)})")
@@ -92,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
             placeholder = PathSequence((Line((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), extend=True),))
             controller = Controller(placeholder, vehicle.params.gains(), period, controller=args.controller)
             brain = MissionBrain(vehicle, controller)
+        telemetry = open_telemetry(args, "autopilot")
         bus = bus_from_args(args)
     except (ValueError, KeyError, OSError) as exc:
         print(f"auv-autopilot: {exc}", file=sys.stderr)
@@ -99,7 +110,13 @@ def main(argv: list[str] | None = None) -> int:
             vehicle.close()
         return 2
     node = AutopilotNode(bus, brain, period, bus.profile, args.lockstep, args.speedup, args.stale_periods,
-                         log_path=args.run_dir / "autopilot.csv", path_of=lambda: controller.path)
+                         log_path=args.run_dir / "autopilot.csv", path_of=lambda: controller.path,
+                         telemetry=telemetry)
+    if telemetry is not None:
+        telemetry.log_blueprint()
+        telemetry.mode(0.0, getattr(brain, "mode", "AUTO"))
+        brain.telemetry = telemetry
+        logging.getLogger().addHandler(TelemetryLogHandler(telemetry, lambda: node.last_t))
     log.info("autopilot %s on %s (%s), period %.3f s", node.stats.mode, bus.channel_info, bus.profile, period)
     try:
         stats = node.run(stop)
@@ -107,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
         bus.shutdown()
         if vehicle is not None:
             vehicle.close()
+        if telemetry is not None:
+            telemetry.close()
     write_json(args.run_dir / "autopilot_stats.json", stats.__dict__)
     log.info("autopilot stopped at t=%.2f s after %d steps", stats.sim_time_s, stats.steps)
     return 0

@@ -39,6 +39,7 @@ Entity tree (who logs it; rows per call)::
     disturbance/tau_Eu|tau_Ev|tau_Ew|tau_Eq|tau_Er   tau_E(t) of section 4      plant
     status/mode                  StateChange, the vehicle mode                  autopilot
     events/<role>                TextLog: modes, mission items, failsafes, link faults
+                                 (events/autopilot, events/plant, events/inprocess)
 
 Cost to the caller: `autopilot_step` and `plant_step` only append a tuple of references to a
 list (the derived row is `autopilot.record.record_row`, computed later); every `flush_every`
@@ -47,7 +48,10 @@ them in one Arrow record batch (`RecordingStream.send_record_batch`). For the pr
 the hand-off never blocks: if the sender falls `max_pending` batches behind (a stuck sink),
 further batches are dropped and counted (`dropped_batches`); the in-process runner waits
 instead, so an offline run keeps every sample. Rerun's own sinks (file, gRPC client) run on Rust
-threads, so a slow or absent viewer does not reach the control loop.
+threads, and attaching them (which waits about 5 s for a viewer that is not there) is the
+sender's first job, so a slow or absent viewer does not reach the control loop; `close()`
+then waits up to about 5 s more while rerun gives the viewer a last chance, and a file sink
+beside it is still complete.
 
 The blueprint (`log_blueprint`) is sent by the autopilot (or the in-process runner), never by
 the plant: the autopilot is always there (the plant may be a HIL bench) and knows the layout.
@@ -57,6 +61,7 @@ Checked against rerun-sdk 0.41.0 (installed sources, not the docs of other versi
 
 from __future__ import annotations
 
+import atexit
 import math
 import queue
 import threading
@@ -174,11 +179,14 @@ def body_quaternion(theta, psi):
 
 
 def los_vectors(chi_d, ups_d, length: float = LOS_LENGTH):
-    """Vector of `length` [m] along the desired azimuth chi_d and elevation ups_d [rad]
-    (R_z(chi_d) R_y(ups_d) e_x; ups > 0 climbs, so z = -sin(ups_d)); arrays -> (n, 3)."""
+    """Vector of `length` [m] along the desired azimuth chi_d and elevation ups_d [rad]:
+    R_z(chi_d) R_y(ups_d) [length, 0, 0] (`autopilot.geometry.rotate_zy`, the rotation of
+    eqs (5), (12); ups > 0 climbs). Floats or arrays -> (3,) or (n, 3)."""
+    from autopilot.geometry import rotate_zy  # autopilot side only: the plant never calls it
+
     chi, ups = np.asarray(chi_d, dtype=float), np.asarray(ups_d, dtype=float)
-    cu = np.cos(ups)
-    return length * np.stack((cu * np.cos(chi), cu * np.sin(chi), -np.sin(ups)), axis=-1)
+    zero = np.zeros_like(chi)
+    return np.stack(rotate_zy(chi, ups, (zero + length, zero, zero), xp=np), axis=-1)
 
 
 def path_strips(path: PathSequence, samples_per_segment: int = 500,
@@ -214,12 +222,16 @@ class _Sender:
             self._thread = threading.Thread(target=self._run, name="rerun-telemetry", daemon=True)
             self._thread.start()
 
-    def submit(self, job: Callable[[], None]) -> None:
+    def submit(self, job: Callable[[], None], wait: float | None = None) -> None:
+        """Queue `job`; with `wait` [s] block up to that long for room instead of dropping."""
         if self._queue is None:
             self._execute(job)
             return
         try:
-            self._queue.put(job, block=not self.drop_when_behind)
+            if wait is not None:
+                self._queue.put(job, timeout=wait)
+            else:
+                self._queue.put(job, block=not self.drop_when_behind)
         except queue.Full:
             self.dropped += 1
             if self.dropped == 1:
@@ -275,6 +287,8 @@ class RerunTelemetry:
     drop_when_behind: when `max_pending` batches wait for the sender, drop new ones (the
     default for the real-time "autopilot" and "plant" roles: the loop never waits) or wait for
     room (the default for "inprocess": an offline run wants every sample).
+    Call the step methods from the control-loop thread; log_path, event and mode may come from
+    any thread (each row keeps the path it was computed on).
     """
 
     def __init__(self, app_id: str = APP_ID, recording_id: str | None = None,
@@ -295,7 +309,7 @@ class RerunTelemetry:
         self._autopilot_rows: list[tuple] = []
         self._plant_rows: list[tuple] = []
         self._path: PathSequence | None = None
-        self._closed = False
+        self._active = False  # enabled and not closed: the per-step calls check only this
         self.recording_id = recording_id or new_recording_id()
         if not enabled:
             return
@@ -315,16 +329,20 @@ class RerunTelemetry:
             self.rrd_path.parent.mkdir(parents=True, exist_ok=True)
             sinks.append(rr.FileSink(str(self.rrd_path)))
         if connect_url is not None:
-            sinks.append(rr.GrpcSink(connect_url))
-        self.rec.set_sinks(*sinks)
-        if recording_name:
-            self.rec.send_recording_name(recording_name)
+            try:
+                sinks.append(rr.GrpcSink(connect_url))
+            except RuntimeError as exc:  # rerun checks the URL here, without connecting
+                raise ValueError(f"connect_url {connect_url!r}: {exc}") from None
         self._specs = _component_specs(rr)
         self._schemas: dict[str, Any] = {}
         if drop_when_behind is None:
             drop_when_behind = role != "inprocess"
         self._sender = _Sender(threaded, max_pending, drop_when_behind)
-        self._log_static()
+        # attaching a gRPC sink waits for the viewer (about 5 s when there is none): the sender
+        # does it, with everything else this object sends, so the caller never waits
+        self._sender.submit(partial(self._open, sinks, recording_name))
+        self._active = True
+        atexit.register(self.close)  # a process that forgets close() still gets a whole .rrd
 
     # --- what the processes call -----------------------------------------------------------
 
@@ -334,12 +352,13 @@ class RerunTelemetry:
 
     def log_blueprint(self) -> None:
         """Send the default layout (3D view, grouped plots, event log). Autopilot only."""
-        if not self.enabled:
-            return
         if self.role == "plant":
             raise ValueError("the autopilot sends the blueprint, not the plant "
                              "(one blueprint per recording)")
-        self.rec.send_blueprint(default_blueprint(), make_active=True, make_default=True)
+        if not self._active:
+            return
+        self._sender.submit(partial(self.rec.send_blueprint, default_blueprint(),
+                                    make_active=True, make_default=True), wait=5.0)
 
     def log_path(self, path: PathSequence, samples_per_segment: int = 500, *, t: float = 0.0,
                  extent: float = PATH_EXTENT) -> bool:
@@ -349,9 +368,8 @@ class RerunTelemetry:
         if path == self._path:
             return False
         self._path = path
-        if not self.enabled:
+        if not self._active:
             return False
-        self._flush_rows()  # rows of the previous path go out before the new path
         self._sender.submit(partial(self._send_path, path, t, samples_per_segment, extent))
         return True
 
@@ -359,7 +377,7 @@ class RerunTelemetry:
                        state: VehicleState) -> None:
         """One control step at t [s]: the sampled `state`, the `output` computed on it and the
         desired speed U_d [m/s]. Costs the caller one list append."""
-        if not self.enabled:
+        if not self._active:
             return
         if self._path is None:
             self._require("autopilot")
@@ -373,7 +391,7 @@ class RerunTelemetry:
                    disturbance: Sequence[float]) -> None:
         """One plant sample at t [s]: true `state`, the `wrench` being applied and the
         disturbance tau_E(t) = (tau_Eu, tau_Ev, tau_Ew, tau_Eq, tau_Er) [N, N m]."""
-        if not self.enabled:
+        if not self._active:
             return
         self._plant_rows.append((t, *state, *wrench, *disturbance))
         if len(self._plant_rows) >= self.flush_every:
@@ -385,21 +403,24 @@ class RerunTelemetry:
         failsafe, link fault. level: one of LEVELS."""
         if level not in LEVELS:
             raise ValueError(f"event level must be one of {LEVELS}, got {level!r}")
-        if not self.enabled:
+        if not self._active:
             return
         self._sender.submit(partial(self._send_event, t, text, level))
 
-    def mode(self, t: float, mode: str) -> None:
-        """The vehicle entered `mode` at t [s]: a state lane (`status/mode`) and an event."""
+    def mode(self, t: float, mode) -> None:
+        """The vehicle entered `mode` (a name or an enum such as autopilot.modes.Mode) at t [s]:
+        a state lane (`status/mode`) and an event."""
         self._require("autopilot")
-        if not self.enabled:
+        if not self._active:
             return
-        self._sender.submit(partial(self._send_mode, t, str(mode)))
-        self.event(t, f"mode {mode}")
+        name = getattr(mode, "name", None) or str(mode)
+        self._sender.submit(partial(self._send_mode, t, name))
+        self.event(t, f"mode {name}")
 
     def flush(self, timeout: float = 5.0) -> None:
-        """Send everything buffered so far and wait for the sender (not for the sinks)."""
-        if not self.enabled:
+        """Send everything buffered so far and wait for the sender (not for the sinks); for
+        the end of a phase or a test, not for every step of a control loop."""
+        if not self._active:
             return
         self._flush_rows()
         if not self._sender.drain(timeout):
@@ -407,21 +428,19 @@ class RerunTelemetry:
                           RuntimeWarning, stacklevel=2)
         self._raise_failures()
 
-    def close(self, timeout: float = 5.0) -> None:
-        """Flush, stop the sender, finalize the sinks (the .rrd gets its footer)."""
-        if not self.enabled or self._closed:
+    def close(self, timeout: float = 10.0) -> None:
+        """Flush, finalize the sinks (the .rrd gets its footer) and stop the sender, waiting
+        at most `timeout` [s]. A file sink finalizes at once; an unreachable viewer holds the
+        finalization for about 5 s (rerun's last connection attempt), after which its pending
+        messages are dropped."""
+        if not self._active:
             return
-        self._closed = True
+        self._active = False
+        atexit.unregister(self.close)
         self._flush_rows()
-        stopped = self._sender.stop(timeout)
-        try:
-            self.rec.flush(timeout_sec=timeout)
-        except Exception as exc:  # a viewer that went away must not fail the run
-            warnings.warn(f"rerun telemetry: flush to the sinks failed: {exc}",
-                          RuntimeWarning, stacklevel=2)
-        self.rec.disconnect()
-        if not stopped:
-            warnings.warn("rerun telemetry: sender thread did not stop in time",
+        self._sender.submit(self._finalize, wait=timeout)
+        if not self._sender.stop(timeout):
+            warnings.warn(f"rerun telemetry: the sinks were not finalized within {timeout} s",
                           RuntimeWarning, stacklevel=2)
         self._raise_failures()
 
@@ -451,6 +470,17 @@ class RerunTelemetry:
         if self._plant_rows:
             rows, self._plant_rows = self._plant_rows, []
             self._sender.submit(partial(self._send_plant, rows))
+
+    def _open(self, sinks: list, recording_name: str | None) -> None:
+        self.rec.set_sinks(*sinks)
+        if recording_name:
+            self.rec.send_recording_name(recording_name)
+        self._log_static()
+
+    def _finalize(self) -> None:
+        # disconnect() flushes every sink and writes the .rrd footer; an unreachable viewer's
+        # part is dropped by rerun after its last connection attempt (about 5 s)
+        self.rec.disconnect()
 
     def _log_static(self) -> None:
         rr = self._rr
@@ -630,4 +660,5 @@ def default_blueprint():
         grid_columns=3,
     )
     return rrb.Blueprint(rrb.Horizontal(left, plots, column_shares=[2, 3]),
-                         rrb.TimePanel(timeline=TIMELINE), collapse_panels=True)
+                         rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
+                         collapse_panels=True)

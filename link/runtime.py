@@ -26,6 +26,45 @@ def add_run_arguments(parser: argparse.ArgumentParser, scenario_required: bool =
     group.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
 
 
+def add_rerun_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("Rerun telemetry")
+    group.add_argument("--rerun-rrd", type=Path, default=None, help="write this process's .rrd here "
+                       "(default RUN_DIR/<role>.rrd)")
+    group.add_argument("--rerun-connect", default=None, metavar="URL",
+                       help="also stream live to a viewer you started, e.g. rerun+http://127.0.0.1:9876/proxy")
+    group.add_argument("--recording-id", default=None, help="shared by the processes of one run (the launcher's)")
+    group.add_argument("--no-rerun", action="store_true", help="no Rerun telemetry")
+
+
+def open_telemetry(args: argparse.Namespace, role: str):
+    """The process's RerunTelemetry from the flags (None with --no-rerun); its log records of
+    INFO and above also go to the recording's text log."""
+    if args.no_rerun:
+        return None
+    from link.rerun_telemetry import RerunTelemetry
+
+    telemetry = RerunTelemetry(recording_id=args.recording_id, role=role,
+                               rrd_path=args.rerun_rrd or args.run_dir / f"{role}.rrd",
+                               connect_url=args.rerun_connect)
+    return telemetry
+
+
+class TelemetryLogHandler(logging.Handler):
+    """Forwards log records to the Rerun text log at the process's current simulated time."""
+
+    def __init__(self, telemetry, sim_time) -> None:
+        super().__init__(logging.INFO)
+        self.telemetry = telemetry
+        self.sim_time = sim_time
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            level = {"WARNING": "WARN"}.get(record.levelname, record.levelname)
+            self.telemetry.event(self.sim_time(), record.getMessage(), level)
+        except Exception:  # telemetry must never take a process down
+            self.handleError(record)
+
+
 def setup_logging(role: str, level: str) -> None:
     logging.basicConfig(level=level, stream=sys.stderr,
                         format=f"%(asctime)s {role} %(levelname)s %(message)s", datefmt="%H:%M:%S")

@@ -75,7 +75,7 @@ class PlantNode:
     def __init__(self, bus, plant: Plant, period: float = 0.02, profile: str = "fd", lockstep: bool = True,
                  speedup: float = 1.0, command_timeout: float = 0.1, announce_interval: float = 0.25,
                  duration: float | None = None, log_path: Path | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, telemetry=None) -> None:
         plant.substeps(period)  # validates period against the RK4 step
         self.bus = bus
         self.plant = plant
@@ -88,6 +88,7 @@ class PlantNode:
         self.duration = duration
         self.clock = clock
         self.decoder = Decoder(profile)
+        self.telemetry = telemetry
         self.k = 0
         self.stats = LoopStats("plant", "lockstep" if lockstep else f"realtime x{speedup:g}")
         self.faults = 0
@@ -153,6 +154,9 @@ class PlantNode:
         self._published_at.pop(self.k, None)
         self.k += 1
         self.stats.steps += 1
+        if self.telemetry is not None:
+            t = self.plant.t
+            self.telemetry.plant_step(t, self.plant.state, wrench, self.plant.disturbance(t))
 
     def _log_row(self, wrench: Wrench, counter: int) -> None:
         if self._writer is not None:

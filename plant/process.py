@@ -7,7 +7,16 @@ import logging
 import sys
 
 from link.can_bus import add_can_arguments, bus_from_args
-from link.runtime import StopFlag, add_run_arguments, read_scenario, setup_logging, write_json
+from link.runtime import (
+    StopFlag,
+    TelemetryLogHandler,
+    add_rerun_arguments,
+    add_run_arguments,
+    open_telemetry,
+    read_scenario,
+    setup_logging,
+    write_json,
+)
 from plant.node import PlantNode
 from plant.scenario import PlantSetup
 
@@ -18,6 +27,7 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="auv-plant", description=__doc__)
     add_run_arguments(p)
     add_can_arguments(p)
+    add_rerun_arguments(p)
     p.add_argument("--command-timeout", type=float, default=0.1,
                    help="real time: zero forces after this many simulated seconds without a command")
     p.add_argument("--announce-interval", type=float, default=0.25,
@@ -35,18 +45,24 @@ def main(argv: list[str] | None = None) -> int:
         period = args.control_period or float(scenario.get("control_period", 0.02))
         duration = args.duration if args.duration is not None else scenario.get("duration")
         plant = setup.build()
+        telemetry = open_telemetry(args, "plant")
         bus = bus_from_args(args)
     except (ValueError, KeyError) as exc:
         print(f"auv-plant: {exc}", file=sys.stderr)
         return 2
     node = PlantNode(bus, plant, period, bus.profile, args.lockstep, args.speedup, args.command_timeout,
                      args.announce_interval, None if duration is None else float(duration),
-                     args.run_dir / "plant.csv")
+                     args.run_dir / "plant.csv", telemetry=telemetry)
+    if telemetry is not None:
+        telemetry.plant_step(0.0, plant.state, (0.0, 0.0, 0.0), plant.disturbance(0.0))
+        logging.getLogger().addHandler(TelemetryLogHandler(telemetry, lambda: node.plant.t))
     log.info("plant %s on %s (%s), period %.3f s", node.stats.mode, bus.channel_info, bus.profile, period)
     try:
         stats = node.run(stop)
     finally:
         bus.shutdown()
+        if telemetry is not None:
+            telemetry.close()
     write_json(args.run_dir / "plant_stats.json", stats.__dict__)
     log.info("plant stopped at t=%.2f s after %d steps", stats.sim_time_s, stats.steps)
     return 0

@@ -19,9 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.record import COLUMNS
+from link.rerun_telemetry import new_recording_id
 from tools.cases import case_to_scenario, helix_case
 from tools.gcs import GcsError, GroundStation, fly, read_mission
-from tools.launch import Fleet, start_hub
+from tools.launch import Fleet, merge_recordings, rerun_args, start_hub
 from tools.metrics import format_steady, steady_figures
 from tools.simulate import Run
 
@@ -48,6 +49,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--home", default="43.0,5.0,0.0", help="LAT,LON,ALT of home (the mission file's frame)")
     p.add_argument("--timeout", type=float, default=900.0, help="wall seconds for the whole mission")
     p.add_argument("--can-fd", action=argparse.BooleanOptionalAction, default=True)
+    p.add_argument("--no-rerun", action="store_true", help="no Rerun recording")
+    p.add_argument("--rerun-connect", default=None, metavar="URL",
+                   help="also stream live to a viewer you started (rerun+http://127.0.0.1:9876/proxy)")
     return p
 
 
@@ -76,7 +80,7 @@ class MissionRun:
 
     def __init__(self, run_dir: Path, lockstep: bool = True, speedup: float = 1.0, identity: str = "ardusub",
                  home: str = "43.0,5.0,0.0", can_fd: bool = True, extra: list[str] | None = None,
-                 state_dir: Path | None = None) -> None:
+                 state_dir: Path | None = None, rerun: bool = True, rerun_connect: str | None = None) -> None:
         self.run_dir = run_dir
         run_dir.mkdir(parents=True, exist_ok=True)
         scenario = case_to_scenario(helix_case())  # the paper's start state and disturbance
@@ -91,6 +95,9 @@ class MissionRun:
         self.extra = extra or []
         self.state_dir = state_dir or run_dir / "state"
         self.fleet = Fleet(run_dir)
+        self.rerun = rerun_args(argparse.Namespace(no_rerun=not rerun, rerun_connect=rerun_connect,
+                                                   recording_id=new_recording_id() if rerun else None))
+        self.recording: Path | None = None
 
     @property
     def gcs_connection(self) -> str:
@@ -99,7 +106,7 @@ class MissionRun:
     def start(self) -> MissionRun:
         url = start_hub(self.fleet)
         self.common = ["--scenario", str(self.scenario_path), "--run-dir", str(self.run_dir),
-                       "--can-interface", "remote", "--can-channel", url, *self.clock, *self.can]
+                       "--can-interface", "remote", "--can-channel", url, *self.clock, *self.can, *self.rerun]
         self.fleet.start("plant", ["-m", "plant.process", *self.common])
         self.start_autopilot()
         return self
@@ -112,6 +119,8 @@ class MissionRun:
 
     def stop(self) -> None:
         self.fleet.stop()
+        if "--no-rerun" not in self.rerun and self.recording is None:
+            self.recording = merge_recordings(self.run_dir)
 
     def __enter__(self) -> MissionRun:
         return self.start()
@@ -123,7 +132,8 @@ class MissionRun:
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     run_dir = args.run_dir or Path("runs") / f"mission-{time.strftime('%Y%m%d-%H%M%S')}"
-    mission = MissionRun(run_dir, args.lockstep, args.speedup, args.identity, args.home, args.can_fd)
+    mission = MissionRun(run_dir, args.lockstep, args.speedup, args.identity, args.home, args.can_fd,
+                         rerun=not args.no_rerun, rerun_connect=args.rerun_connect)
     gcs = None
     result = 1
     started = time.monotonic()
@@ -147,9 +157,11 @@ def main(argv: list[str] | None = None) -> int:
     csv_path = run_dir / "autopilot.csv"
     if csv_path.exists():
         print("\n".join(mission_figures(csv_path)))
-    for name in ("autopilot.csv", "plant.csv", "autopilot.log", "plant.log", "hub.log", "scenario.json"):
+    for name in ("autopilot.csv", "plant.csv", "autopilot.log", "plant.log", "hub.log", "scenario.json", "run.rrd"):
         if (run_dir / name).exists():
             print(f"wrote {run_dir / name}")
+    if mission.recording is not None:
+        print(f"open the Rerun recording with: rerun {mission.recording}")
     return result
 
 

@@ -93,9 +93,33 @@ def start_hub(fleet: Fleet, timeout: float = 15.0) -> str:
     raise RuntimeError(f"CAN hub did not start; see {hub.log_path}")
 
 
+def rerun_args(args: argparse.Namespace) -> list[str]:
+    """The Rerun flags every process of a run gets: one recording id, or --no-rerun."""
+    if getattr(args, "no_rerun", False):
+        return ["--no-rerun"]
+    out = ["--recording-id", args.recording_id]
+    if getattr(args, "rerun_connect", None):
+        out += ["--rerun-connect", args.rerun_connect]
+    return out
+
+
+def merge_recordings(run_dir: Path) -> Path | None:
+    """Merge the processes' .rrd files into RUN_DIR/run.rrd (verified); None if there are none."""
+    parts = [p for p in (run_dir / "autopilot.rrd", run_dir / "plant.rrd") if p.exists()]
+    if not parts:
+        return None
+    from tools.rerun_tools import RerunToolError, merge_rrd
+
+    try:
+        return merge_rrd(parts, run_dir / "run.rrd")
+    except RerunToolError as exc:
+        print(f"auv-run: could not merge the Rerun recordings: {exc}", file=sys.stderr)
+        return None
+
+
 def node_args(module: str, scenario: Path, args: argparse.Namespace, url: str | None) -> list[str]:
     out = ["-m", module, "--scenario", str(scenario), "--run-dir", str(args.run_dir),
-           "--log-level", args.log_level]
+           "--log-level", args.log_level, *rerun_args(args)]
     out += ["--lockstep"] if args.lockstep else ["--realtime", "--speedup", str(args.speedup)]
     if args.duration is not None:
         out += ["--duration", str(args.duration)]
@@ -120,6 +144,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--log-level", default="INFO")
     p.add_argument("--timeout", type=float, default=None, help="wall seconds before giving up")
     p.add_argument("--autopilot-arg", action="append", default=[], help="extra autopilot argument")
+    p.add_argument("--no-rerun", action="store_true", help="no Rerun recording")
+    p.add_argument("--rerun-connect", default=None, metavar="URL", help="also stream live to this viewer")
     return p
 
 
@@ -130,6 +156,10 @@ def run(args: argparse.Namespace) -> dict:
     args.run_dir.mkdir(parents=True, exist_ok=True)
     scenario_path = args.run_dir / "scenario.json"
     scenario_path.write_text(json.dumps(scenario, indent=2))
+    if not getattr(args, "no_rerun", False):
+        from link.rerun_telemetry import new_recording_id
+
+        args.recording_id = new_recording_id()
     fleet = Fleet(args.run_dir)
     started = time.monotonic()
     outcome = "completed"
@@ -158,8 +188,9 @@ def run(args: argparse.Namespace) -> dict:
         outcome = "interrupted"
     finally:
         fleet.stop()
+    recording = None if getattr(args, "no_rerun", False) else merge_recordings(args.run_dir)
     return {"outcome": outcome, "run_dir": str(args.run_dir), "wall_s": time.monotonic() - started,
-            "pids": {c.name: c.pid for c in fleet.children}}
+            "pids": {c.name: c.pid for c in fleet.children}, "recording": recording}
 
 
 def report(run_dir: Path) -> list[str]:
@@ -216,6 +247,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f"run {result['outcome']} in {result['wall_s']:.1f} s wall: {result['run_dir']}")
     print("\n".join(report(Path(result["run_dir"]))))
+    if result["recording"] is not None:
+        print(f"Rerun recording: {result['recording']} (open it with: rerun {result['recording']})")
     return 0 if result["outcome"] == "completed" else 1
 
 

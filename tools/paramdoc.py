@@ -5,14 +5,14 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from autopilot.params import PARAM_TABLE
+from autopilot.param_store import ParamStore
 
 HEADER = "| name | default | range | unit | meaning |"
 
 
 def markdown_rows() -> list[str]:
     return [f"| `{p.name}` | {p.default:g} | {p.minimum:g} .. {p.maximum:g} | {p.unit} | {p.meaning} |"
-            for p in PARAM_TABLE]
+            for p in ParamStore(None).specs]
 
 
 def refresh_readme(readme: Path) -> None:

@@ -38,7 +38,41 @@ def case_parser() -> argparse.ArgumentParser:
     p.add_argument("--disturbance-scale", type=float, default=1.0)
     p.add_argument("--out", type=Path, default=Path("runs"), help="output folder")
     p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--rerun-rrd", type=Path, default=None, metavar="PATH",
+                   help="write the Rerun recording here (default: OUT/CASE.rrd, unless "
+                        "--rerun-connect is given)")
+    p.add_argument("--rerun-connect", default=None, metavar="URL",
+                   help="stream live to a Rerun viewer you started, e.g. "
+                        "rerun+http://127.0.0.1:9876/proxy")
+    p.add_argument("--no-rerun", action="store_true", help="no Rerun recording")
     return p
+
+
+def open_telemetry(args: argparse.Namespace, case_name: str):
+    """The in-process RerunTelemetry the options ask for (None with --no-rerun). Without any
+    --rerun option a missing rerun-sdk only skips the recording, with a note."""
+    if args.no_rerun:
+        return None
+    explicit = args.rerun_rrd is not None or args.rerun_connect is not None
+    rrd = args.rerun_rrd
+    if rrd is None and args.rerun_connect is None:
+        rrd = args.out / f"{case_name}.rrd"
+    try:
+        import rerun  # noqa: F401
+    except ImportError:
+        if explicit:
+            raise ValueError("--rerun-rrd / --rerun-connect need rerun-sdk "
+                             "(pip install rerun-sdk==0.41.0)") from None
+        print("auv-case: rerun-sdk is not installed, no .rrd written (--no-rerun silences this)",
+              file=sys.stderr)
+        return None
+    from link.rerun_telemetry import RerunTelemetry
+
+    telemetry = RerunTelemetry(role="inprocess", rrd_path=rrd, connect_url=args.rerun_connect,
+                               recording_name=f"{case_name} ({args.controller}-input)",
+                               flush_every=500)
+    telemetry.log_blueprint()
+    return telemetry
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,9 +85,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         gains = Gains().with_params(**changes)
         case = CASES[args.case]()
+        telemetry = open_telemetry(args, case.name)
         t0 = time.perf_counter()
-        run = simulate(case, gains, args.controller, args.control_period, args.plant_step,
-                       args.duration, disturbance_scale=args.disturbance_scale)
+        try:
+            run = simulate(case, gains, args.controller, args.control_period, args.plant_step,
+                           args.duration, disturbance_scale=args.disturbance_scale, telemetry=telemetry)
+        finally:
+            if telemetry is not None:
+                telemetry.close()
         wall = time.perf_counter() - t0
     except ValueError as exc:
         print(f"auv-case: {exc}", file=sys.stderr)
@@ -69,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
               f"azimuth drop {c.azimuth_drop:.3f} deg (recovery {c.azimuth_recovery:.1f} s)")
     stem = f"{case.name}_{args.controller}"
     print(f"time series: {write_csv(run, args.out / f'{stem}.csv')}")
+    if telemetry is not None:
+        where = [str(p) for p in (telemetry.rrd_path, telemetry.connect_url) if p is not None]
+        print(f"rerun recording: {', '.join(where)}")
     if not args.no_figures:
         from tools.figures import write_figures
 

@@ -38,17 +38,25 @@ class Run:
 def simulate(case: Case, gains: Gains | None = None, controller: str = SINGLE_INPUT,
              control_period: float = 0.02, plant_step: float = 0.01,
              duration: float | None = None, vehicle: VehicleParams = TABLE7,
-             disturbance_scale: float = 1.0, record: bool = True, wire_float32: bool = False) -> Run:
+             disturbance_scale: float = 1.0, record: bool = True, wire_float32: bool = False,
+             telemetry=None) -> Run:
     """Fly `case` in-process for `duration` [s] (default: the case's) and record every step.
 
     `wire_float32` passes the state and the wrench through exactly what the CAN frames do to
     them (psi wrapped, float32 rounding): the reference a lockstep run over CAN must match.
+    `telemetry` is a `link.rerun_telemetry.RerunTelemetry` ("inprocess" role), or the pair
+    (autopilot, plant) the two processes would hold: every step is logged to it.
     """
     gains = gains or Gains()
     ctl = Controller(case.path, gains, control_period, vehicle, controller)
     plant = Plant(case.initial, vehicle, case.profile, plant_step,
                   disturbance_scale=disturbance_scale)
     steps = round((case.duration if duration is None else duration) / control_period)
+    pilot, truth = (telemetry, telemetry) if telemetry is None or not isinstance(telemetry, tuple) else telemetry
+    if pilot is not None:
+        pilot.log_path(case.path, extent=gains.speed * steps * control_period * 1.05 + 50.0)
+        pilot.mode(0.0, "AUTO")
+        pilot.event(0.0, f"{case.name}: path following starts on segment 0")
     rows = []
     for k in range(steps + 1):
         t = k * control_period
@@ -56,7 +64,15 @@ def simulate(case: Case, gains: Gains | None = None, controller: str = SINGLE_IN
         out = ctl.step(sample)
         if record:
             rows.append(record_row(t, sample, out, ctl.path, gains.speed))
+        if pilot is not None:
+            pilot.autopilot_step(t, out, gains.speed, sample)
+            truth.plant_step(t, plant.state, out.wrench, plant.disturbance(t))
+            if out.path_index != ctl.state.path_index:
+                pilot.event(t, f"segment {out.path_index} complete")
         if k < steps:
             plant.advance(Wrench(*float32_round(out.wrench)) if wire_float32 else out.wrench, control_period)
+    if pilot is not None:
+        pilot.flush()
+        truth.flush()
     array = np.array(rows, dtype=float).reshape(-1, len(COLUMNS))
     return Run(case.name, {name: array[:, i] for i, name in enumerate(COLUMNS)})

@@ -1,0 +1,211 @@
+"""Parameters over MAVLink (MAVLINK-CLIENTS.md R8): the store and the PARAM_* protocol.
+
+`ParamStore` holds the values of `autopilot.params.PARAM_TABLE` (control gains, read by the
+loop through `gains()`) followed by `autopilot.mission.VEHICLE_PARAM_TABLE` (mission limits,
+`config()`); the MAVLink index of a parameter is its position in that order. A set is
+range-checked with `ParamSpec.check` and, for gains, with the cross-field `check_gains`
+(FUZ_SIGMA against FUZ_LAMBDA); NaN is refused. Accepted values are written atomically to
+`state_dir/params.json` *before* the PARAM_VALUE that confirms them is produced.
+
+`handle_param_message` is the pure protocol: a decoded PARAM_REQUEST_LIST /
+PARAM_REQUEST_READ / PARAM_SET in, the PARAM_VALUE replies (MAV_PARAM_TYPE_REAL32, with
+param_count and param_index) and STATUSTEXT-worthy notices out. A refused set is answered
+with PARAM_VALUE carrying the unchanged value, plus a notice saying why.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from autopilot.mission import VEHICLE_PARAM_TABLE, VehicleConfig
+from autopilot.params import PARAM_TABLE, Gains, ParamSpec
+from autopilot.persist import read_document, write_document
+
+PARAMS_SCHEMA = "auv-autopilot/params"
+_GAIN_FIELDS = {f.name for f in fields(Gains)}
+_CONFIG_FIELDS = {f.name for f in fields(VehicleConfig)}
+
+
+class ParamRejected(ValueError):
+    """A PARAM_SET that was refused; str() says why, naming the parameter."""
+
+
+class ParamStore:
+    """Current parameter values, persisted to `state_dir/params.json` (None: not persisted).
+
+    `load_problem` says why a persisted file was not used (corrupt: moved aside, defaults
+    used) or which stored names are unknown to this version (ignored). `version` counts
+    accepted changes, so a loop can notice them cheaply.
+    """
+
+    FILENAME = "params.json"
+
+    def __init__(self, state_dir: Path | None,
+                 tables: tuple[tuple[ParamSpec, ...], ...] = (PARAM_TABLE, VEHICLE_PARAM_TABLE),
+                 wall_clock: Callable[[], float] = time.time) -> None:
+        self.specs: tuple[ParamSpec, ...] = tuple(spec for table in tables for spec in table)
+        self._index = {spec.name: i for i, spec in enumerate(self.specs)}
+        for spec in self.specs:
+            if spec.field not in _GAIN_FIELDS | _CONFIG_FIELDS:
+                raise ValueError(f"{spec.name}: field {spec.field!r} is neither in Gains "
+                                 "nor in VehicleConfig")
+        self._values = {spec.name: float(spec.default) for spec in self.specs}
+        self.path = None if state_dir is None else Path(state_dir) / self.FILENAME
+        self.load_problem: str | None = None
+        self.version = 0
+        if self.path is not None:
+            loaded = read_document(self.path, PARAMS_SCHEMA, self._parse, wall_clock=wall_clock)
+            self.load_problem = loaded.problem
+            if loaded.value is not None:
+                values, unknown = loaded.value
+                self._values.update(values)
+                if unknown:
+                    self.load_problem = (f"{self.path.name}: unknown parameters ignored: "
+                                         + ", ".join(sorted(unknown)))
+        self._gains, self._config = self._build(self._values)
+
+    # ----------------------------------------------------------------- reading
+
+    def __len__(self) -> int:
+        return len(self.specs)
+
+    def names(self) -> list[str]:
+        return [spec.name for spec in self.specs]
+
+    def index(self, name: str) -> int | None:
+        """MAVLink param_index of `name`, or None if there is no such parameter."""
+        return self._index.get(name)
+
+    def value(self, name: str) -> float:
+        return self._values[name]
+
+    def gains(self) -> Gains:
+        """Current guidance and control gains (a new object after each accepted change)."""
+        return self._gains
+
+    def config(self) -> VehicleConfig:
+        """Current mission limits."""
+        return self._config
+
+    # ----------------------------------------------------------------- writing
+
+    def set(self, name: str, value: float) -> float:
+        """Set `name` to `value`, persist, and return the stored value.
+
+        Raises ParamRejected (nothing changes) if the name is unknown, the value is NaN or
+        out of range, or the combination breaks `check_gains`; OSError if it cannot be saved.
+        """
+        spec = self.specs[self._index[name]] if name in self._index else None
+        if spec is None:
+            raise ParamRejected(f"unknown parameter {name!r}")
+        value = float(value)
+        if math.isnan(value):
+            raise ParamRejected(f"{name}: NaN refused, value stays {self._values[name]:g}")
+        candidate = dict(self._values)
+        candidate[name] = value
+        try:
+            spec.check(value)
+            gains, config = self._build(candidate)
+        except ValueError as exc:
+            raise ParamRejected(f"{exc}; value stays {self._values[name]:g}") from None
+        if self.path is not None:
+            write_document(self.path, PARAMS_SCHEMA, {"values": candidate})
+        self._values, self._gains, self._config = candidate, gains, config
+        self.version += 1
+        return value
+
+    # ----------------------------------------------------------------- helpers
+
+    def _build(self, values: dict[str, float]) -> tuple[Gains, VehicleConfig]:
+        """Gains and VehicleConfig from {name: value}; raises ValueError (check_gains)."""
+        gain_kw: dict[str, float] = {}
+        config_kw: dict[str, float] = {}
+        for spec in self.specs:
+            if spec.field in _GAIN_FIELDS:
+                gain_kw[spec.field] = values[spec.name]
+            else:
+                spec.check(values[spec.name])
+                config_kw[spec.field] = values[spec.name]
+        return Gains(**gain_kw), VehicleConfig(**config_kw)
+
+    def _parse(self, payload: Any) -> tuple[dict[str, float], set[str]]:
+        raw = payload["values"]
+        if not isinstance(raw, dict):
+            raise TypeError("values is not an object")
+        values: dict[str, float] = {}
+        unknown: set[str] = set()
+        for name, value in raw.items():
+            if name not in self._index:
+                unknown.add(name)
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise TypeError(f"{name}: {value!r} is not a number")
+            values[name] = float(value)
+        merged = dict(self._values)
+        merged.update(values)
+        self._build(merged)  # every value in range and check_gains holds, or it is corrupt
+        return values, unknown
+
+    def param_value(self, index: int) -> mavlink.MAVLink_param_value_message:
+        """PARAM_VALUE for parameter `index` (REAL32, with param_count and param_index)."""
+        spec = self.specs[index]
+        return mavlink.MAVLink_param_value_message(
+            spec.name.encode("ascii"), self._values[spec.name], mavlink.MAV_PARAM_TYPE_REAL32,
+            len(self.specs), index)
+
+
+@dataclass
+class ParamReply:
+    """What `handle_param_message` produced: PARAM_VALUEs to send, notices to announce."""
+
+    messages: list[mavlink.MAVLink_param_value_message] = field(default_factory=list)
+    notices: list[tuple[int, str]] = field(default_factory=list)
+    changed: str | None = None
+
+
+def _param_id(msg: Any) -> str:
+    raw = msg.param_id
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", errors="replace")
+    return raw.split("\x00", 1)[0]
+
+
+def handle_param_message(store: ParamStore, msg: Any) -> ParamReply:
+    """Serve one decoded PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET (R8).
+
+    Unknown names get no PARAM_VALUE (as the MAVLink parameter protocol says), but a
+    PARAM_SET of an unknown name gets a notice. Target filtering is the caller's job.
+    """
+    reply = ParamReply()
+    kind = msg.get_type()
+    if kind == "PARAM_REQUEST_LIST":
+        reply.messages = [store.param_value(i) for i in range(len(store))]
+    elif kind == "PARAM_REQUEST_READ":
+        if msg.param_index >= 0:
+            if msg.param_index < len(store):
+                reply.messages.append(store.param_value(msg.param_index))
+        else:
+            index = store.index(_param_id(msg))
+            if index is not None:
+                reply.messages.append(store.param_value(index))
+    elif kind == "PARAM_SET":
+        name = _param_id(msg)
+        index = store.index(name)
+        try:
+            store.set(name, msg.param_value)
+            reply.changed = name
+        except ParamRejected as exc:
+            reply.notices.append((mavlink.MAV_SEVERITY_WARNING, f"param set refused: {exc}"))
+        except OSError as exc:
+            reply.notices.append((mavlink.MAV_SEVERITY_ERROR,
+                                  f"param {name} not saved ({exc}); value unchanged"))
+        if index is not None:
+            reply.messages.append(store.param_value(index))
+    return reply

@@ -1,0 +1,164 @@
+"""Crash-safe state files under `--state-dir` (ARCHITECTURE.md: "a kill at any moment loses
+nothing that was acknowledged").
+
+Writing: `atomic_write` puts the bytes in a temporary file in the same directory, fsyncs it,
+renames it over the target and fsyncs the directory, so the target is always either the old
+or the new complete file. `write_document` wraps a JSON payload in an envelope with a schema
+name, a version and the SHA-256 of the canonical payload.
+
+Reading: `read_document` returns the parsed payload only if the envelope, the checksum and the
+caller's `parse` all agree. Anything else (truncated JSON, wrong schema, checksum mismatch, a
+payload `parse` rejects) is reported, the file is renamed aside to
+``<name>.corrupt-<UTC timestamp>`` so it can be inspected, and nothing of it is used.
+
+Floats: JSON has no NaN or infinity, and mission items keep NaN params bit-for-bit (R5.4), so
+`float_to_json` writes non-finite values as the strings "nan", "inf", "-inf"; finite floats
+are written with `repr`, which round-trips exactly.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Generic, TypeVar
+
+T = TypeVar("T")
+
+_TMP_PREFIX = "."
+_TMP_SUFFIX = ".tmp"
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Replace `path` by `data` atomically and durably (temp file, fsync, rename, fsync dir)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_TMP_PREFIX + path.name + ".",
+                               suffix=_TMP_SUFFIX)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def float_to_json(value: float) -> float | str:
+    """A float as JSON: itself if finite, else "nan", "inf" or "-inf"."""
+    if math.isfinite(value):
+        return value
+    if math.isnan(value):
+        return "nan"
+    return "inf" if value > 0 else "-inf"
+
+
+def float_from_json(value: Any) -> float:
+    """Inverse of `float_to_json`; raises ValueError for anything that is not a float."""
+    if isinstance(value, bool):
+        raise ValueError(f"expected a number, got {value!r}")
+    if isinstance(value, (int, float)):
+        return float(value)
+    if value in ("nan", "inf", "-inf"):
+        return float(value)
+    raise ValueError(f"expected a number, got {value!r}")
+
+
+def _canonical(payload: Any) -> bytes:
+    return json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+
+
+def write_document(path: Path, schema: str, payload: Any, version: int = 1) -> None:
+    """Write `payload` (JSON-able, no NaN) atomically inside a checksummed envelope."""
+    envelope = {
+        "schema": schema,
+        "version": version,
+        "sha256": hashlib.sha256(_canonical(payload)).hexdigest(),
+        "payload": payload,
+    }
+    text = json.dumps(envelope, indent=1, sort_keys=True, allow_nan=False) + "\n"
+    atomic_write(path, text.encode())
+
+
+@dataclass(frozen=True)
+class Loaded(Generic[T]):
+    """Result of `read_document`: `value` if the file was sound, else None.
+
+    `problem` says what was wrong (None if the file was fine or absent); `moved_to` is where a
+    corrupt file was moved.
+    """
+
+    value: T | None
+    problem: str | None = None
+    moved_to: Path | None = None
+
+
+def _move_aside(path: Path, wall_clock: Callable[[], float]) -> Path:
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(wall_clock()))
+    target = path.with_name(f"{path.name}.corrupt-{stamp}")
+    n = 1
+    while target.exists():
+        target = path.with_name(f"{path.name}.corrupt-{stamp}-{n}")
+        n += 1
+    os.replace(path, target)
+    return target
+
+
+def _remove_stale_temporaries(path: Path) -> None:
+    for tmp in path.parent.glob(f"{_TMP_PREFIX}{path.name}.*{_TMP_SUFFIX}"):
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+
+
+def read_document(path: Path, schema: str, parse: Callable[[Any], T], version: int = 1,
+                  wall_clock: Callable[[], float] = time.time) -> Loaded[T]:
+    """Load a file written by `write_document` and `parse` its payload; never half-load.
+
+    Returns Loaded(None) if the file does not exist. If the file is unreadable as a sound
+    document of `schema`/`version`, or `parse` raises ValueError/KeyError/TypeError, the
+    file is moved aside and Loaded(None, problem, moved_to) is returned.
+    Temporary files left by a write that was interrupted are removed.
+    """
+    path = Path(path)
+    if path.parent.is_dir():
+        _remove_stale_temporaries(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        return Loaded(None)
+    try:
+        envelope = json.loads(raw)
+        if not isinstance(envelope, dict):
+            raise ValueError("not a JSON object")
+        if envelope.get("schema") != schema:
+            raise ValueError(f"schema {envelope.get('schema')!r}, expected {schema!r}")
+        if envelope.get("version") != version:
+            raise ValueError(f"version {envelope.get('version')!r}, expected {version}")
+        payload = envelope["payload"]
+        digest = hashlib.sha256(_canonical(payload)).hexdigest()
+        if envelope.get("sha256") != digest:
+            raise ValueError("checksum mismatch (file modified or partly written)")
+        value = parse(payload)
+    except (ValueError, KeyError, TypeError) as exc:
+        moved = _move_aside(path, wall_clock)
+        return Loaded(None, f"{path.name} is corrupt ({exc}); moved aside to {moved.name}",
+                      moved)
+    return Loaded(value)
