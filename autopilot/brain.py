@@ -13,6 +13,12 @@
 - SURFACE: climb along the heading at no more than `surface_climb` to depth 0, then stay there.
 - MANUAL: zero forces unless MANUAL_CONTROL is fresh: x -> tau_u, z (500 neutral) -> tau_q,
   r -> tau_r, each scaled to its saturation limit.
+Failsafes (parameters in the one table, announced by STATUSTEXT, shown in HEARTBEAT as
+MAV_STATE_CRITICAL): ground-station heartbeat lost for FS_GCS_TIMEOUT after one was seen ->
+FS_GCS_ACTION (warn, hold depth, surface, disarm); deeper than FS_MAX_DEPTH or closer than
+FS_MIN_ALT to the seabed -> SURFACE; navigation state lost -> zero forces (autopilot.node). At
+the end of a mission MIS_END_ACTION says: loiter on the last helix at its final depth, hold depth
+and heading, or surface.
 Disarmed, every force is zero. In lockstep the node does not advance the plant while disarmed,
 so a run's simulated time starts when the vehicle is armed (deterministic runs).
 """
@@ -36,7 +42,7 @@ from autopilot.mavlink_vehicle import (
     SpeedChange,
     TelemetrySnapshot,
 )
-from autopilot.mission import Leg, MissionPlan
+from autopilot.mission import FS_ACTIONS, Leg, MissionPlan
 from autopilot.mission_protocol import CurrentItemSet
 from autopilot.modes import Mode
 from autopilot.path import Helix, Line, PathSequence, Segment
@@ -102,6 +108,9 @@ class MissionBrain:
         self.speed_override: float | None = None
         self.last_output: ControlOutput | None = None
         self.telemetry = None  # a RerunTelemetry, set by the process when Rerun is on
+        self.failsafe = ""  # the active failsafe, shown in HEARTBEAT and SYS_STATUS
+        self._gcs_lost = False
+        self._end_loiter: Helix | None = None
 
     # ---------------------------------------------------------------- Brain protocol
     @property
@@ -117,6 +126,58 @@ class MissionBrain:
     def poll(self, now: float) -> None:
         for event in self.vehicle.poll(now):
             self._on_event(event, now)
+        self._check_gcs(now)
+
+    # ---------------------------------------------------------------- failsafes
+    def _check_gcs(self, now: float) -> None:
+        """Ground-station heartbeat lost (after one was seen): FS_GCS_ACTION after FS_GCS_TIMEOUT."""
+        seen = self.vehicle.last_gcs_heartbeat
+        if seen is None:
+            return
+        cfg = self.vehicle.params.config()
+        lost = now - seen > cfg.gcs_timeout
+        if lost and not self._gcs_lost:
+            self._gcs_lost = True
+            action = FS_ACTIONS.get(int(cfg.gcs_action), "warn")
+            self._trigger(f"ground station lost for {cfg.gcs_timeout:g} s: {action}", action)
+        elif not lost and self._gcs_lost:
+            self._gcs_lost = False
+            self._clear("ground station back")
+
+    def _check_depth(self, state: VehicleState) -> None:
+        """Deeper than FS_MAX_DEPTH, or closer than FS_MIN_ALT to the seabed: surface."""
+        cfg = self.vehicle.params.config()
+        if state.z > cfg.fs_max_depth:
+            reason = f"depth {state.z:.1f} m beyond FS_MAX_DEPTH {cfg.fs_max_depth:g} m"
+        elif cfg.seabed_depth > 0.0 and cfg.seabed_depth - state.z < cfg.fs_min_altitude:
+            reason = f"altitude {cfg.seabed_depth - state.z:.1f} m below FS_MIN_ALT {cfg.fs_min_altitude:g} m"
+        else:
+            if self.failsafe.startswith(("depth", "altitude")):
+                self._clear("depth back within the failsafe limits")
+            return
+        if self.mode is not Mode.SURFACE:
+            self._trigger(reason + ": surface", "surface")
+
+    def _trigger(self, text: str, action: str) -> None:
+        self.failsafe = text
+        self.vehicle.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"failsafe: {text}")
+        if action == "hold depth":
+            self._switch(Mode.ALT_HOLD, text)
+        elif action == "surface":
+            self._switch(Mode.SURFACE, text)
+        elif action == "disarm":
+            self.vehicle.disarm(text)
+
+    def _clear(self, text: str) -> None:
+        self.failsafe = ""
+        self.vehicle.statustext(mavlink.MAV_SEVERITY_NOTICE, text)
+
+    def _switch(self, mode: Mode, reason: str) -> None:
+        """Change mode on the vehicle's own account and act on it from this step on."""
+        if self.vehicle.set_mode(mode, reason):
+            self.mode = mode
+            self.behaviour = None
+            self.plan = None
 
     def plant_lost(self, t: float) -> None:
         self.vehicle.statustext(mavlink.MAV_SEVERITY_CRITICAL, "navigation state lost: zero forces")
@@ -142,6 +203,8 @@ class MissionBrain:
     def step(self, t: float, state: VehicleState) -> tuple[Wrench, ControlOutput | None]:
         self.t, self.state = t, state
         out: ControlOutput | None = None
+        if self.vehicle.armed:
+            self._check_depth(state)
         if not self.vehicle.armed:
             wrench = ZERO_WRENCH
         elif self.mode is Mode.MANUAL:
@@ -210,14 +273,28 @@ class MissionBrain:
         self.leg_index += 1
         leg = self._leg()
         if leg is None:
+            last = self.plan.legs[-1].segment if self.plan.legs else None
             self.plan = None
             self.vehicle.mission_finished()
+            self._end_of_mission(last)
             return
         self.vehicle.set_current_item(leg.seq)
         if leg.segment is not None:
             self.controller.set_path(PathSequence((leg.segment,)))
         else:
             self._begin_hold(leg)
+
+    def _end_of_mission(self, last: Segment | None) -> None:
+        """MIS_END_ACTION: loiter on the last helix (level, at its final depth), hold, or surface."""
+        action = int(self.vehicle.params.config().end_action)
+        if action == 1:
+            self._switch(Mode.ALT_HOLD, "mission end")
+        elif action == 2:
+            self._switch(Mode.SURFACE, "mission end")
+        elif isinstance(last, Helix):
+            phi_end = last.start_angle + (last.w_end if last.clockwise else -last.w_end)
+            self._end_loiter = Helix(last.centre_x, last.centre_y, last.radius, last.clockwise, phi_end,
+                                     last.end_z, 0.0)
 
     def _begin_hold(self, leg: Leg) -> None:
         if leg.hold > 0.0 and self.state is not None:
@@ -253,7 +330,9 @@ class MissionBrain:
         if self.mode in (Mode.ALT_HOLD, Mode.STABILIZE):
             path = PathSequence((heading_line(state),))
         elif self.mode in (Mode.POSHOLD, Mode.GUIDED):
-            path = PathSequence((hold_circle(state, self.hold_radius),))
+            loiter = self._end_loiter or hold_circle(state, self.hold_radius)
+            self._end_loiter = None
+            path = PathSequence((loiter,))
         elif self.mode is Mode.SURFACE:
             path = surface_path(state, self.surface_climb)
         else:  # AUTO without a plan: keep position until a mission is started
@@ -277,7 +356,7 @@ class MissionBrain:
         if s is None:
             return
         values = dict(time=self.t, x=s.x, y=s.y, z=s.z, theta=s.theta, psi=s.psi, u=s.u, v=s.v, w=s.w, q=s.q,
-                      r=s.r, tau_u=wrench.tau_u, tau_q=wrench.tau_q, tau_r=wrench.tau_r)
+                      r=s.r, tau_u=wrench.tau_u, tau_q=wrench.tau_q, tau_r=wrench.tau_r, failsafe=self.failsafe)
         if out is not None and math.isfinite(out.guidance.x_e):
             g = out.guidance
             segment: Segment = self.controller.path.segments[out.path_index]

@@ -176,10 +176,13 @@ class Controller:
         self._gain = 1.0 / (gains.deriv_tau + self.dt)
 
     def set_path(self, path: PathSequence, index: int = 0, w: float = 0.0) -> None:
-        """Follow a new path from segment `index` at parameter `w`; the memories are kept."""
+        """Follow a new path from segment `index` at parameter `w`. The integrals (what the law
+        has learnt of the disturbance) are kept; the derivative filters restart, since a jump
+        of the desired angles at a path change is a change of reference, not a motion to damp."""
         self.path = path
         self.state.path_index = index
         self.state.w = w
+        self.state.started = False
 
     def reset(self) -> None:
         """Forget integrators and filters (after a period without control)."""
@@ -198,6 +201,11 @@ class Controller:
         segment = self.path.segments[cs.path_index]
         gd = guidance((state.x, state.y, state.z), state.u, state.v, state.w,
                       segment.position(cs.w, xp), segment.derivative(cs.w, xp), g, speed, xp)
+        if xp is math:
+            if not -g.pitch_max <= gd.theta_d <= g.pitch_max:  # safety limit, not in the paper
+                gd = gd._replace(theta_d=g.pitch_max if gd.theta_d > 0 else -g.pitch_max)
+        else:
+            gd = gd._replace(theta_d=np.clip(gd.theta_d, -g.pitch_max, g.pitch_max))
         e_theta = wrap_angle(gd.theta_d - state.theta)                              # eq (20)
         e_psi = wrap_angle(gd.psi_d - state.psi)
         f_theta, f_psi, f_eu, f_eq, f_er, f_ud, f_qd, f_rd = cs.filters

@@ -127,7 +127,16 @@ def guidance(position: tuple[float, float, float], u: float, v: float, w: float,
     w_dot = path_parameter_rate(x_e, chi_r, ups_r, tangent_norm, speed_d, gains.k_x, xp)  # (10)
     chi_d, ups_d = desired_azimuth_elevation(chi_p, ups_p, chi_r, ups_r, xp)        # eq (14)
     speed, alpha, beta = attack_sideslip(u, v, w, xp)
-    u_d = desired_surge(speed_d, alpha, beta, xp)                                   # eq (16)
-    theta_d, psi_d = desired_pitch_yaw(chi_d, ups_d, alpha, beta, xp)               # eq (18)
+    # Not in the paper: the flow angles used by eqs (16) and (18) are limited to +-LIM_FLOW. The
+    # equations assume forward flight; a slow vehicle with |alpha| or |beta| near 90 deg would
+    # get cos(alpha) <= 0 (reverse surge) and an asin argument beyond 1, a trap it cannot leave.
+    lim = gains.flow_max
+    if xp is math:
+        alpha_c = -lim if alpha < -lim else (lim if alpha > lim else alpha)
+        beta_c = -lim if beta < -lim else (lim if beta > lim else beta)
+    else:
+        alpha_c, beta_c = xp.clip(alpha, -lim, lim), xp.clip(beta, -lim, lim)
+    u_d = desired_surge(speed_d, alpha_c, beta_c, xp)                               # eq (16)
+    theta_d, psi_d = desired_pitch_yaw(chi_d, ups_d, alpha_c, beta_c, xp)           # eq (18)
     return Guidance(x_e, y_e, z_e, chi_p, ups_p, chi_r, ups_r, chi_d, ups_d, w_dot, speed,
                     alpha, beta, u_d, theta_d, psi_d)

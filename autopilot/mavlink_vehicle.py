@@ -53,7 +53,13 @@ a stream. Replies go to the address a request came from; telemetry goes to every
 target and every address heard from in the last `PEER_TIMEOUT` seconds, so several ground
 stations can be connected at once. Defaults: `DEFAULT_CONNECTIONS`, loopback only.
 
-Not implemented: MAVLink 2 signing (R10), fence and rally items (R4.6: UNSUPPORTED),
+Signing (R10): with `signing_key` every frame sent is signed, and only frames with a valid
+signature and a fresh timestamp are obeyed (`link.mavlink_signing`, which verifies before it
+advances a stream's timestamp); unsigned HEARTBEAT and RADIO_STATUS pass; rejections are counted
+in `stats["signature_rejected"]`. SETUP_SIGNING is honoured when signed with the current key or
+received on one of `trusted_links`.
+
+Not implemented: fence and rally items (R4.6: UNSUPPORTED),
 guided-mode targets (GUIDED is a mode the loop may give a meaning to).
 """
 
@@ -103,6 +109,7 @@ from autopilot.modes import (
 from autopilot.param_store import ParamStore, handle_param_message
 from autopilot.params import PARAMS_BY_NAME
 from autopilot.path import Vec3
+from link.mavlink_signing import SignatureChecker, enable_outgoing
 from link.vehicle import VehicleState, kinematics
 
 log = logging.getLogger(__name__)
@@ -411,7 +418,8 @@ class MavlinkVehicle:
                  identity: Identity | str = Identity.ARDUSUB, sysid: int = 1,
                  state_dir: Path | None = None, home: Home | tuple[float, float, float],
                  params: ParamStore | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 signing_key: bytes | None = None, trusted_links: Sequence[int] = ()) -> None:
         if not 1 <= sysid <= 255:
             raise ValueError(f"sysid {sysid} must be within 1..255")
         self.identity = Identity(identity)
@@ -429,7 +437,11 @@ class MavlinkVehicle:
         self.manual: ManualInput | None = None  # the latest MANUAL_CONTROL
         self.stats: dict[str, int] = dict.fromkeys(
             ("datagrams", "messages", "bad_frames", "unknown_messages", "ignored",
-             "handler_errors", "send_errors", "telemetry_errors", "dropped_frames"), 0)
+             "handler_errors", "send_errors", "telemetry_errors", "dropped_frames", "signature_rejected"), 0)
+        # R10: with a key, everything sent is signed and only verified frames are obeyed
+        self.signing: SignatureChecker | None = None if signing_key is None else SignatureChecker(signing_key)
+        self.trusted_links = frozenset(trusted_links)
+        self.last_gcs_heartbeat: float | None = None
         self._events: list[VehicleEvent] = []
         self._urgent: dict[int, None] = {}  # message ids to send at the next _flush, in order
         self._texts: list[tuple[int, str]] = []
@@ -662,6 +674,12 @@ class MavlinkVehicle:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
         if sysid == self.sysid and compid == COMPID:
             return  # our own traffic echoed back
+        if self.signing is not None:
+            refused = self.signing.check(msg)
+            if refused is not None and not (kind == "SETUP_SIGNING" and link in self.trusted_links):
+                self.stats["signature_rejected"] += 1
+                log.debug("%s from %s refused: %s", kind, address, refused)
+                return
         self.stats["messages"] += 1
         self._remember(link, address, now)
         if not self._for_me(msg):
@@ -703,6 +721,8 @@ class MavlinkVehicle:
             if len(self._encoders) > 4 * MAX_PEERS * max(1, len(self._links)):
                 self._encoders.clear()
             encoder = self._encoders[key] = mavlink.MAVLink(None, self.sysid, COMPID)
+            if self.signing is not None:
+                enable_outgoing(encoder, self.signing.key, link_id=link % 256, timestamp=self.signing.timestamp)
         return encoder
 
     def _send_to(self, msg: Any, link: int, address: Any) -> None:
@@ -1234,7 +1254,29 @@ class MavlinkVehicle:
                 msg.time_usec, msg.seq, peer.sysid, peer.compid))
 
     def _on_ignored(self, msg: Any, peer: Peer, now: float) -> None:
-        """Accepted and ignored: HEARTBEAT (the peer is remembered), REQUEST_DATA_STREAM (R7)."""
+        """Accepted and ignored: REQUEST_DATA_STREAM (R7)."""
+
+    def _on_heartbeat(self, msg: Any, peer: Peer, now: float) -> None:
+        """A ground station's HEARTBEAT feeds the GCS-loss failsafe (the peer is remembered)."""
+        if msg.type == mavlink.MAV_TYPE_GCS:
+            self.last_gcs_heartbeat = now
+
+    def _on_setup_signing(self, msg: Any, peer: Peer, now: float) -> None:
+        """SETUP_SIGNING (R10): honoured only when signed with the current key (it passed the
+        check in _dispatch) or received on a trusted link; an all-zero key turns signing off."""
+        signed_ok = self.signing is not None and bool(msg.get_signed())
+        if not (signed_ok or peer.address[0] in self.trusted_links):
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, "SETUP_SIGNING refused: not signed with the current key")
+            return
+        key = bytes(msg.secret_key)
+        if not any(key):
+            self.signing = None
+            self._encoders.clear()
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, "signing disabled")
+            return
+        self.signing = SignatureChecker(key)
+        self._encoders.clear()
+        self.statustext(mavlink.MAV_SEVERITY_NOTICE, "signing key installed")
 
     _handlers: dict[str, Callable[[MavlinkVehicle, Any, Peer, float], None]] = {
         "COMMAND_LONG": _on_command,
@@ -1256,7 +1298,8 @@ class MavlinkVehicle:
         "MANUAL_CONTROL": _on_manual_control,
         "FILE_TRANSFER_PROTOCOL": _on_ftp,
         "PING": _on_ping,
-        "HEARTBEAT": _on_ignored,
+        "HEARTBEAT": _on_heartbeat,
+        "SETUP_SIGNING": _on_setup_signing,
         "REQUEST_DATA_STREAM": _on_ignored,
     }
 

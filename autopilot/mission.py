@@ -95,12 +95,28 @@ class VehicleConfig:
     from home, horizontally (R4.5, INVALID_PARAM5_X: catches MAVProxy's 1e7-scaled local
     items, R9); wp_radius [m] acceptance radius of a NAV_WAYPOINT whose p2 is unset;
     capacity: most items a mission may hold (R4.5, NO_SPACE; not a parameter).
+    Failsafes and the end of a mission (autopilot.brain): gcs_timeout [s] without a ground
+    station HEARTBEAT (after one was seen) triggers gcs_action (FS_ACTIONS); fs_max_depth [m]
+    deeper, or closer than fs_min_altitude [m] to a seabed at seabed_depth [m] (0: unknown),
+    makes the vehicle surface; end_action (END_ACTIONS) says what follows the last item.
     """
 
     max_depth: float = 300.0
     max_range: float = 5000.0
     wp_radius: float = 2.0
     capacity: int = 1000
+    gcs_timeout: float = 5.0
+    gcs_action: float = 1.0
+    fs_max_depth: float = 250.0
+    fs_min_altitude: float = 5.0
+    seabed_depth: float = 0.0
+    end_action: float = 0.0
+
+
+#: FS_GCS_ACTION values: what losing the ground station does.
+FS_ACTIONS = {0: "warn", 1: "hold depth", 2: "surface", 3: "disarm"}
+#: MIS_END_ACTION values: what the vehicle does after the last mission item.
+END_ACTIONS = {0: "loiter on the last helix (or circle where it is)", 1: "hold depth and heading", 2: "surface"}
 
 
 VEHICLE_PARAM_TABLE: tuple[ParamSpec, ...] = (
@@ -110,6 +126,16 @@ VEHICLE_PARAM_TABLE: tuple[ParamSpec, ...] = (
               "farthest mission item from home (R4.5: farther items get INVALID_PARAM5_X)"),
     ParamSpec("WP_RADIUS", "wp_radius", 2.0, 0.1, 100.0, "m",
               "waypoint acceptance radius when NAV_WAYPOINT param2 is 0 or NaN"),
+    ParamSpec("FS_GCS_TIMEOUT", "gcs_timeout", 5.0, 0.5, 600.0, "s",
+              "ground-station heartbeat lost after this long (once one was seen)"),
+    ParamSpec("FS_GCS_ACTION", "gcs_action", 1.0, 0.0, 3.0, "-",
+              "on ground-station loss: 0 warn, 1 hold depth, 2 surface, 3 disarm"),
+    ParamSpec("FS_MAX_DEPTH", "fs_max_depth", 250.0, 1.0, 11000.0, "m", "deeper than this: surface"),
+    ParamSpec("FS_MIN_ALT", "fs_min_altitude", 5.0, 0.0, 1000.0, "m",
+              "closer than this to the seabed (SEABED_DEPTH): surface"),
+    ParamSpec("SEABED_DEPTH", "seabed_depth", 0.0, 0.0, 11000.0, "m", "seabed depth for FS_MIN_ALT (0: unknown)"),
+    ParamSpec("MIS_END_ACTION", "end_action", 0.0, 0.0, 2.0, "-",
+              "after the last item: 0 loiter on the last helix, 1 hold depth, 2 surface"),
 )
 
 

@@ -70,6 +70,10 @@ PARAM_TABLE: tuple[ParamSpec, ...] = (
     ParamSpec("FUZ_LAMBDA", "lam", 0.5, 0.01, 100.0, "-", "eq (24)-(25): switching-line slope lambda"),
     ParamSpec("CTL_DERIV_T", "deriv_tau", 0.05, 0.0, 5.0, "s", "time constant of the filtered derivatives"),
     ParamSpec("NAV_SPEED", "speed", 4.5, 0.1, 10.0, "m/s", "desired resultant speed U_d"),
+    ParamSpec("LIM_FLOW", "flow_max", 0.6, 0.1, 1.4, "rad",
+              "limit on the attack and sideslip angles fed to eqs (16), (18): beyond 90 deg they command reverse"),
+    ParamSpec("LIM_PITCH", "pitch_max", 0.785398, 0.1, 1.4, "rad",
+              "desired pitch limit: eq (18) is singular as the sideslip nears 90 deg (not in the paper)"),
     ParamSpec("LIM_TAU_U", "tau_u_max", 2000.0, 1.0, 1e5, "N", "surge force saturation, +- limit on tau_u"),
     ParamSpec("LIM_TAU_Q", "tau_q_max", 10000.0, 1.0, 1e6, "N m", "pitch moment saturation, +- limit on tau_q"),
     ParamSpec("LIM_TAU_R", "tau_r_max", 10000.0, 1.0, 1e6, "N m", "yaw moment saturation, +- limit on tau_r"),
@@ -106,6 +110,8 @@ class Gains:
     lam: float = _DEFAULTS["lam"]
     deriv_tau: float = _DEFAULTS["deriv_tau"]
     speed: float = _DEFAULTS["speed"]
+    flow_max: float = _DEFAULTS["flow_max"]
+    pitch_max: float = _DEFAULTS["pitch_max"]
     tau_u_max: float = _DEFAULTS["tau_u_max"]
     tau_q_max: float = _DEFAULTS["tau_q_max"]
     tau_r_max: float = _DEFAULTS["tau_r_max"]

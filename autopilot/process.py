@@ -18,6 +18,7 @@ from autopilot.params import Gains
 from autopilot.path import Line, PathSequence
 from autopilot.scenario import path_from_dicts
 from link.can_bus import add_can_arguments, bus_from_args
+from link.mavlink_signing import key_from_file, key_from_text
 from link.runtime import (
     StopFlag,
     TelemetryLogHandler,
@@ -46,6 +47,11 @@ def parser() -> argparse.ArgumentParser:
     m.add_argument("--state-dir", type=Path, default=None, help="missions and parameters (default RUN_DIR/state)")
     m.add_argument("--home", default="43.0,5.0,0.0", metavar="LAT,LON,ALT",
                    help="home position [deg, deg, m AMSL] for global mission frames (default 43,5,0)")
+    m.add_argument("--signing-key", default=None, metavar="KEY",
+                   help="MAVLink 2 signing: 64 hex digits or a passphrase (key = sha256, as MAVProxy's)")
+    m.add_argument("--signing-key-file", type=Path, default=None, help="a file holding the signing key")
+    m.add_argument("--trusted-link", type=int, action="append", default=[], metavar="INDEX",
+                   help="index of a --mavlink connection on which an unsigned SETUP_SIGNING is honoured")
     m.add_argument("--follow-scenario", action="store_true",
                    help="no MAVLink: fly the scenario's path from the start (batch and wire tests)")
     p.add_argument("--controller", choices=(SINGLE_INPUT, DOUBLE_INPUT), default=SINGLE_INPUT)
@@ -74,8 +80,14 @@ def open_vehicle(args: argparse.Namespace, overrides: dict[str, float]) -> Mavli
         raise ValueError(f"--home expects LAT,LON,ALT, got {args.home!r}") from None
     state_dir = args.state_dir or args.run_dir / "state"
     state_dir.mkdir(parents=True, exist_ok=True)
+    key = None
+    if args.signing_key is not None:
+        key = key_from_text(args.signing_key)
+    elif args.signing_key_file is not None:
+        key = key_from_file(args.signing_key_file)
     vehicle = MavlinkVehicle(args.mavlink or DEFAULT_CONNECTIONS, identity=args.identity, sysid=args.sysid,
-                             state_dir=state_dir, home=(lat, lon, alt))
+                             state_dir=state_dir, home=(lat, lon, alt), signing_key=key,
+                             trusted_links=args.trusted_link)
     for name, value in overrides.items():
         vehicle.params.set(name, value)
     return vehicle

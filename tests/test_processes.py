@@ -79,11 +79,12 @@ class Bench:
         self.fleet = Fleet(tmp_path)
         self.url = start_hub(self.fleet)
         self.args = Namespace(run_dir=tmp_path, log_level="INFO", lockstep=lockstep, speedup=1.0,
-                              duration=duration, can_fd=True)
+                              duration=duration, can_fd=True, no_rerun=True)
 
     def start(self, module: str):
+        extra = ["--follow-scenario"] if module.startswith("autopilot") else []
         return self.fleet.start(module.split(".")[0] + f"-{len(self.fleet.children)}",
-                                node_args(module, self.scenario, self.args, self.url))
+                                node_args(module, self.scenario, self.args, self.url) + extra)
 
     def wait_rows(self, name: str, rows: int, timeout: float = 30.0) -> None:
         path = self.run_dir / name

@@ -250,7 +250,17 @@ class GroundStation:
                                        mavlink.MAV_MISSION_TYPE_MISSION)
         return items
 
+    def wait_armable(self, timeout: float = 15.0) -> None:
+        """Wait for SYS_STATUS to report the pre-arm checks healthy (navigation data present)."""
+        deadline = time.monotonic() + timeout
+        while (msg := self.recv(["SYS_STATUS"], max(0.0, deadline - time.monotonic()))) is not None:
+            if msg.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK:
+                return
+        raise GcsError(f"the vehicle did not become armable within {timeout:.0f} s (pre-arm checks)")
+
     def arm(self, armed: bool = True) -> None:
+        if armed:
+            self.wait_armable()
         result = self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if armed else 0.0)
         if result != mavlink.MAV_RESULT_ACCEPTED:
             raise GcsError(f"{'arm' if armed else 'disarm'} refused: {mavlink.enums['MAV_RESULT'][result].name}")
