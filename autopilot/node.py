@@ -13,7 +13,6 @@
 
 from __future__ import annotations
 
-import csv
 import logging
 import math
 import time
@@ -25,7 +24,6 @@ from autopilot.control import Controller, ControlOutput
 from autopilot.record import COLUMNS, record_row
 from link.can_contract import (
     ActuatorFlags,
-    Decoder,
     Fault,
     LockstepCommand,
     LockstepFrame,
@@ -35,9 +33,8 @@ from link.can_contract import (
     StatusFrame,
     encode_actuator,
     encode_status,
-    message_bits,
 )
-from link.loop import LoopStats, Pacer
+from link.loop import CanEndpoint, CsvLog, LoopStats, Pacer
 from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
 
 log = logging.getLogger("autopilot")
@@ -118,11 +115,11 @@ class AutopilotNode:
         self.stale_wall = max(stale_periods * period / speedup, 0.025)
         self.lockstep_timeout = lockstep_timeout
         self.clock = clock
-        self.decoder = Decoder(profile)
         self.telemetry = telemetry
         self._logged_path = None
         self.stats = LoopStats("autopilot", "lockstep" if lockstep else f"realtime x{speedup:g}")
-        self.faults = 0
+        self.link = CanEndpoint(bus, profile, self.stats, log)
+        self.faults = 0  # RX_TIMEOUT; the link adds TX_FAILED and RX_REJECTED
         self.last_counter: int | None = None
         self.last_t = 0.0
         self.lost = False
@@ -135,23 +132,11 @@ class AutopilotNode:
         self.plant_faults = 0
         self._last_status = -math.inf
         self._path_of = path_of
-        self._rows: list[tuple] = []
-        self._writer = None
-        if log_path is not None:
-            log_path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = log_path.open("w", newline="")
-            self._writer = csv.writer(self._file)
-            self._writer.writerow(COLUMNS)
+        self.csv = CsvLog(log_path, COLUMNS)
 
     # ---------------------------------------------------------------- wire
     def _send(self, messages) -> None:
-        for msg in messages:
-            if self.bus.send(msg) is False:
-                self.stats.send_failures += 1
-                self.faults |= Fault.TX_FAILED
-            else:
-                self.stats.frames_sent += 1
-                self.stats.bus_time_1mbit_s += message_bits(msg).seconds(1e6, 1e6)
+        self.link.send(messages)
 
     def _send_actuator(self, counter: int, t: float, wrench: Wrench) -> None:
         flags = ActuatorFlags.LOCKSTEP if self.lockstep else 0
@@ -166,20 +151,11 @@ class AutopilotNode:
         if now - self._last_status >= 1.0:
             self._last_status = now
             mode = NodeMode.FAULT if self.lost else NodeMode.RUNNING
-            self._send(encode_status(self.profile, NodeId.AUTOPILOT, mode, self.faults,
-                                     self.decoder.rejected_total))
+            self._send(encode_status(self.profile, NodeId.AUTOPILOT, mode, self.faults | self.link.faults,
+                                     self.link.decoder.rejected_total))
 
     def _receive(self, timeout: float):
-        msg = self.bus.recv(timeout)
-        if msg is None:
-            return None
-        self.stats.frames_received += 1
-        frame = self.decoder.feed(msg)
-        if self.decoder.rejected_total != self.stats.frames_rejected:
-            self.stats.frames_rejected = self.decoder.rejected_total
-            self.faults |= Fault.RX_REJECTED
-            log.warning("rejected CAN frame: %s", self.decoder.last_rejection_detail)
-        return frame
+        return self.link.receive(timeout)
 
     # --------------------------------------------------------------- control
     def sample_time(self, frame: StateFrame) -> float:
@@ -201,11 +177,9 @@ class AutopilotNode:
                 self._logged_path = path
                 self.telemetry.log_path(path, t=t)
             self.telemetry.autopilot_step(t, out, self.brain_speed(), state)
-        if self._writer is not None and out is not None and self._path_of is not None:
-            self._rows.append(record_row(t, state, out, self._path_of(), self.brain_speed(),
-                                         getattr(self.brain, "current_item", -1)))
-            if len(self._rows) >= 500:
-                self.flush()
+        if self.csv.enabled and out is not None and self._path_of is not None:
+            self.csv.append(record_row(t, state, out, self._path_of(), self.brain_speed(),
+                                       getattr(self.brain, "current_item", -1)))
 
     def brain_speed(self) -> float:
         controller = getattr(self.brain, "controller", None)
@@ -247,12 +221,6 @@ class AutopilotNode:
         self._send_actuator(self.last_counter or 0, self.last_t, ZERO_WRENCH)
         self.zero_commands += 1
 
-    def flush(self) -> None:
-        if self._writer is not None and self._rows:
-            self._writer.writerows(self._rows)
-            self._rows.clear()
-            self._file.flush()
-
     # ------------------------------------------------------------------ loops
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> LoopStats:
         start = self.clock()
@@ -262,7 +230,7 @@ class AutopilotNode:
             else:
                 self._run_realtime(should_stop)
         finally:
-            self.flush()
+            self.csv.flush()
             self.stats.wall_time_s = self.clock() - start
             self.stats.sim_time_s = self.last_t
             ms = sorted(c * 1e3 for c in self.compute_times)
@@ -272,7 +240,7 @@ class AutopilotNode:
                 "plant_lost_detect_ms": [d * 1e3 for d in self.detect_delays],
                 "compute_p50_ms": ms[len(ms) // 2] if ms else math.nan,
                 "compute_p99_ms": ms[int(0.99 * (len(ms) - 1))] if ms else math.nan,
-                "rejected_by_reason": {k: v for k, v in self.decoder.rejected.items() if v},
+                "rejected_by_reason": self.link.rejected_by_reason(),
             }
         return self.stats
 

@@ -26,8 +26,8 @@ from link.runtime import (
     add_run_arguments,
     open_telemetry,
     read_scenario,
+    run_node,
     setup_logging,
-    write_json,
 )
 
 log = logging.getLogger("autopilot")
@@ -129,18 +129,8 @@ def main(argv: list[str] | None = None) -> int:
         telemetry.mode(0.0, getattr(brain, "mode", "AUTO"))
         brain.telemetry = telemetry
         logging.getLogger().addHandler(TelemetryLogHandler(telemetry, lambda: node.last_t))
-    log.info("autopilot %s on %s (%s), period %.3f s", node.stats.mode, bus.channel_info, bus.profile, period)
-    try:
-        stats = node.run(stop)
-    finally:
-        bus.shutdown()
-        if vehicle is not None:
-            vehicle.close()
-        if telemetry is not None:
-            telemetry.close()
-    write_json(args.run_dir / "autopilot_stats.json", stats.__dict__)
-    log.info("autopilot stopped at t=%.2f s after %d steps", stats.sim_time_s, stats.steps)
-    return 0
+    return run_node("autopilot", node, bus, stop, args.run_dir, telemetry,
+                    closers=[vehicle.close] if vehicle is not None else [])
 
 
 if __name__ == "__main__":

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import csv
 import json
+import logging
 import statistics
 import time
 from dataclasses import asdict, dataclass
@@ -86,3 +88,81 @@ class LoopStats:
         tmp = path.with_suffix(".tmp")
         tmp.write_text(json.dumps(asdict(self), indent=2, default=float))
         tmp.replace(path)
+
+
+class CsvLog:
+    """A CSV file written in blocks of `block` rows (a kill loses at most one block)."""
+
+    def __init__(self, path: Path | None, columns: tuple[str, ...], block: int = 500) -> None:
+        self.block = block
+        self._rows: list[tuple] = []
+        self._file = None
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = path.open("w", newline="")
+            self._writer = csv.writer(self._file)
+            self._writer.writerow(columns)
+
+    @property
+    def enabled(self) -> bool:
+        return self._file is not None
+
+    def append(self, row: tuple) -> None:
+        if self._file is not None:
+            self._rows.append(row)
+            if len(self._rows) >= self.block:
+                self.flush()
+
+    def flush(self) -> None:
+        if self._file is not None and self._rows:
+            self._writer.writerows(self._rows)
+            self._rows.clear()
+            self._file.flush()
+
+
+class CanEndpoint:
+    """One node's side of the CAN bus: sends frame lists and decodes what arrives, counting
+    frames, bus time at 1 Mbit/s, send failures and rejected frames into `stats`; `faults`
+    holds the TX_FAILED / RX_REJECTED bits of the node's status frame."""
+
+    def __init__(self, bus, profile: str, stats: LoopStats, log: logging.Logger) -> None:
+        from link.can_contract import Decoder
+
+        self.bus = bus
+        self.profile = profile
+        self.stats = stats
+        self.log = log
+        self.decoder = Decoder(profile)
+        self.faults = 0
+
+    def send(self, messages) -> bool:
+        from link.can_contract import Fault, message_bits
+
+        ok = True
+        for msg in messages:
+            if self.bus.send(msg) is False:
+                self.stats.send_failures += 1
+                self.faults |= Fault.TX_FAILED
+                ok = False
+            else:
+                self.stats.frames_sent += 1
+                self.stats.bus_time_1mbit_s += message_bits(msg).seconds(1e6, 1e6)
+        return ok
+
+    def receive(self, timeout: float):
+        """The next decoded frame (a snapshot, status or lockstep frame), or None."""
+        from link.can_contract import Fault
+
+        msg = self.bus.recv(timeout)
+        if msg is None:
+            return None
+        self.stats.frames_received += 1
+        frame = self.decoder.feed(msg)
+        if self.decoder.rejected_total != self.stats.frames_rejected:
+            self.stats.frames_rejected = self.decoder.rejected_total
+            self.faults |= Fault.RX_REJECTED
+            self.log.warning("rejected CAN frame: %s", self.decoder.last_rejection_detail)
+        return frame
+
+    def rejected_by_reason(self) -> dict[str, int]:
+        return {k: v for k, v in self.decoder.rejected.items() if v}

@@ -103,3 +103,21 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(data, indent=2))
     tmp.replace(path)
+
+
+def run_node(role: str, node, bus, stop: StopFlag, run_dir: Path, telemetry=None, closers=()) -> int:
+    """Run a node's loop until it ends or is stopped, then close the bus, `closers` and the
+    telemetry whatever happened, and write RUN_DIR/<role>_stats.json."""
+    log = logging.getLogger(role)
+    log.info("%s %s on %s (%s), period %.3f s", role, node.stats.mode, bus.channel_info, bus.profile, node.period)
+    try:
+        stats = node.run(stop)
+    finally:
+        bus.shutdown()
+        for close in closers:
+            close()
+        if telemetry is not None:
+            telemetry.close()
+    write_json(run_dir / f"{role}_stats.json", stats.__dict__)
+    log.info("%s stopped at t=%.2f s after %d steps", role, stats.sim_time_s, stats.steps)
+    return 0

@@ -18,7 +18,6 @@ Malformed frames are rejected by the decoder, counted and reported in the status
 
 from __future__ import annotations
 
-import csv
 import logging
 import math
 import time
@@ -27,7 +26,6 @@ from pathlib import Path
 
 from link.can_contract import (
     ActuatorFrame,
-    Decoder,
     Fault,
     LockstepCommand,
     NodeId,
@@ -35,9 +33,8 @@ from link.can_contract import (
     encode_lockstep,
     encode_state,
     encode_status,
-    message_bits,
 )
-from link.loop import LoopStats, Pacer, percentile
+from link.loop import CanEndpoint, CsvLog, LoopStats, Pacer, percentile
 from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
 from plant.plant import Plant
 
@@ -87,33 +84,21 @@ class PlantNode:
         self.announce_interval = announce_interval
         self.duration = duration
         self.clock = clock
-        self.decoder = Decoder(profile)
         self.telemetry = telemetry
         self.k = 0
         self.stats = LoopStats("plant", "lockstep" if lockstep else f"realtime x{speedup:g}")
-        self.faults = 0
+        self.link = CanEndpoint(bus, profile, self.stats, log)
+        self.faults = 0  # RX_TIMEOUT and NON_FINITE; the link adds TX_FAILED and RX_REJECTED
         self.stale_commands = 0
         self.diverged: str | None = None
         self.round_trips: list[float] = []
         self._published_at: dict[int, float] = {}
-        self._log_path = log_path
-        self._rows: list[tuple] = []
-        self._writer = None
+        self.csv = CsvLog(log_path, PLANT_COLUMNS)
         self._last_status = -math.inf
-        if log_path is not None:
-            log_path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = log_path.open("w", newline="")
-            self._writer = csv.writer(self._file)
-            self._writer.writerow(PLANT_COLUMNS)
 
     # ---------------------------------------------------------------- wire
     def _send(self, messages) -> None:
-        for msg in messages:
-            if self.bus.send(msg) is False:
-                self.stats.send_failures += 1
-            else:
-                self.stats.frames_sent += 1
-                self.stats.bus_time_1mbit_s += message_bits(msg).seconds(1e6, 1e6)
+        self.link.send(messages)
 
     def publish_state(self) -> None:
         self._published_at.setdefault(self.k, self.clock())
@@ -122,19 +107,11 @@ class PlantNode:
     def _status(self, now: float, mode: NodeMode) -> None:
         if now - self._last_status >= 1.0:
             self._last_status = now
-            self._send(encode_status(self.profile, NodeId.PLANT, mode, self.faults,
-                                     self.decoder.rejected_total))
+            self._send(encode_status(self.profile, NodeId.PLANT, mode, self.faults | self.link.faults,
+                                     self.link.decoder.rejected_total))
 
     def _receive(self, timeout: float) -> ActuatorFrame | None:
-        msg = self.bus.recv(timeout)
-        if msg is None:
-            return None
-        self.stats.frames_received += 1
-        frame = self.decoder.feed(msg)
-        if self.decoder.rejected_total != self.stats.frames_rejected:
-            self.stats.frames_rejected = self.decoder.rejected_total
-            self.faults |= Fault.RX_REJECTED
-            log.warning("rejected CAN frame: %s", self.decoder.last_rejection_detail)
+        frame = self.link.receive(timeout)
         return frame if isinstance(frame, ActuatorFrame) else None
 
     # --------------------------------------------------------------- physics
@@ -159,16 +136,8 @@ class PlantNode:
             self.telemetry.plant_step(t, self.plant.state, wrench, self.plant.disturbance(t))
 
     def _log_row(self, wrench: Wrench, counter: int) -> None:
-        if self._writer is not None:
-            self._rows.append((self.plant.t, *self.plant.state, *wrench, counter))
-            if len(self._rows) >= 500:
-                self.flush()
-
-    def flush(self) -> None:
-        if self._writer is not None and self._rows:
-            self._writer.writerows(self._rows)
-            self._rows.clear()
-            self._file.flush()
+        if self.csv.enabled:
+            self.csv.append((self.plant.t, *self.plant.state, *wrench, counter))
 
     def _done(self) -> bool:
         return self.duration is not None and self.plant.t >= self.duration - 1e-9
@@ -182,7 +151,7 @@ class PlantNode:
             else:
                 self._run_realtime(should_stop)
         finally:
-            self.flush()
+            self.csv.flush()
             self.stats.wall_time_s = self.clock() - start
             self.stats.sim_time_s = self.plant.t
             self.stats.extra = {
@@ -190,7 +159,7 @@ class PlantNode:
                 "diverged": self.diverged,
                 "round_trip_p50_ms": percentile(self.round_trips, 0.5) * 1e3,
                 "round_trip_p99_ms": percentile(self.round_trips, 0.99) * 1e3,
-                "rejected_by_reason": {k: v for k, v in self.decoder.rejected.items() if v},
+                "rejected_by_reason": self.link.rejected_by_reason(),
             }
             self._send(encode_lockstep(self.profile, self.k, LockstepCommand.END, self.period))
         return self.stats

@@ -14,8 +14,8 @@ from link.runtime import (
     add_run_arguments,
     open_telemetry,
     read_scenario,
+    run_node,
     setup_logging,
-    write_json,
 )
 from plant.node import PlantNode
 from plant.scenario import PlantSetup
@@ -56,16 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     if telemetry is not None:
         telemetry.plant_step(0.0, plant.state, (0.0, 0.0, 0.0), plant.disturbance(0.0))
         logging.getLogger().addHandler(TelemetryLogHandler(telemetry, lambda: node.plant.t))
-    log.info("plant %s on %s (%s), period %.3f s", node.stats.mode, bus.channel_info, bus.profile, period)
-    try:
-        stats = node.run(stop)
-    finally:
-        bus.shutdown()
-        if telemetry is not None:
-            telemetry.close()
-    write_json(args.run_dir / "plant_stats.json", stats.__dict__)
-    log.info("plant stopped at t=%.2f s after %d steps", stats.sim_time_s, stats.steps)
-    return 0
+    return run_node("plant", node, bus, stop, args.run_dir, telemetry)
 
 
 if __name__ == "__main__":
