@@ -200,7 +200,7 @@ class MissionBrain:
         self.t, self.state = t, state
         self._telemetry(None, ZERO_WRENCH)
 
-    def step(self, t: float, state: VehicleState) -> tuple[Wrench, ControlOutput | None]:
+    def step(self, t: float, state: VehicleState, periods: int = 1) -> tuple[Wrench, ControlOutput | None]:
         self.t, self.state = t, state
         out: ControlOutput | None = None
         if self.vehicle.armed:
@@ -210,12 +210,12 @@ class MissionBrain:
         elif self.mode is Mode.MANUAL:
             wrench = self._manual_wrench()
         elif self.mode is Mode.AUTO and self.plan is not None:
-            out = self._fly_mission(t, state)
+            out = self._fly_mission(t, state, periods)
             wrench = out.wrench if out is not None else ZERO_WRENCH
         else:
             if self.behaviour is None:
                 self._enter_behaviour(state)
-            out = self.controller.step(state) if self.behaviour is not None else None
+            out = self.controller.step(state, periods=periods) if self.behaviour is not None else None
             wrench = out.wrench if out is not None else ZERO_WRENCH
         self.last_output = out
         self._telemetry(out, wrench)
@@ -309,12 +309,12 @@ class MissionBrain:
         self.hold = None
         self._next_leg()
 
-    def _fly_mission(self, t: float, state: VehicleState) -> ControlOutput | None:
+    def _fly_mission(self, t: float, state: VehicleState, periods: int = 1) -> ControlOutput | None:
         leg = self._leg()
         if leg is None:
             return None
         speed = self.speed_override if self.speed_override is not None else leg.speed
-        out = self.controller.step(state, speed)
+        out = self.controller.step(state, speed, periods)
         if self.hold is not None:
             if t >= self.hold.until:
                 self._leg_done(leg)

@@ -188,9 +188,11 @@ class Controller:
         """Forget integrators and filters (after a period without control)."""
         self.state = ControllerState(path_index=self.state.path_index, w=self.state.w)
 
-    def step(self, state: VehicleState, speed_d: float | None = None) -> ControlOutput:
+    def step(self, state: VehicleState, speed_d: float | None = None, periods: int = 1) -> ControlOutput:
         """One control period on the sampled `state`; returns the saturated wrench and all
-        intermediate signals. `speed_d` overrides the desired resultant speed U_d [m/s]."""
+        intermediate signals. `speed_d` overrides the desired resultant speed U_d [m/s].
+        `periods` > 1 says samples were missed (a real-time loop that fell behind): filters,
+        integrals and the path parameter then advance by that many control periods."""
         g = self.gains
         cs = self.state
         xp = self._xp
@@ -211,6 +213,9 @@ class Controller:
         f_theta, f_psi, f_eu, f_eq, f_er, f_ud, f_qd, f_rd = cs.filters
         if cs.started:
             keep, gain = self._keep, self._gain
+            if periods != 1:
+                span = periods * self.dt
+                keep, gain = g.deriv_tau / (g.deriv_tau + span), 1.0 / (g.deriv_tau + span)
             theta_d_dot = f_theta.update(gd.theta_d, keep, gain)
             psi_d_dot = f_psi.update(gd.psi_d, keep, gain)
         else:
@@ -245,7 +250,7 @@ class Controller:
             f_u = double_input_output(d_u, g.k_edot_u * e_u_dot, g.a)
             f_q = double_input_output(d_q, g.k_edot_q * e_q_dot, g.a)
             f_r = double_input_output(d_r, g.k_edot_r * e_r_dot, g.a)
-        dt = self.dt
+        dt = self.dt * periods
         cs.integral_u += g.k_f_u * f_u * dt                                        # eq (26)
         cs.integral_q += g.k_f_q * f_q * dt
         cs.integral_r += g.k_f_r * f_r * dt

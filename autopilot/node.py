@@ -43,7 +43,7 @@ log = logging.getLogger("autopilot")
 class Brain(Protocol):
     """What the node asks of whatever decides the forces (path follower, MAVLink vehicle)."""
 
-    def step(self, t: float, state: VehicleState) -> tuple[Wrench, ControlOutput | None]: ...
+    def step(self, t: float, state: VehicleState, periods: int = 1) -> tuple[Wrench, ControlOutput | None]: ...
 
     def plant_lost(self, t: float) -> None: ...
 
@@ -71,8 +71,8 @@ class PathFollower:
         self.controller = controller
         self.duration = duration
 
-    def step(self, t: float, state: VehicleState) -> tuple[Wrench, ControlOutput | None]:
-        out = self.controller.step(state)
+    def step(self, t: float, state: VehicleState, periods: int = 1) -> tuple[Wrench, ControlOutput | None]:
+        out = self.controller.step(state, periods=periods)
         return out.wrench, out
 
     def plant_lost(self, t: float) -> None:
@@ -110,9 +110,9 @@ class AutopilotNode:
         self.profile = profile
         self.lockstep = lockstep
         self.speedup = speedup
-        # a floor of 25 ms wall keeps scheduling hiccups of a loaded machine at high speedups
-        # from reading as a lost plant; at speedup 1 the 2.5 periods (50 ms) apply as such
-        self.stale_wall = max(stale_periods * period / speedup, 0.025)
+        # a floor of 50 ms wall keeps scheduling and hub hiccups of a loaded machine at high
+        # speedups from reading as a lost plant; at speedup 1 the 2.5 periods (50 ms) apply as such
+        self.stale_wall = max(stale_periods * period / speedup, 0.05)
         self.lockstep_timeout = lockstep_timeout
         self.clock = clock
         self.telemetry = telemetry
@@ -166,7 +166,9 @@ class AutopilotNode:
         state = VehicleState(*frame.values)
         t = self.sample_time(frame)
         started = time.perf_counter()
-        wrench, out = self.brain.step(t, state)
+        gap = frame.counter - self.last_counter if self.last_counter is not None else 1
+        periods = gap if 1 <= gap <= 50 else 1  # samples a real-time loop missed
+        wrench, out = self.brain.step(t, state, periods)
         self.compute_times.append(time.perf_counter() - started) if len(self.compute_times) < 200_000 else None
         self._send_actuator(frame.counter, t, wrench)
         self.last_counter, self.last_t = frame.counter, t
@@ -287,7 +289,7 @@ class AutopilotNode:
                     ended = self.brain.plant_ended(self.last_t)
                 elif isinstance(frame, StatusFrame):
                     self._plant_status(frame)
-            if newest is not None and (newest.counter != self.last_counter or self.lost):
+            if newest is not None and newest.counter != self.last_counter:
                 last_state = now
                 if self._on_state(newest, now):
                     break

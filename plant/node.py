@@ -208,7 +208,8 @@ class PlantNode:
         return None
 
     def _run_realtime(self, should_stop: Callable[[], bool]) -> None:
-        timeout_wall = self.command_timeout / self.speedup
+        # a floor of 100 ms wall: at high speedups a hub or scheduler hiccup is not a lost autopilot
+        timeout_wall = max(self.command_timeout / self.speedup, 0.1)
         timed_out = True
         command = self._wait_first_command(should_stop)
         command_time = self.clock()
