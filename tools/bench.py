@@ -1,22 +1,44 @@
-"""`auv-bench`: speed figures of the project, printed as a table and written to JSON.
+"""`auv-bench`: speed figures of the project, printed as a table and written to JSON (and Markdown).
 
 Each benchmark is repeated; the median and the spread (min..max) over the repeats are reported
 with a description of the machine. Figures, not pass/fail: targets are listed beside them.
-`--only NAME` runs a subset; `--json PATH` writes the results (default runs/benchmarks.json).
+`--only NAME` runs a subset; `--json PATH` writes the results (default runs/benchmarks.json);
+`--markdown PATH` writes them as a Markdown page (docs/benchmarks.md); `--from-json PATH`
+renders an earlier JSON again without running anything.
+
+Benchmarks (BENCHMARKS, in order):
+- control, plant, helix: one control step (single and double input), one RK4 plant step, the
+  300 s helix in-process;
+- batch: the helix flown by 1,000 vehicles at once (`tools.batch`), in vehicle-seconds per
+  wall-second on one core;
+- sweep: 1,000 short line runs (`tools.sweep`) on a local Dask cluster of 1 and of 2 workers;
+- lockstep, jitter, roundtrip: the 3-process helix over CAN (`tools.launch`) in lockstep, and in
+  real time at 10x (loop period percentiles, overruns, state-to-command round trip);
+- mission, telemetry: a 100-item MAVLink mission upload over UDP loopback
+  (`autopilot.mavlink_vehicle`) and the per-step cost of Rerun telemetry (`link.rerun_telemetry`).
+A benchmark whose module cannot be imported here is skipped with the reason; one that raises is
+reported as failed (exit status 1) and the others still run.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
+import math
 import os
 import platform
 import statistics
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import numpy as np
 
 from autopilot.control import DOUBLE_INPUT, SINGLE_INPUT, Controller
 from link.vehicle import Wrench
@@ -34,6 +56,19 @@ class Figure:
     high: float
     repeats: int
     target: str = ""
+    note: str = ""
+
+
+class BenchmarkSkipped(Exception):
+    """A benchmark cannot run on this installation; the message says why and what to do."""
+
+
+def require(module: str, purpose: str) -> ModuleType:
+    """Import `module` for a benchmark, or skip it naming the module and what it is for."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise BenchmarkSkipped(f"needs {module} ({purpose}), which does not import here: {exc}") from None
 
 
 def _timed_per_call(fn: Callable[[], object], calls: int, repeats: int) -> list[float]:
@@ -46,9 +81,9 @@ def _timed_per_call(fn: Callable[[], object], calls: int, repeats: int) -> list[
     return samples
 
 
-def _figure(name: str, unit: str, samples: list[float], scale: float, target: str = "") -> Figure:
+def _figure(name: str, unit: str, samples: list[float], scale: float, target: str = "", note: str = "") -> Figure:
     values = [s * scale for s in samples]
-    return Figure(name, unit, statistics.median(values), min(values), max(values), len(values), target)
+    return Figure(name, unit, statistics.median(values), min(values), max(values), len(values), target, note)
 
 
 def bench_control_step(repeats: int) -> list[Figure]:
@@ -83,48 +118,372 @@ def bench_helix_inprocess(repeats: int) -> list[Figure]:
     return [_figure("in-process 300 s helix", "s", samples, 1.0, "<= 2 s")]
 
 
+def bench_batch_helix(repeats: int, vehicles: int = 1000, duration: float = 60.0) -> list[Figure]:
+    """The paper helix flown by `vehicles` vehicles at once for `duration` simulated seconds, each
+    vehicle with its own sigma and lambda (as in a sweep): vehicle-seconds per wall-second. The
+    batch is one process doing element-wise numpy, so this is also the figure per core."""
+    from tools.batch import batch_gains, simulate_batch
+
+    gains = batch_gains(vehicles, sigma=np.linspace(-0.15, 0.15, vehicles), lam=np.linspace(0.5, 1.5, vehicles))
+    samples = []
+    for _ in range(max(1, repeats // 3)):
+        t0 = time.perf_counter()
+        simulate_batch(helix_case(), vehicles, gains, duration=duration)
+        samples.append(vehicles * duration / (time.perf_counter() - t0))
+    return [_figure(f"batch helix, {vehicles} vehicles", "veh-s/s", samples, 1.0, ">= 5000 per core",
+                    f"{duration:g} s of the helix per vehicle, 1 process (1 core)")]
+
+
+def _sweep_plan(runs: int, duration: float) -> tuple[Any, Any]:
+    from tools.sweep import SweepSettings, plan_grid
+
+    lambdas = max(1, round(math.sqrt(runs / 1.6)))
+    sigmas = math.ceil(runs / lambdas)
+    settings = SweepSettings("line", duration=duration)
+    plan = plan_grid([("FUZ_SIGMA", tuple(np.linspace(-0.15, 0.15, sigmas))),
+                      ("FUZ_LAMBDA", tuple(np.linspace(0.3, 2.0, lambdas)))], settings)
+    return plan, settings
+
+
+def bench_sweep_scaling(repeats: int, runs: int = 1000, duration: float = 62.0, chunk: int = 125,
+                        workers: tuple[int, ...] = (1, 2)) -> list[Figure]:
+    """A sweep of >= `runs` line runs of `duration` s (criteria after the disturbance ends at
+    60 s) over sigma x lambda, in chunks of `chunk` vehicles, on local Dask clusters (127.0.0.1)
+    of each worker count: runs per wall-second (cluster start-up and worker imports excluded),
+    and the scaling of the largest worker count over the smallest. The clusters are started
+    together and the sweeps alternate between them (repeats // 3 rounds), so a change of the
+    machine's other load while the benchmark runs biases no worker count."""
+    require("distributed", "the Dask cluster")
+    from contextlib import ExitStack
+
+    from tools.sweep import dask_client, run_sweep
+
+    plan, settings = _sweep_plan(runs, duration)
+    samples: dict[int, list[float]] = {n: [] for n in workers}
+    walls: dict[int, list[float]] = {n: [] for n in workers}
+    chunks = 0
+    with ExitStack() as stack:
+        clients = {n: stack.enter_context(dask_client(workers=n)) for n in workers}
+        for client in clients.values():
+            client.run(importlib.import_module, "tools.sweep")  # imports done before the clock starts
+        for _ in range(max(1, repeats // 3)):
+            for n, client in clients.items():
+                result = run_sweep(client, plan, settings, chunk_size=chunk, progress=False)
+                if result.missing or result.errors:
+                    raise RuntimeError(f"sweep lost runs {result.missing[:5]}: {result.errors[:1]}")
+                samples[n].append(len(result.table) / result.wall_s)
+                walls[n].append(result.wall_s)
+                chunks = result.chunks
+    figures = [_figure(f"sweep {len(plan.runs)} line runs, {n} worker{'s' * (n > 1)}", "runs/s", samples[n], 1.0,
+                       "", f"{duration:g} s runs, {chunks} chunks of {chunk}, wall {statistics.median(walls[n]):.1f} s")
+               for n in workers]
+    if len(workers) > 1:
+        lo, hi = min(workers), max(workers)
+        ratio = [b / a for a, b in zip(samples[lo], samples[hi])]
+        figures.append(_figure(f"sweep scaling {hi} vs {lo} workers", "x", ratio, 1.0, f"{hi / lo:g} (ideal)",
+                               f"{os.cpu_count()} cores; other load on the machine lowers it"))
+    return figures
+
+
+def _launch(lockstep: bool, speedup: float, duration: float, must_complete: bool = True) -> dict[str, Any]:
+    """One 3-process helix flight (hub, plant, autopilot) over CAN with tools.launch:
+    {"autopilot": stats, "plant": stats, "wall_s": launch wall time, "outcome": ...}.
+
+    A flight that does not complete raises, unless `must_complete` is False and both processes
+    wrote their stats (a real-time flight disturbed by the machine still measured its loop)."""
+    launch = require("tools.launch", "the 3-process launcher")
+    require("link.can_bus", "the CAN link of the processes")
+    timeout = 30.0 + 3.0 * duration / (1.0 if lockstep else speedup)
+    with tempfile.TemporaryDirectory(prefix="auv-bench-") as tmp:
+        run_dir = Path(tmp)
+        result = launch.run(argparse.Namespace(
+            scenario="helix", run_dir=run_dir, lockstep=lockstep, speedup=speedup, duration=duration,
+            can_fd=True, can_channel=None, log_level="WARNING", timeout=timeout, autopilot_arg=[]))
+        paths = {role: run_dir / f"{role}_stats.json" for role in ("autopilot", "plant")}
+        if (must_complete and result["outcome"] != "completed") or not all(p.exists() for p in paths.values()):
+            logs = {p.name: p.read_text()[-400:] for p in run_dir.glob("*.log")}
+            raise RuntimeError(f"helix flight {result['outcome']}; log tails: {logs}")
+        flight = {role: json.loads(p.read_text()) for role, p in paths.items()}
+    return {**flight, "wall_s": float(result["wall_s"]), "outcome": result["outcome"]}
+
+
+def bench_lockstep_can(repeats: int, duration: float = 60.0) -> list[Figure]:
+    """The helix for `duration` s as 3 processes in lockstep over CAN (tools.launch): simulated
+    seconds per wall-second of the autopilot loop, and the wall time of the whole launch."""
+    flights = [_launch(True, 1.0, duration) for _ in range(max(1, repeats // 3))]
+    frames = flights[0]["autopilot"]["frames_sent"]
+    note = f"{duration:g} s helix, CAN FD via the embedded hub, {frames} frames sent by the autopilot"
+    return [_figure("lockstep helix over CAN, speed", "x real",
+                    [f["autopilot"]["sim_time_s"] / f["autopilot"]["wall_time_s"] for f in flights], 1.0, "", note),
+            _figure(f"lockstep helix over CAN, {duration:g} s launch", "s", [f["wall_s"] for f in flights], 1.0, "",
+                    "hub + plant + autopilot, start to stop")]
+
+
+#: Real-time flights shared by the jitter and round-trip benchmarks: {(runs, speedup, duration): flights}.
+_REALTIME: dict[tuple[int, float, float], list[dict[str, Any]]] = {}
+
+
+def _realtime_flights(runs: int, speedup: float = 10.0, duration: float = 60.0) -> list[dict[str, Any]]:
+    """Real-time helix flights (`speedup` x real time), flown once for both benchmarks."""
+    key = (runs, speedup, duration)
+    if key not in _REALTIME:
+        _REALTIME[key] = [_launch(False, speedup, duration, must_complete=False) for _ in range(runs)]
+    return _REALTIME[key]
+
+
+def _outcomes(flights: list[dict[str, Any]]) -> str:
+    bad = [f for f in flights if f["outcome"] != "completed"]
+    if not bad:
+        return f"{len(flights)} flight(s) completed"
+    why = bad[0]["plant"].get("extra", {}).get("diverged") or bad[0]["outcome"]
+    return (f"{len(bad)} of {len(flights)} flight(s) did not complete ({bad[0]['outcome']}; "
+            f"{bad[0]['autopilot'].get('extra', {}).get('plant_lost_events', '?')} plant-lost events; {why})")
+
+
+def bench_realtime_jitter(repeats: int) -> list[Figure]:
+    """Loop period of the autopilot and plant processes flying the 60 s helix in real time at
+    10x (nominal period 20 ms / 10 = 2 ms): p50, p99, max, |jitter| p99, overruns per flight, and
+    the autopilot's plant-lost events (commands it replaced by zero forces)."""
+    flights = _realtime_flights(max(1, repeats // 3))
+    note = _outcomes(flights)
+    figures = []
+    for role in ("autopilot", "plant"):
+        for key, label in (("period_p50_ms", "p50"), ("period_p99_ms", "p99"), ("period_max_ms", "max"),
+                           ("jitter_p99_ms", "|jitter| p99")):
+            figures.append(_figure(f"real-time x10 {role} period {label}", "ms", [f[role][key] for f in flights],
+                                   1.0, "nominal 2 ms" if label != "|jitter| p99" else "", note))
+        figures.append(_figure(f"real-time x10 {role} overruns", "count", [f[role]["overruns"] for f in flights],
+                               1.0, "0", f"of {flights[0][role]['steps']} steps; {note}"))
+    figures.append(_figure("real-time x10 plant-lost events", "count",
+                           [f["autopilot"].get("extra", {}).get("plant_lost_events", math.nan) for f in flights],
+                           1.0, "0", note))
+    return figures
+
+
+def bench_can_round_trip(repeats: int) -> list[Figure]:
+    """State frame sent by the plant to command frame received back (the plant's measure), in the
+    real-time x10 helix flight over the CAN hub: p50 and p99."""
+    flights = _realtime_flights(max(1, repeats // 3))
+    note = _outcomes(flights)
+    return [_figure(f"CAN round trip state->command {label}", "ms",
+                    [f["plant"]["extra"][key] for f in flights], 1.0, "< 2 ms (period at x10)", note)
+            for key, label in (("round_trip_p50_ms", "p50"), ("round_trip_p99_ms", "p99"))]
+
+
+def _mission_items(mavlink: Any, home: Any, ned_to_geodetic: Callable, count: int) -> list[Any]:
+    items = []
+    for seq in range(count):
+        lat, lon = ned_to_geodetic(10.0 * seq, 5.0 * (seq % 2), home)
+        items.append(mavlink.MAVLink_mission_item_int_message(
+            1, 1, seq, 3, 16, int(seq == 0), 1, 0.0, 2.0, 0.0, math.nan, round(lat * 1e7), round(lon * 1e7),
+            -10.0 - 0.5 * seq, 0))
+    return items
+
+
+def bench_mission_upload(repeats: int, count: int = 100) -> list[Figure]:
+    """A `count`-item mission uploaded the way MAVSDK does it (one MISSION_ITEM_INT per
+    MISSION_REQUEST_INT) over UDP loopback to a MavlinkVehicle polled by its own thread, as
+    the control loop would: wall time from MISSION_COUNT to MISSION_ACK (persistence included)."""
+    import threading
+
+    vehicle_mod = require("autopilot.mavlink_vehicle", "the MAVLink vehicle")
+    mission_mod = require("autopilot.mission", "mission items")
+    mavutil = require("pymavlink.mavutil", "the ground-station side")
+    mavlink = require("pymavlink.dialects.v20.ardupilotmega", "MAVLink 2 messages")
+    home = mission_mod.Home(43.0, 5.0, 0.0)
+    items = _mission_items(mavlink, home, mission_mod.ned_to_geodetic, count)
+    samples = []
+    for _ in range(max(1, repeats // 2)):
+        with tempfile.TemporaryDirectory(prefix="auv-bench-mission-") as tmp:
+            vehicle = vehicle_mod.MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=Path(tmp), home=home)
+            stop = threading.Event()
+
+            def poll(vehicle: Any = vehicle, stop: threading.Event = stop) -> None:
+                while not stop.is_set():
+                    vehicle.poll(wait=0.005)
+
+            thread = threading.Thread(target=poll, daemon=True)
+            thread.start()
+            gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{vehicle.local_addresses[0][1]}",
+                                             source_system=255, source_component=190)
+            try:
+                gcs.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                if gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=5.0) is None:
+                    raise RuntimeError("the MAVLink vehicle sent no HEARTBEAT within 5 s")
+                t0 = time.perf_counter()
+                gcs.mav.mission_count_send(1, 1, count, 0)
+                while True:
+                    msg = gcs.recv_match(type=["MISSION_REQUEST_INT", "MISSION_ACK"], blocking=True, timeout=5.0)
+                    if msg is None:
+                        raise RuntimeError("mission upload stalled: no MISSION_REQUEST_INT or ACK within 5 s")
+                    if msg.get_type() == "MISSION_ACK":
+                        break
+                    gcs.mav.send(items[msg.seq])
+                samples.append(time.perf_counter() - t0)
+                if msg.type != mavlink.MAV_MISSION_ACCEPTED:
+                    raise RuntimeError(f"the vehicle refused the {count}-item mission: MISSION_ACK type {msg.type}")
+            finally:
+                stop.set()
+                thread.join(5.0)
+                gcs.close()
+                vehicle.close()
+    return [_figure(f"MAVLink {count}-item mission upload", "s", samples, 1.0, "< 5 s",
+                    "UDP loopback, vehicle polled at up to 200 Hz, mission persisted before the ACK")]
+
+
+def bench_telemetry_step(repeats: int, steps: int = 1000) -> list[Figure]:
+    """Rerun telemetry of one control step (autopilot_step + plant_step, role "inprocess", to an
+    .rrd file): what the control loop pays with the background sender, and the whole cost with
+    the batches built and sent inline (threaded=False)."""
+    tel_mod = require("link.rerun_telemetry", "Rerun telemetry")
+    require("rerun", "the Rerun SDK")
+    case = helix_case()
+    ctl = Controller(case.path)
+    plant = Plant(case.initial, profile=case.profile)
+    samples = []
+    for k in range(steps):
+        s = plant.state
+        out = ctl.step(s)
+        samples.append((k * 0.02, s, out, plant.disturbance(k * 0.02)))
+        plant.advance(out.wrench, 0.02)
+    caller, total = [], []
+    for _ in range(max(1, repeats // 3)):
+        for threaded, sink in ((True, caller), (False, total)):
+            with tempfile.TemporaryDirectory(prefix="auv-bench-rerun-") as tmp:
+                tel = tel_mod.RerunTelemetry(role="inprocess", rrd_path=Path(tmp) / "bench.rrd", threaded=threaded)
+                tel.log_path(case.path)
+                t0 = time.perf_counter()
+                for t, s, out, tau_e in samples:
+                    tel.autopilot_step(t, out, 4.5, s)
+                    tel.plant_step(t, s, out.wrench, tau_e)
+                sink.append((time.perf_counter() - t0) / steps)
+                tel.close()
+    return [_figure("telemetry per step, caller side", "us", caller, 1e6, "", "background sender, flush every 50"),
+            _figure("telemetry per step, sending inline", "us", total, 1e6, "", "threaded=False: all the work")]
+
+
 BENCHMARKS: dict[str, Callable[[int], list[Figure]]] = {
     "control": bench_control_step,
     "plant": bench_plant_step,
     "helix": bench_helix_inprocess,
+    "batch": bench_batch_helix,
+    "sweep": bench_sweep_scaling,
+    "lockstep": bench_lockstep_can,
+    "jitter": bench_realtime_jitter,
+    "roundtrip": bench_can_round_trip,
+    "mission": bench_mission_upload,
+    "telemetry": bench_telemetry_step,
 }
 
 
 def machine() -> dict[str, object]:
-    return {
+    info: dict[str, object] = {
         "python": sys.version.split()[0],
         "implementation": platform.python_implementation(),
         "machine": platform.machine(),
         "processor": platform.processor() or platform.machine(),
         "cpus": os.cpu_count(),
         "system": f"{platform.system()} {platform.release()}",
+        "numpy": np.__version__,
     }
+    try:
+        models = [line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                  if line.startswith("model name")]
+        if models:
+            info["cpu_model"] = models[0]
+    except OSError:
+        pass
+    try:
+        info["load_average"] = [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        pass
+    return info
+
+
+def run_benchmarks(names: list[str], repeats: int) -> dict[str, Any]:
+    """Run the named benchmarks; the report JSON holds the machine, the figures, and the
+    benchmarks skipped (with the reason) or failed (with the error)."""
+    figures: list[Figure] = []
+    skipped: list[dict[str, str]] = []
+    failed: list[dict[str, str]] = []
+    load_start = machine().get("load_average")
+    for name in names:
+        try:
+            figures.extend(BENCHMARKS[name](repeats))
+        except BenchmarkSkipped as exc:
+            skipped.append({"benchmark": name, "reason": str(exc)})
+        except Exception as exc:  # report it and carry on with the others
+            failed.append({"benchmark": name, "error": f"{type(exc).__name__}: {exc}"})
+    info = machine()
+    info["load_average_at_start"] = load_start  # other work on the machine skews the figures
+    info["load_average_at_end"] = info.pop("load_average", None)
+    return {"machine": info, "repeats": repeats, "date": time.strftime("%Y-%m-%d %H:%M:%S %z"),
+            "figures": [asdict(f) for f in figures], "skipped": skipped, "failed": failed}
 
 
 def format_table(figures: list[Figure]) -> str:
-    lines = [f"{'benchmark':<40}{'median':>12}{'min..max':>24}  {'unit':<6}{'target'}"]
+    lines = [f"{'benchmark':<44}{'median':>12}{'min..max':>24}  {'unit':<8}{'target'}"]
     for f in figures:
         spread = f"{f.low:.4g}..{f.high:.4g}"
-        lines.append(f"{f.name:<40}{f.median:>12.4g}{spread:>24}  {f.unit:<6}{f.target}")
+        lines.append(f"{f.name:<44}{f.median:>12.4g}{spread:>24}  {f.unit:<8}{f.target}")
     return "\n".join(lines)
 
 
+def markdown(report: dict[str, Any]) -> str:
+    """The report as a Markdown page: machine, figures with spread and targets, skipped/failed."""
+    m = report["machine"]
+    lines = ["# Benchmarks", "",
+             "Generated by `auv-bench --markdown docs/benchmarks.md` (`tools/bench.py`) from its JSON report; "
+             "do not edit by hand. Median and min..max over the repeats; targets beside them.", "",
+             f"Run {report.get('date', '')}, {report.get('repeats', '')} repeats.", "",
+             "| machine | |", "| --- | --- |"]
+    lines += [f"| {k} | {v} |" for k, v in m.items()]
+    lines += ["", "| benchmark | median | min..max | unit | repeats | target | note |",
+              "| --- | ---: | ---: | --- | ---: | --- | --- |"]
+    previous = None
+    for f in report["figures"]:
+        note = f.get("note", "")
+        shown = "as above" if note and note == previous else note
+        previous = note
+        cells = (f["name"], f"{f['median']:.4g}", f"{f['low']:.4g}..{f['high']:.4g}", f["unit"], str(f["repeats"]),
+                 f["target"], shown)
+        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    for title, key, field in (("Skipped", "skipped", "reason"), ("Failed", "failed", "error")):
+        if report.get(key):
+            lines += ["", f"## {title}", ""] + [f"- `{s['benchmark']}`: {s[field]}" for s in report[key]]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="auv-bench", description=__doc__)
-    p.add_argument("--only", action="append", choices=sorted(BENCHMARKS), help="run only these")
+    p = argparse.ArgumentParser(prog="auv-bench", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--only", action="append", choices=list(BENCHMARKS), help="run only these")
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--json", type=Path, default=Path("runs/benchmarks.json"))
+    p.add_argument("--markdown", type=Path, default=None, help="also write the report as Markdown here")
+    p.add_argument("--from-json", type=Path, default=None, help="render this earlier report; run nothing")
     args = p.parse_args(argv)
-    figures: list[Figure] = []
-    for name in args.only or list(BENCHMARKS):
-        figures.extend(BENCHMARKS[name](args.repeats))
-    info = machine()
-    print(f"machine: {info}")
-    print(format_table(figures))
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps({"machine": info, "figures": [asdict(f) for f in figures]}, indent=2))
-    print(f"written: {args.json}")
-    return 0
+    if args.from_json is not None:
+        report = json.loads(args.from_json.read_text())
+    else:
+        if args.repeats < 1:
+            p.error("--repeats must be >= 1")
+        report = run_benchmarks(args.only or list(BENCHMARKS), args.repeats)
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=2))
+    print(f"machine: {report['machine']}")
+    print(format_table([Figure(**f) for f in report["figures"]]))
+    for s in report["skipped"]:
+        print(f"skipped {s['benchmark']}: {s['reason']}")
+    for s in report["failed"]:
+        print(f"FAILED {s['benchmark']}: {s['error']}", file=sys.stderr)
+    if args.from_json is None:
+        print(f"written: {args.json}")
+    if args.markdown is not None:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(markdown(report))
+        print(f"written: {args.markdown}")
+    return 1 if report["failed"] else 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,81 @@
+"""auv-bench: the report (table, JSON, Markdown), skipped and failed benchmarks, and the batch
+and sweep figures measured from real runs (small sizes)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tools.bench import BENCHMARKS, BenchmarkSkipped, bench_batch_helix, bench_sweep_scaling, main, require
+
+
+def test_report_is_written_as_json_and_markdown_with_the_machine_and_every_figure(tmp_path, capsys):
+    out, md = tmp_path / "b.json", tmp_path / "docs" / "benchmarks.md"
+    assert main(["--only", "control", "--only", "plant", "--repeats", "1", "--json", str(out),
+                 "--markdown", str(md)]) == 0
+    report = json.loads(out.read_text())
+    names = [f["name"] for f in report["figures"]]
+    assert names == ["control step (single-input)", "control step (double-input)", "plant RK4 step"]
+    assert all(f["median"] > 0 and f["repeats"] == 1 for f in report["figures"])
+    assert report["machine"]["cpus"] and report["skipped"] == [] and report["failed"] == []
+    page = md.read_text()
+    assert f"| cpus | {report['machine']['cpus']} |" in page
+    for f in report["figures"]:
+        assert f"| {f['name']} | {f['median']:.4g} |" in page
+    assert "plant RK4 step" in capsys.readouterr().out
+    # the page is rendered from the JSON alone, without running anything again
+    again = tmp_path / "again.md"
+    assert main(["--from-json", str(out), "--markdown", str(again)]) == 0
+    assert again.read_text() == page
+
+
+def test_every_named_hook_is_registered_for_the_owner_to_run():
+    assert {"control", "plant", "helix", "batch", "sweep", "lockstep", "jitter", "roundtrip", "mission",
+            "telemetry"} <= set(BENCHMARKS)
+
+
+def test_a_benchmark_whose_module_is_missing_is_skipped_with_the_reason(tmp_path, monkeypatch):
+    def needs_absent_module(repeats: int) -> list:
+        require("link.no_such_bus", "a bus that is not written yet")
+        return []
+
+    monkeypatch.setitem(BENCHMARKS, "absent", needs_absent_module)
+    out, md = tmp_path / "b.json", tmp_path / "b.md"
+    assert main(["--only", "plant", "--only", "absent", "--repeats", "1", "--json", str(out),
+                 "--markdown", str(md)]) == 0
+    report = json.loads(out.read_text())
+    assert [f["name"] for f in report["figures"]] == ["plant RK4 step"]
+    assert report["skipped"][0]["benchmark"] == "absent"
+    assert "link.no_such_bus" in report["skipped"][0]["reason"]
+    assert "a bus that is not written yet" in md.read_text()
+    with pytest.raises(BenchmarkSkipped, match="link.no_such_bus"):
+        needs_absent_module(1)
+
+
+def test_a_failing_benchmark_is_reported_and_the_command_exits_1(tmp_path, monkeypatch):
+    def broken(repeats: int) -> list:
+        raise RuntimeError("helix flight timed out")
+
+    monkeypatch.setitem(BENCHMARKS, "broken", broken)
+    out = tmp_path / "b.json"
+    assert main(["--only", "broken", "--only", "plant", "--repeats", "1", "--json", str(out)]) == 1
+    report = json.loads(out.read_text())
+    assert report["failed"] == [{"benchmark": "broken", "error": "RuntimeError: helix flight timed out"}]
+    assert [f["name"] for f in report["figures"]] == ["plant RK4 step"]
+
+
+def test_batch_throughput_grows_with_the_number_of_vehicles():
+    one = bench_batch_helix(3, vehicles=1, duration=2.0)[0]
+    many = bench_batch_helix(3, vehicles=200, duration=2.0)[0]
+    assert (one.unit, many.name) == ("veh-s/s", "batch helix, 200 vehicles")
+    assert many.median > 20 * one.median  # numpy over 200 vehicles costs far less than 200 loops
+
+
+def test_sweep_benchmark_reports_runs_per_second_for_each_worker_count_and_the_scaling():
+    figures = bench_sweep_scaling(3, runs=4, duration=61.0, chunk=2, workers=(1, 2))
+    assert [f.name for f in figures] == ["sweep 4 line runs, 1 worker", "sweep 4 line runs, 2 workers",
+                                         "sweep scaling 2 vs 1 workers"]
+    assert all(f.median > 0 for f in figures)
+    assert figures[2].median == pytest.approx(figures[1].median / figures[0].median)  # one round each
+    assert "2 chunks of 2" in figures[0].note
