@@ -125,6 +125,7 @@ class AutopilotNode:
         self.lost = False
         self.lost_events = 0
         self.zero_commands = 0
+        self.restarts = 0
         self.detect_delays: list[float] = []
         self.compute_times: list[float] = []
         self._last_frames: list = []
@@ -195,6 +196,8 @@ class AutopilotNode:
             self._waiting = frame
             return False
         restarted = self.last_counter is not None and frame.counter < self.last_counter
+        if restarted:
+            self.restarts += 1
         if self.lost or restarted:
             self.lost = False
             self.faults &= ~Fault.RX_TIMEOUT
@@ -239,6 +242,7 @@ class AutopilotNode:
             self.stats.extra = {
                 "plant_lost_events": self.lost_events,
                 "zero_force_commands": self.zero_commands,
+                "plant_restarts": self.restarts,
                 "plant_lost_detect_ms": [d * 1e3 for d in self.detect_delays],
                 "compute_p50_ms": ms[len(ms) // 2] if ms else math.nan,
                 "compute_p99_ms": ms[int(0.99 * (len(ms) - 1))] if ms else math.nan,
