@@ -303,4 +303,5 @@ class AutopilotNode:
                 log.info("plant ended the run at t=%.2f s", self.last_t)
                 break
         self.stats.overruns = pacer.overruns
+        self.stats.missed_deadlines = pacer.missed_deadlines
         self.stats.add_periods(pacer.periods, pacer.interval)

@@ -22,9 +22,11 @@ def percentile(values: list[float], q: float) -> float:
 class Pacer:
     """Wall-clock pacing of a loop at `period` / `speedup` seconds per iteration.
 
-    `wait()` sleeps until the next deadline and returns the wake-up time; an iteration that ends
-    after its next deadline is an overrun: the missed deadlines are skipped, not caught up.
-    Periods between wake-ups are kept for the jitter figures (bounded to `keep` samples).
+    `wait()` sleeps until the next deadline and returns the wake-up time. An *overrun* is an
+    iteration whose own work (wake-up to the next `wait()`) took longer than the interval; a
+    *missed deadline* is a return to `wait()` more than one interval late for any reason,
+    including the machine not scheduling the process. Missed deadlines are skipped, not caught
+    up. Periods between wake-ups are kept for the jitter figures (bounded to `keep` samples).
     """
 
     def __init__(self, period: float, speedup: float = 1.0, clock=time.monotonic, keep: int = 200_000) -> None:
@@ -36,13 +38,16 @@ class Pacer:
         self.last_wake: float | None = None
         self.periods: list[float] = []
         self.overruns = 0
+        self.missed_deadlines = 0
         self.keep = keep
 
     def wait(self) -> float:
         now = self.clock()
+        if self.last_wake is not None and now - self.last_wake > self.interval:
+            self.overruns += 1
         if now > self.next + self.interval:
             missed = int((now - self.next) / self.interval)
-            self.overruns += 1
+            self.missed_deadlines += 1
             self.next += missed * self.interval
         delay = self.next - now
         if delay > 0:
@@ -63,6 +68,7 @@ class LoopStats:
     mode: str
     steps: int = 0
     overruns: int = 0
+    missed_deadlines: int = 0
     period_p50_ms: float = float("nan")
     period_p99_ms: float = float("nan")
     period_max_ms: float = float("nan")

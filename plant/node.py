@@ -239,4 +239,5 @@ class PlantNode:
             self._advance(wrench, counter)
             self.publish_state()
         self.stats.overruns = pacer.overruns
+        self.stats.missed_deadlines = pacer.missed_deadlines
         self.stats.add_periods(pacer.periods, pacer.interval)

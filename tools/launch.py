@@ -211,6 +211,7 @@ def report(run_dir: Path) -> list[str]:
         lines.append(
             f"{role} ({s['mode']}): {s['steps']} steps, {s['sim_time_s']:.1f} s simulated in {wall:.1f} s wall "
             f"({s['sim_time_s'] / wall:.1f}x real time), overruns {s['overruns']}, "
+            f"missed deadlines {s.get('missed_deadlines', 0)}, "
             f"frames sent {s['frames_sent']} ({s['frames_sent'] / wall:.0f}/s), received {s['frames_received']}, "
             f"rejected {s['frames_rejected']}")
         if s["period_p50_ms"] == s["period_p50_ms"]:  # not NaN: a real-time run
