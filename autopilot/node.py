@@ -6,9 +6,11 @@
   actuator frame again; a counter that goes back means the plant restarted: the controller's
   memories are reset.
 - real time: a fixed-rate loop (default 50 Hz, `speedup` to run faster than the wall clock)
-  that uses the newest state frame. When no new state has arrived for `stale_periods` control
-  periods the plant is declared silent: zero forces are commanded, the status frame reports
-  RX_TIMEOUT and an event is logged; control resumes (with fresh memories) when state returns.
+  that uses the newest state frame, waiting up to half a period for it when the plant's next
+  sample is not in yet (the plant ticks on its own clock). When no new state has arrived for
+  `stale_periods` control periods the plant is declared silent: zero forces are commanded, the
+  status frame reports RX_TIMEOUT and an event is logged; control resumes when new state arrives
+  (with fresh memories if the plant restarted).
 """
 
 from __future__ import annotations
@@ -286,9 +288,14 @@ class AutopilotNode:
             self._status(now)
             newest: StateFrame | None = None
             ended = False
-            while (frame := self._receive(0.0)) is not None:
+            # the plant ticks on its own clock: when its next sample is not in yet, wait for it
+            # for up to half a period rather than skip it (the two loops then stay in phase)
+            wait = 0.5 * pacer.interval if self.last_counter is not None and not self.lost else 0.0
+            while (frame := self._receive(wait)) is not None:
                 if isinstance(frame, StateFrame):
                     newest = frame
+                    if frame.counter != self.last_counter:
+                        wait = 0.0
                 elif isinstance(frame, LockstepFrame) and frame.command == LockstepCommand.END:
                     ended = self.brain.plant_ended(self.last_t)
                 elif isinstance(frame, StatusFrame):
