@@ -128,6 +128,13 @@ class MissionBrain:
             self._on_event(event, now)
         self._check_gcs(now)
 
+    def idle(self, seconds: float) -> None:
+        """The loop's idle time until its next tick: serve MAVLink as it arrives (a mission
+        upload then takes milliseconds, not one loop period per item)."""
+        now = self.vehicle.clock()
+        for event in self.vehicle.poll(now, wait=seconds * 0.9):
+            self._on_event(event, now)
+
     # ---------------------------------------------------------------- failsafes
     def _check_gcs(self, now: float) -> None:
         """Ground-station heartbeat lost (after one was seen): FS_GCS_ACTION after FS_GCS_TIMEOUT."""

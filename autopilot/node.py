@@ -59,6 +59,8 @@ class Brain(Protocol):
 
     def plant_ended(self, t: float) -> bool: ...
 
+    def idle(self, seconds: float) -> None: ...
+
     @property
     def armed(self) -> bool: ...
 
@@ -97,6 +99,9 @@ class PathFollower:
     def plant_ended(self, t: float) -> bool:
         """The plant finished the scenario: so does the run."""
         return True
+
+    def idle(self, seconds: float) -> None:
+        time.sleep(seconds)
 
 
 class AutopilotNode:
@@ -283,7 +288,7 @@ class AutopilotNode:
         pacer = Pacer(self.period, self.speedup, self.clock)
         last_state = self.clock()
         while not should_stop():
-            now = pacer.wait()
+            now = pacer.wait(self.brain.idle)
             self.brain.poll(now)
             self._status(now)
             newest: StateFrame | None = None

@@ -41,7 +41,9 @@ class Pacer:
         self.missed_deadlines = 0
         self.keep = keep
 
-    def wait(self) -> float:
+    def wait(self, idle=None) -> float:
+        """Sleep until the next deadline, or spend that time in `idle(seconds)` (which must return
+        by then, e.g. a MAVLink poll that waits on its sockets); return the wake-up time."""
         now = self.clock()
         if self.last_wake is not None and now - self.last_wake > self.interval:
             self.overruns += 1
@@ -51,7 +53,10 @@ class Pacer:
             self.next += missed * self.interval
         delay = self.next - now
         if delay > 0:
-            time.sleep(delay)
+            (idle or time.sleep)(delay)
+            remaining = self.next - self.clock()
+            if remaining > 0:
+                time.sleep(remaining)
         wake = self.clock()
         if self.last_wake is not None and len(self.periods) < self.keep:
             self.periods.append(wake - self.last_wake)
