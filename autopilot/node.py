@@ -215,6 +215,9 @@ class AutopilotNode:
         self._control(frame)
         return self.brain.finished(self.sample_time(frame))
 
+    def _is_new_state(self, frame) -> bool:
+        return isinstance(frame, StateFrame) and frame.counter != self.last_counter
+
     def _plant_status(self, frame: StatusFrame) -> None:
         if frame.node_id == NodeId.PLANT and frame.faults != self.plant_faults:
             self.plant_faults = frame.faults
@@ -254,6 +257,7 @@ class AutopilotNode:
                 "compute_p50_ms": ms[len(ms) // 2] if ms else math.nan,
                 "compute_p99_ms": ms[int(0.99 * (len(ms) - 1))] if ms else math.nan,
                 "rejected_by_reason": self.link.rejected_by_reason(),
+                "mavlink": dict(getattr(getattr(self.brain, "vehicle", None), "stats", {}) or {}),
             }
         return self.stats
 
@@ -296,11 +300,9 @@ class AutopilotNode:
             # the plant ticks on its own clock: when its next sample is not in yet, wait for it
             # for up to half a period rather than skip it (the two loops then stay in phase)
             wait = 0.5 * pacer.interval if self.last_counter is not None and not self.lost else 0.0
-            while (frame := self._receive(wait)) is not None:
+            for frame in self.link.drain(wait, until=self._is_new_state):
                 if isinstance(frame, StateFrame):
                     newest = frame
-                    if frame.counter != self.last_counter:
-                        wait = 0.0
                 elif isinstance(frame, LockstepFrame) and frame.command == LockstepCommand.END:
                     ended = self.brain.plant_ended(self.last_t)
                 elif isinstance(frame, StatusFrame):

@@ -162,9 +162,28 @@ class CanEndpoint:
 
     def receive(self, timeout: float):
         """The next decoded frame (a snapshot, status or lockstep frame), or None."""
+        return self.decode(self.bus.recv(timeout))
+
+    def drain(self, wait: float = 0.0, until=None):
+        """Every frame waiting on the bus, decoded (rejected ones and incomplete classic parts
+        are skipped, never a reason to stop reading). While `until(frame)` has not yet been
+        true, keep waiting up to `wait` seconds in all for more messages."""
+        deadline = time.monotonic() + wait
+        waiting = wait > 0.0
+        while True:
+            msg = self.bus.recv(max(0.0, deadline - time.monotonic()) if waiting else 0.0)
+            if msg is None:
+                return
+            frame = self.decode(msg)
+            if frame is not None:
+                if waiting and until is not None and until(frame):
+                    waiting = False
+                yield frame
+
+    def decode(self, msg):
+        """Decode one received message (None in, None out), counting and reporting rejections."""
         from link.can_contract import Fault
 
-        msg = self.bus.recv(timeout)
         if msg is None:
             return None
         self.stats.frames_received += 1

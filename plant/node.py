@@ -216,7 +216,9 @@ class PlantNode:
         pacer = Pacer(self.period, self.speedup, self.clock)
         while not should_stop() and not self._done():
             now = pacer.wait()
-            while (frame := self._receive(0.0)) is not None:
+            for frame in self.link.drain():
+                if not isinstance(frame, ActuatorFrame):
+                    continue
                 newer = command is None or frame.counter > command.counter or frame.counter + 50 < command.counter
                 if newer:
                     self._accept_round_trip(frame)
