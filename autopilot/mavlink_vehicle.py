@@ -130,6 +130,8 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)  # R1.5
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV
+TEXT_RATE = 10.0  # STATUSTEXT per second below CRITICAL, on average
+TEXT_BURST = 20  # and at most this many at once
 MISSION_END_MODE = Mode.POSHOLD  # R3.4: a non-mission mode once the mission is over
 DISARM_MODE = Mode.MANUAL
 
@@ -437,7 +439,11 @@ class MavlinkVehicle:
         self.manual: ManualInput | None = None  # the latest MANUAL_CONTROL
         self.stats: dict[str, int] = dict.fromkeys(
             ("datagrams", "messages", "bad_frames", "unknown_messages", "ignored",
-             "handler_errors", "send_errors", "telemetry_errors", "dropped_frames", "signature_rejected"), 0)
+             "handler_errors", "send_errors", "telemetry_errors", "dropped_frames", "signature_rejected",
+             "statustext_suppressed"), 0)
+        self._text_tokens = float(TEXT_BURST)
+        self._text_time: float | None = None
+        self._texts_suppressed = 0
         # R10: with a key, everything sent is signed and only verified frames are obeyed
         self.signing: SignatureChecker | None = None if signing_key is None else SignatureChecker(signing_key)
         self.trusted_links = frozenset(trusted_links)
@@ -533,6 +539,23 @@ class MavlinkVehicle:
         self._flush()
 
     def _queue_text(self, severity: int, text: str) -> None:
+        """Queue a STATUSTEXT, at most TEXT_RATE per second (bursts of TEXT_BURST) below
+        MAV_SEVERITY_CRITICAL: a flood of refusable packets must not flood every ground
+        station (and the log) in turn; what is held back is counted and announced."""
+        now = self._now
+        if self._text_time is not None:
+            self._text_tokens = min(TEXT_BURST, self._text_tokens + (now - self._text_time) * TEXT_RATE)
+        self._text_time = now
+        if severity > mavlink.MAV_SEVERITY_CRITICAL:
+            if self._text_tokens < 1.0:
+                self._texts_suppressed += 1
+                self.stats["statustext_suppressed"] += 1
+                log.debug("statustext suppressed: %s", text)
+                return
+            self._text_tokens -= 1.0
+        if self._texts_suppressed:
+            held, self._texts_suppressed = self._texts_suppressed, 0
+            self._texts.append((mavlink.MAV_SEVERITY_NOTICE, f"{held} messages suppressed (rate limit)"))
         log.log(logging.WARNING if severity <= mavlink.MAV_SEVERITY_WARNING else logging.INFO,
                 "statustext: %s", text)
         self._texts.append((severity, text))
@@ -1153,9 +1176,10 @@ class MavlinkVehicle:
         if not math.isfinite(interval_us) or interval_us < -1.0:
             raise _Refused(f"SET_MESSAGE_INTERVAL param2 = {interval_us!r} us is not -1, 0 "
                            "or a positive interval")
+        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT and (interval_us == -1.0 or interval_us > 1e6):
+            # R1.2: clients drop a vehicle whose heartbeats are more than 3 s apart
+            raise _Refused("SET_MESSAGE_INTERVAL: HEARTBEAT cannot be turned off or slowed below 1 Hz")
         if interval_us == -1.0:
-            if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-                raise _Refused("SET_MESSAGE_INTERVAL: HEARTBEAT cannot be turned off")
             stream.interval = None
         elif interval_us == 0.0:
             stream.interval = stream.default
