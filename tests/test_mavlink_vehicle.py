@@ -32,6 +32,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 mavutil.set_dialect("ardupilotmega")  # MAVLink 2 clients even if mavutil was imported before
 
 from autopilot.mavlink_vehicle import (  # noqa: E402
+    TEXT_BURST,
+    TEXT_RATE,
     ArmedChanged,
     MavlinkVehicle,
     MissionStart,
@@ -274,6 +276,38 @@ def test_stream_rates_follow_the_injected_clock(tmp_path: Path) -> None:
         vehicle.close()
 
 
+def test_statustext_below_critical_is_rate_limited_and_the_suppressed_count_announced(tmp_path: Path) -> None:
+    clock = FakeClock()
+    vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=clock)
+    station = RawStation(vehicle.local_addresses[0][1])
+    try:
+        station.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+        time.sleep(0.05)
+        vehicle.poll()
+        station.received()  # the first heartbeat
+        for n in range(100):  # a burst of refusals, all at one instant
+            vehicle.statustext(mavlink.MAV_SEVERITY_WARNING, f"refused {n}")
+        texts = [m.text for m in station.received() if m.get_type() == "STATUSTEXT"]
+        assert texts == [f"refused {n}" for n in range(TEXT_BURST)]
+        assert vehicle.stats["statustext_suppressed"] == 100 - TEXT_BURST
+        vehicle.statustext(mavlink.MAV_SEVERITY_CRITICAL, "depth limit")  # never held back
+        texts = [m.text for m in station.received() if m.get_type() == "STATUSTEXT"]
+        assert texts == [f"{100 - TEXT_BURST} messages suppressed (rate limit)", "depth limit"]
+        clock.t += 1.0  # one second (seen by the next poll) refills TEXT_RATE tokens
+        vehicle.poll()
+        for n in range(int(TEXT_RATE) + 5):
+            vehicle.statustext(mavlink.MAV_SEVERITY_INFO, f"later {n}")
+        clock.t += 1.0
+        vehicle.poll()
+        vehicle.statustext(mavlink.MAV_SEVERITY_INFO, "after")
+        texts = [m.text for m in station.received() if m.get_type() == "STATUSTEXT"]
+        assert texts == [f"later {n}" for n in range(int(TEXT_RATE))] + ["5 messages suppressed (rate limit)", "after"]
+        assert vehicle.stats["statustext_suppressed"] == 100 - TEXT_BURST + 5
+    finally:
+        station.close()
+        vehicle.close()
+
+
 def test_a_snapshot_of_nans_never_breaks_poll(tmp_path: Path) -> None:
     clock = FakeClock()
     vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=clock)
@@ -493,6 +527,7 @@ def test_message_intervals_follow_set_message_interval(ardusub: Running) -> None
     assert command(conn, 511, 30.0, 20000.0).result == ACCEPTED  # ATTITUDE at 50 Hz
     assert command(conn, 511, 33.0, -1.0).result == ACCEPTED  # GLOBAL_POSITION_INT off
     assert command(conn, 511, 0.0, -1.0).result == DENIED  # heartbeat stays
+    assert command(conn, 511, 0.0, 2e6).result == DENIED  # and stays at 1 Hz or faster
     assert command(conn, 511, 9999.0, 1e6).result == UNSUPPORTED
     conn.mav.command_long_send(1, 1, 510, 0, 30.0, 0, 0, 0, 0, 0, 0)
     assert wait_for(conn, "MESSAGE_INTERVAL", lambda m: m.message_id == 30).interval_us == 20000
