@@ -318,4 +318,5 @@ class AutopilotNode:
                 break
         self.stats.overruns = pacer.overruns
         self.stats.missed_deadlines = pacer.missed_deadlines
+        self.stats.overrun_log = pacer.overrun_log
         self.stats.add_periods(pacer.periods, pacer.interval)

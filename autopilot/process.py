@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         brain.telemetry = telemetry
         logging.getLogger().addHandler(TelemetryLogHandler(telemetry, lambda: node.last_t))
     return run_node("autopilot", node, bus, stop, args.run_dir, telemetry,
-                    closers=[vehicle.close] if vehicle is not None else [])
+                    closers=[vehicle.close] if vehicle is not None else [], rt_priority=args.rt_priority)
 
 
 if __name__ == "__main__":

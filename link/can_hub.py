@@ -60,6 +60,8 @@ from can_remote import RemoteServer
 from can_remote.server import ClientRequestHandler, RemoteServerProtocol
 from can_remote.websocket import WebSocket, get_accept_key
 
+from link.runtime import add_priority_argument, set_realtime_priority
+
 HUB_HOST = "127.0.0.1"
 """The only address the hub binds."""
 
@@ -246,11 +248,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         help=f"TCP port on 127.0.0.1 (0: pick a free one; default {DEFAULT_HUB_PORT})",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log connections")
+    add_priority_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(asctime)s %(name)s %(message)s",
     )
+    # before the server starts: its per-client threads relay every frame and inherit it
+    set_realtime_priority(args.rt_priority, logging.getLogger("can_hub"))
     try:
         hub = start_hub(args.port)
     except OSError as exc:

@@ -26,10 +26,12 @@ class Pacer:
     iteration whose own work (wake-up to the next `wait()`) took longer than the interval; a
     *missed deadline* is a return to `wait()` more than one interval late for any reason,
     including the machine not scheduling the process. Missed deadlines are skipped, not caught
-    up. Periods between wake-ups are kept for the jitter figures (bounded to `keep` samples).
+    up. Periods between wake-ups are kept for the jitter figures (bounded to `keep` samples),
+    and the first `keep_overruns` overruns as (seconds since the first wake-up, work in ms).
     """
 
-    def __init__(self, period: float, speedup: float = 1.0, clock=time.monotonic, keep: int = 200_000) -> None:
+    def __init__(self, period: float, speedup: float = 1.0, clock=time.monotonic, keep: int = 200_000,
+                 keep_overruns: int = 100) -> None:
         if not period > 0 or not speedup > 0:
             raise ValueError(f"period and speedup must be > 0, got {period}, {speedup}")
         self.interval = period / speedup
@@ -40,6 +42,9 @@ class Pacer:
         self.overruns = 0
         self.missed_deadlines = 0
         self.keep = keep
+        self.keep_overruns = keep_overruns
+        self.first_wake: float | None = None
+        self.overrun_log: list[tuple[float, float]] = []
 
     def wait(self, idle=None) -> float:
         """Sleep until the next deadline, or spend that time in `idle(seconds)` (which must return
@@ -47,6 +52,9 @@ class Pacer:
         now = self.clock()
         if self.last_wake is not None and now - self.last_wake > self.interval:
             self.overruns += 1
+            if len(self.overrun_log) < self.keep_overruns:
+                self.overrun_log.append((round(self.last_wake - self.first_wake, 4),
+                                         round((now - self.last_wake) * 1e3, 3)))
         if now > self.next + self.interval:
             missed = int((now - self.next) / self.interval)
             self.missed_deadlines += 1
@@ -61,6 +69,8 @@ class Pacer:
         if self.last_wake is not None and len(self.periods) < self.keep:
             self.periods.append(wake - self.last_wake)
         self.last_wake = wake
+        if self.first_wake is None:
+            self.first_wake = wake
         self.next += self.interval
         return wake
 
@@ -85,6 +95,8 @@ class LoopStats:
     send_failures: int = 0
     wall_time_s: float = 0.0
     sim_time_s: float = 0.0
+    overrun_log: list | None = None
+    rt_priority: int = 0  # SCHED_FIFO priority of the loop, 0: normal scheduling
     extra: dict | None = None
 
     def add_periods(self, periods: list[float], nominal: float) -> None:
@@ -102,15 +114,17 @@ class LoopStats:
 
 
 class CsvLog:
-    """A CSV file written in blocks of `block` rows (a kill loses at most one block)."""
+    """A CSV file written a row at a time and flushed every `block` rows (a kill loses at most
+    one block). Rows are formatted as they come, never `block` at once: formatting 500 rows in
+    one step took 10-35 ms, an overrun of a 2 ms real-time period once per 500 steps."""
 
     def __init__(self, path: Path | None, columns: tuple[str, ...], block: int = 500) -> None:
         self.block = block
-        self._rows: list[tuple] = []
+        self._pending = 0
         self._file = None
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = path.open("w", newline="")
+            self._file = path.open("w", newline="", buffering=1 << 16)
             self._writer = csv.writer(self._file)
             self._writer.writerow(columns)
 
@@ -120,15 +134,15 @@ class CsvLog:
 
     def append(self, row: tuple) -> None:
         if self._file is not None:
-            self._rows.append(row)
-            if len(self._rows) >= self.block:
+            self._writer.writerow(row)
+            self._pending += 1
+            if self._pending >= self.block:
                 self.flush()
 
     def flush(self) -> None:
-        if self._file is not None and self._rows:
-            self._writer.writerows(self._rows)
-            self._rows.clear()
+        if self._file is not None and self._pending:
             self._file.flush()
+            self._pending = 0
 
 
 class CanEndpoint:

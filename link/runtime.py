@@ -24,6 +24,34 @@ def add_run_arguments(parser: argparse.ArgumentParser, scenario_required: bool =
     group.add_argument("--duration", type=float, default=None, help="simulated seconds (default: scenario's)")
     group.add_argument("--control-period", type=float, default=None, help="[s] (default: scenario's, 0.02)")
     group.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    add_priority_argument(group)
+
+
+def add_priority_argument(parser) -> None:
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="real time only: run the loop under SCHED_FIFO priority N (1-99; needs root "
+                             "or CAP_SYS_NICE, as chrt does; 0, the default: normal scheduling)")
+
+
+def set_realtime_priority(priority: int, log: logging.Logger) -> int:
+    """Put the calling thread (and the threads it starts later) under SCHED_FIFO `priority`, as
+    a HIL bench runs its loops; return the priority applied, 0 when it is 0 or not permitted
+    (then warn and go on at normal priority). Threads started before keep theirs: the Rerun
+    sender stays below the control loop."""
+    if priority <= 0:
+        return 0
+    import os
+
+    try:
+        top = os.sched_get_priority_max(os.SCHED_FIFO)
+        if priority > top:
+            raise ValueError(f"SCHED_FIFO priorities are 1..{top}")
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError, ValueError) as exc:
+        log.warning("--rt-priority %d not applied (%s): running at normal priority", priority, exc)
+        return 0
+    log.info("running under SCHED_FIFO priority %d", priority)
+    return priority
 
 
 def add_rerun_arguments(parser: argparse.ArgumentParser) -> None:
@@ -105,11 +133,22 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
-def run_node(role: str, node, bus, stop: StopFlag, run_dir: Path, telemetry=None, closers=()) -> int:
+def favour_the_control_thread(interval: float) -> None:
+    """Let a thread that wants the GIL get it within a twentieth of the loop interval (the
+    default switch interval is 5 ms): the Rerun sender thread builds its columns in Python,
+    and at 500 Hz the control loop would otherwise wait for it past its deadline."""
+    sys.setswitchinterval(min(sys.getswitchinterval(), max(interval / 20.0, 5e-5)))
+
+
+def run_node(role: str, node, bus, stop: StopFlag, run_dir: Path, telemetry=None, closers=(),
+             rt_priority: int = 0) -> int:
     """Run a node's loop until it ends or is stopped, then close the bus, `closers` and the
     telemetry whatever happened, and write RUN_DIR/<role>_stats.json."""
     log = logging.getLogger(role)
     log.info("%s %s on %s (%s), period %.3f s", role, node.stats.mode, bus.channel_info, bus.profile, node.period)
+    if not node.lockstep:
+        favour_the_control_thread(node.period / node.speedup)
+        node.stats.rt_priority = set_realtime_priority(rt_priority, log)
     try:
         stats = node.run(stop)
     finally:

@@ -242,4 +242,5 @@ class PlantNode:
             self.publish_state()
         self.stats.overruns = pacer.overruns
         self.stats.missed_deadlines = pacer.missed_deadlines
+        self.stats.overrun_log = pacer.overrun_log
         self.stats.add_periods(pacer.periods, pacer.interval)

@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     if telemetry is not None:
         telemetry.plant_step(0.0, plant.state, (0.0, 0.0, 0.0), plant.disturbance(0.0))
         logging.getLogger().addHandler(TelemetryLogHandler(telemetry, lambda: node.plant.t))
-    return run_node("plant", node, bus, stop, args.run_dir, telemetry)
+    return run_node("plant", node, bus, stop, args.run_dir, telemetry, rt_priority=args.rt_priority)
 
 
 if __name__ == "__main__":

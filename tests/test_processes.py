@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
+import sys
 import time
 from argparse import Namespace
 from pathlib import Path
@@ -57,14 +59,26 @@ def test_lockstep_over_can_flies_the_in_process_trajectory_bit_for_bit(tmp_path,
             os.kill(pid, 0)
 
 
-def test_realtime_run_at_speedup_10_completes_and_reports_loop_figures(tmp_path):
-    result = launch(tmp_path, lockstep=False, speedup=10.0, duration=20.0)
+def fifo_permitted() -> bool:
+    """Whether a process started here may put itself under SCHED_FIFO (root or CAP_SYS_NICE)."""
+    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))"
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
+
+
+@pytest.mark.parametrize("rt_priority", [0, 50], ids=["normal", "sched-fifo"])
+def test_realtime_run_at_speedup_10_completes_and_reports_loop_figures(tmp_path, rt_priority):
+    result = launch(tmp_path, lockstep=False, speedup=10.0, duration=20.0, rt_priority=rt_priority)
     assert result["outcome"] == "completed"
-    stats = json.loads((tmp_path / "autopilot_stats.json").read_text())
-    assert stats["steps"] > 0.9 * 20.0 / 0.02
-    assert stats["period_p50_ms"] == pytest.approx(2.0, rel=0.2)
+    applied = rt_priority if rt_priority and fifo_permitted() else 0
+    for role in ("autopilot", "plant"):
+        stats = json.loads((tmp_path / f"{role}_stats.json").read_text())
+        assert stats["steps"] > 0.9 * 20.0 / 0.02
+        assert stats["period_p50_ms"] == pytest.approx(2.0, rel=0.2)
+        assert stats["rt_priority"] == applied  # refused (not root): a warning, normal scheduling
+        assert len(stats["overrun_log"]) == min(stats["overruns"], 100)
     text = "\n".join(report(tmp_path))
     assert "loop period p50" in text and "bus load" in text and "round trip" in text
+    assert (f"SCHED_FIFO {applied}" if applied else "normal scheduling") in text
     flown = read_csv(tmp_path / "autopilot.csv")
     assert flown["off_track"][-1] < flown["off_track"][0]
 

@@ -185,7 +185,8 @@ def bench_sweep_scaling(repeats: int, runs: int = 1000, duration: float = 62.0, 
     return figures
 
 
-def _launch(lockstep: bool, speedup: float, duration: float, must_complete: bool = True) -> dict[str, Any]:
+def _launch(lockstep: bool, speedup: float, duration: float, must_complete: bool = True,
+            rt_priority: int = 0) -> dict[str, Any]:
     """One 3-process helix flight (hub, plant, autopilot) over CAN with tools.launch:
     {"autopilot": stats, "plant": stats, "wall_s": launch wall time, "outcome": ...}.
 
@@ -198,7 +199,8 @@ def _launch(lockstep: bool, speedup: float, duration: float, must_complete: bool
         run_dir = Path(tmp)
         result = launch.run(argparse.Namespace(
             scenario="helix", run_dir=run_dir, lockstep=lockstep, speedup=speedup, duration=duration,
-            can_fd=True, can_channel=None, log_level="WARNING", timeout=timeout, autopilot_arg=[]))
+            can_fd=True, can_channel=None, log_level="WARNING", timeout=timeout, autopilot_arg=[],
+            rt_priority=rt_priority))
         paths = {role: run_dir / f"{role}_stats.json" for role in ("autopilot", "plant")}
         if (must_complete and result["outcome"] != "completed") or not all(p.exists() for p in paths.values()):
             logs = {p.name: p.read_text()[-400:] for p in run_dir.glob("*.log")}
@@ -219,15 +221,20 @@ def bench_lockstep_can(repeats: int, duration: float = 60.0) -> list[Figure]:
                     "hub + plant + autopilot, start to stop")]
 
 
-#: Real-time flights shared by the jitter and round-trip benchmarks: {(runs, speedup, duration): flights}.
-_REALTIME: dict[tuple[int, float, float], list[dict[str, Any]]] = {}
+#: Real-time flights shared by the jitter and round-trip benchmarks:
+#: {(runs, speedup, duration, rt_priority): flights}.
+_REALTIME: dict[tuple[int, float, float, int], list[dict[str, Any]]] = {}
+#: the SCHED_FIFO priority of the second set of real-time flights (`auv-run --rt-priority`)
+RT_PRIORITY = 50
 
 
-def _realtime_flights(runs: int, speedup: float = 10.0, duration: float = 60.0) -> list[dict[str, Any]]:
+def _realtime_flights(runs: int, speedup: float = 10.0, duration: float = 60.0,
+                      rt_priority: int = 0) -> list[dict[str, Any]]:
     """Real-time helix flights (`speedup` x real time), flown once for both benchmarks."""
-    key = (runs, speedup, duration)
+    key = (runs, speedup, duration, rt_priority)
     if key not in _REALTIME:
-        _REALTIME[key] = [_launch(False, speedup, duration, must_complete=False) for _ in range(runs)]
+        _REALTIME[key] = [_launch(False, speedup, duration, must_complete=False, rt_priority=rt_priority)
+                          for _ in range(runs)]
     return _REALTIME[key]
 
 
@@ -240,23 +247,53 @@ def _outcomes(flights: list[dict[str, Any]]) -> str:
             f"{bad[0]['autopilot'].get('extra', {}).get('plant_lost_events', '?')} plant-lost events; {why})")
 
 
+def _timer_floor(repeats: int, interval: float = 0.002, seconds: float = 6.0) -> list[Figure]:
+    """What the machine itself does to a loop with no work: a sleeper paced like the x10 loops
+    (2 ms) for as long as a flight (6 s), under normal scheduling: how many wake-ups come more
+    than one interval late (those would be missed deadlines of any loop) and the worst one."""
+    stalls, worst = [], []
+    for _ in range(repeats):
+        late = []
+        deadline = time.monotonic()
+        for _ in range(round(seconds / interval)):
+            deadline += interval
+            if (delay := deadline - time.monotonic()) > 0:
+                time.sleep(delay)
+            late.append(time.monotonic() - deadline)
+        stalls.append(sum(lateness > interval for lateness in late))
+        worst.append(max(late))
+    note = f"{seconds:g} s of {1 / interval:g} Hz wake-ups with no work in between; the floor under the figures below"
+    return [_figure("machine timer: wake-ups > 2 ms late", "count", stalls, 1.0, "", note),
+            _figure("machine timer: latest wake-up", "ms", worst, 1e3, "", note)]
+
+
 def bench_realtime_jitter(repeats: int) -> list[Figure]:
     """Loop period of the autopilot and plant processes flying the 60 s helix in real time at
-    10x (nominal period 20 ms / 10 = 2 ms): p50, p99, max, |jitter| p99, overruns per flight, and
-    the autopilot's plant-lost events (commands it replaced by zero forces)."""
-    flights = _realtime_flights(max(1, repeats // 3))
-    note = _outcomes(flights)
-    figures = []
-    for role in ("autopilot", "plant"):
-        for key, label in (("period_p50_ms", "p50"), ("period_p99_ms", "p99"), ("period_max_ms", "max"),
-                           ("jitter_p99_ms", "|jitter| p99")):
-            figures.append(_figure(f"real-time x10 {role} period {label}", "ms", [f[role][key] for f in flights],
-                                   1.0, "nominal 2 ms" if label != "|jitter| p99" else "", note))
-        figures.append(_figure(f"real-time x10 {role} overruns", "count", [f[role]["overruns"] for f in flights],
-                               1.0, "0", f"of {flights[0][role]['steps']} steps; {note}"))
-    figures.append(_figure("real-time x10 plant-lost events", "count",
-                           [f["autopilot"].get("extra", {}).get("plant_lost_events", math.nan) for f in flights],
-                           1.0, "0", note))
+    10x (nominal period 20 ms / 10 = 2 ms): p50, p99, max, |jitter| p99, overruns and missed
+    deadlines per flight, and the autopilot's plant-lost events (commands it replaced by zero
+    forces); under normal scheduling, then with hub, plant and autopilot under SCHED_FIFO
+    RT_PRIORITY (where the machine permits it)."""
+    figures = _timer_floor(max(1, repeats // 3))
+    for priority in (0, RT_PRIORITY):
+        flights = _realtime_flights(max(1, repeats // 3), rt_priority=priority)
+        applied = {f[role].get("rt_priority", 0) for f in flights for role in ("autopilot", "plant")}
+        if priority and applied != {priority}:
+            figures.append(Figure(f"real-time x10 FIFO {priority}", "", math.nan, math.nan, math.nan, 0, "",
+                                  "SCHED_FIFO not permitted here (needs root or CAP_SYS_NICE)"))
+            continue
+        name = f"real-time x10{f' FIFO {priority}' if priority else ''}"
+        note = _outcomes(flights)
+        for role in ("autopilot", "plant"):
+            for key, label in (("period_p50_ms", "p50"), ("period_p99_ms", "p99"), ("period_max_ms", "max"),
+                               ("jitter_p99_ms", "|jitter| p99")):
+                figures.append(_figure(f"{name} {role} period {label}", "ms", [f[role][key] for f in flights],
+                                       1.0, "nominal 2 ms" if label != "|jitter| p99" else "", note))
+            for key, label in (("overruns", "overruns"), ("missed_deadlines", "missed deadlines")):
+                figures.append(_figure(f"{name} {role} {label}", "count", [f[role][key] for f in flights],
+                                       1.0, "0", f"of {flights[0][role]['steps']} steps; {note}"))
+        figures.append(_figure(f"{name} plant-lost events", "count",
+                               [f["autopilot"].get("extra", {}).get("plant_lost_events", math.nan) for f in flights],
+                               1.0, "0", note))
     return figures
 
 

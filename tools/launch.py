@@ -77,9 +77,11 @@ class Fleet:
         return [c for c in self.children if c.proc.poll() is not None]
 
 
-def start_hub(fleet: Fleet, timeout: float = 15.0) -> str:
-    """Start the embedded hub on a free loopback port; return its URL (read from its stdout)."""
-    hub = fleet.start("hub", ["-m", "link.can_hub", "--port", "0"], capture_stdout=True)
+def start_hub(fleet: Fleet, timeout: float = 15.0, rt_priority: int = 0) -> str:
+    """Start the embedded hub on a free loopback port (its relay threads under SCHED_FIFO
+    `rt_priority` if not 0); return its URL (read from its stdout)."""
+    hub = fleet.start("hub", ["-m", "link.can_hub", "--port", "0", "--rt-priority", str(rt_priority)],
+                      capture_stdout=True)
     deadline = time.monotonic() + timeout
     assert hub.proc.stdout is not None
     while time.monotonic() < deadline:
@@ -121,6 +123,8 @@ def node_args(module: str, scenario: Path, args: argparse.Namespace, url: str | 
     out = ["-m", module, "--scenario", str(scenario), "--run-dir", str(args.run_dir),
            "--log-level", args.log_level, *rerun_args(args)]
     out += ["--lockstep"] if args.lockstep else ["--realtime", "--speedup", str(args.speedup)]
+    if not args.lockstep and getattr(args, "rt_priority", 0):
+        out += ["--rt-priority", str(args.rt_priority)]
     if args.duration is not None:
         out += ["--duration", str(args.duration)]
     if url is not None:
@@ -145,6 +149,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=None, help="wall seconds before giving up")
     p.add_argument("--autopilot-arg", action="append", default=[], help="extra autopilot argument")
     p.add_argument("--no-rerun", action="store_true", help="no Rerun recording")
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="real time only: run hub, plant and autopilot under SCHED_FIFO priority N "
+                        "(needs root or CAP_SYS_NICE; 0: normal scheduling)")
     p.add_argument("--rerun-connect", default=None, metavar="URL", help="also stream live to this viewer")
     return p
 
@@ -164,7 +171,7 @@ def run(args: argparse.Namespace) -> dict:
     started = time.monotonic()
     outcome = "completed"
     try:
-        url = args.can_channel or start_hub(fleet)
+        url = args.can_channel or start_hub(fleet, rt_priority=0 if args.lockstep else getattr(args, "rt_priority", 0))
         plant = fleet.start("plant", node_args("plant.process", scenario_path, args, url))
         autopilot = fleet.start("autopilot", node_args("autopilot.process", scenario_path, args, url)
                                 + ["--follow-scenario"] + args.autopilot_arg)
@@ -215,8 +222,12 @@ def report(run_dir: Path) -> list[str]:
             f"frames sent {s['frames_sent']} ({s['frames_sent'] / wall:.0f}/s), received {s['frames_received']}, "
             f"rejected {s['frames_rejected']}")
         if s["period_p50_ms"] == s["period_p50_ms"]:  # not NaN: a real-time run
+            scheduling = f"SCHED_FIFO {s['rt_priority']}" if s.get("rt_priority") else "normal scheduling"
             lines.append(f"  loop period p50 {s['period_p50_ms']:.3f} ms, p99 {s['period_p99_ms']:.3f} ms, "
-                         f"max {s['period_max_ms']:.3f} ms, |jitter| p99 {s['jitter_p99_ms']:.3f} ms")
+                         f"max {s['period_max_ms']:.3f} ms, |jitter| p99 {s['jitter_p99_ms']:.3f} ms ({scheduling})")
+            if s.get("overrun_log"):
+                lines.append("  first overruns (s since start, work ms): "
+                             + ", ".join(f"{at:.2f}:{ms:.1f}" for at, ms in s["overrun_log"][:8]))
         if s["sim_time_s"] > 0:
             lines.append(f"  per simulated second: {s['frames_sent'] / s['sim_time_s']:.1f} frames sent, bus load "
                          f"{100 * s['bus_time_1mbit_s'] / s['sim_time_s']:.2f} % of a 1 Mbit/s bus")

@@ -1,0 +1,85 @@
+"""Pacing, loop figures and the CSV log shared by the real-time processes (link.loop, link.runtime)."""
+
+from __future__ import annotations
+
+import csv
+import logging
+
+import pytest
+
+from link.loop import CsvLog, Pacer
+from link.runtime import set_realtime_priority
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+    def idle(self, seconds: float) -> None:
+        self.t += seconds
+
+
+def test_pacer_counts_overruns_of_the_loops_work_apart_from_missed_deadlines() -> None:
+    clock = FakeClock()
+    pacer = Pacer(0.02, speedup=10.0, clock=clock)  # 2 ms interval
+    assert pacer.wait(clock.idle) == 0.0
+    clock.t += 0.0005  # 0.5 ms of work: on time
+    assert pacer.wait(clock.idle) == pytest.approx(0.002)
+    clock.t += 0.003  # 3 ms of work: an overrun, but the next deadline (4 ms + 2 ms) still holds
+    assert pacer.wait(clock.idle) == pytest.approx(0.005)  # late: no sleep
+    assert (pacer.overruns, pacer.missed_deadlines) == (1, 0)
+    clock.t += 0.0001
+    assert pacer.wait(clock.idle) == pytest.approx(0.006)  # back in phase
+    clock.t = 0.0125  # the machine stalled 6.5 ms: an overrun and a missed deadline, skipped
+    assert pacer.wait(clock.idle) == pytest.approx(0.0125)
+    assert (pacer.overruns, pacer.missed_deadlines) == (2, 1)
+    assert pacer.overrun_log == [(0.002, 3.0), (0.006, 6.5)]
+    clock.t += 0.0001
+    assert pacer.wait(clock.idle) == pytest.approx(0.014)  # the next deadline on the old grid
+    assert pacer.periods == pytest.approx([0.002, 0.003, 0.001, 0.0065, 0.0015])
+
+
+def test_pacer_keeps_a_bounded_overrun_log() -> None:
+    clock = FakeClock()
+    pacer = Pacer(0.01, clock=clock, keep_overruns=3)
+    pacer.wait(clock.idle)
+    for _ in range(10):
+        clock.t += 0.05
+        pacer.wait(clock.idle)
+    assert pacer.overruns == 10 and len(pacer.overrun_log) == 3
+
+
+def test_pacer_refuses_a_period_or_speedup_that_is_not_positive() -> None:
+    for period, speedup in ((0.0, 1.0), (0.02, 0.0), (float("nan"), 1.0)):
+        with pytest.raises(ValueError):
+            Pacer(period, speedup)
+
+
+def test_csv_log_is_readable_after_each_block_without_closing(tmp_path) -> None:
+    path = tmp_path / "log.csv"
+    log = CsvLog(path, ("t", "x"), block=3)
+    for k in range(5):
+        log.append((0.1 * k, float(k)))
+    rows = list(csv.reader(path.open()))
+    assert rows == [["t", "x"], ["0.0", "0.0"], ["0.1", "1.0"], ["0.2", "2.0"]]  # one full block
+    log.flush()
+    assert len(list(csv.reader(path.open()))) == 6
+
+
+def test_csv_log_without_a_path_writes_nothing(tmp_path) -> None:
+    log = CsvLog(None, ("t",))
+    log.append((1.0,))
+    log.flush()
+    assert not log.enabled and not list(tmp_path.iterdir())
+
+
+def test_an_impossible_rt_priority_is_refused_with_a_warning(caplog) -> None:
+    log = logging.getLogger("test-loop")
+    assert set_realtime_priority(0, log) == 0  # off: nothing to do, nothing said
+    assert not caplog.records
+    with caplog.at_level(logging.WARNING):
+        assert set_realtime_priority(1000, log) == 0
+    assert "--rt-priority 1000 not applied" in caplog.text and "normal priority" in caplog.text
