@@ -9,8 +9,8 @@ station, notices for STATUSTEXT) are queued and collected with `drain_events()`.
 
 Upload (R4): MISSION_COUNT -> MISSION_REQUEST_INT(0..n-1), one at a time, in order, to the
 sender's sysid/compid (R4.1, R4.2). A wrong or duplicate seq is answered by re-requesting
-the expected one; silence by re-requesting every `retry_timeout` (1.5 s) up to
-`max_retries` (5) times, then MISSION_ACK OPERATION_CANCELLED (R4.3). Each item is checked
+the expected one; no progress (silence, or only wrong items) by re-requesting every
+`retry_timeout` (1.5 s) up to `max_retries` (5) times, then MISSION_ACK OPERATION_CANCELLED (R4.3). Each item is checked
 with `autopilot.mission.check_item` and a bad one ends the upload with its
 MAV_MISSION_RESULT (R4.5). MISSION_ACK ACCEPTED is sent only after the last item, and only
 once the new mission has been persisted (R4.4); a rejected, abandoned or wrong-type upload
@@ -312,7 +312,8 @@ class MissionProtocol:
             return []
         upload.peer = sender  # reply to where it comes from now
         if msg.seq != upload.expected:
-            upload.requested_at = now
+            # answered, but not progress: the stall timer and the retry count keep running, so
+            # a sender repeating wrong items cannot hold the upload (and shut others out) forever
             return [self._request(sender, upload.expected, upload.mission_type)]
         try:
             item = MissionItem.from_mavlink(msg)

@@ -214,6 +214,41 @@ def test_silence_is_retried_five_times_then_cancelled(tmp_path: Path) -> None:
     assert proto.tick(200.0) == []
 
 
+def test_wrong_items_are_not_progress_and_cannot_hold_the_upload(tmp_path: Path) -> None:
+    proto = make(tmp_path)
+    upload(proto, helix_mission())
+    old = proto.mission
+    proto.handle(mavlink.MAVLink_mission_count_message(1, 1, 3, 0), GCS, 100.0)
+    proto.handle(item(0), GCS, 100.2)
+    t, cancelled = 100.2, None
+    while cancelled is None and t < 120.0:  # the uploader only ever sends item 0 again, 20 a second
+        t += 0.05
+        assert only(proto.handle(item(0), GCS, t), "MISSION_REQUEST_INT").seq == 1
+        if t > 101.8:  # stalled for retry_timeout: another station may take over ...
+            assert proto.handle(mavlink.MAVLink_mission_count_message(1, 1, 2, 0), OTHER, t)[0].to == GCS
+            proto.handle(mavlink.MAVLink_mission_clear_all_message(1, 1, 0), OTHER, t)
+            break
+    else:
+        raise AssertionError("the upload was held by wrong items")
+    assert proto.mission is not old  # ... and did (cleared the mission)
+
+
+def test_wrong_items_alone_end_in_cancellation_after_the_retries(tmp_path: Path) -> None:
+    proto = make(tmp_path)
+    upload(proto, helix_mission())
+    old = proto.mission
+    proto.handle(mavlink.MAVLink_mission_count_message(1, 1, 3, 0), GCS, 100.0)
+    proto.handle(item(0), GCS, 100.25)
+    acks, t = [], 100.25
+    while not acks and t < 120.0:
+        t += 0.25  # exact in binary: the retry instants are not blurred by rounding
+        proto.handle(item(2), GCS, t)
+        acks = [o.msg for o in proto.tick(t) if o.msg.get_type() == "MISSION_ACK"]
+    assert acks[0].type == R.MAV_MISSION_OPERATION_CANCELLED
+    assert t == 100.25 + 6 * 1.5  # 5 retries 1.5 s apart, then cancelled: as if it had been silent
+    assert proto.mission is old and not proto.uploading
+
+
 def test_another_station_is_denied_while_an_upload_progresses_and_takes_over_a_stalled_one(
         tmp_path: Path) -> None:
     proto = make(tmp_path)
