@@ -109,7 +109,7 @@ from autopilot.modes import (
 from autopilot.param_store import ParamStore, handle_param_message
 from autopilot.params import PARAMS_BY_NAME
 from autopilot.path import Vec3
-from link.mavlink_signing import SignatureChecker, enable_outgoing
+from link.mavlink_signing import SignatureChecker, carries_signature, enable_outgoing
 from link.vehicle import VehicleState, kinematics
 
 log = logging.getLogger(__name__)
@@ -1281,14 +1281,16 @@ class MavlinkVehicle:
         """Accepted and ignored: REQUEST_DATA_STREAM (R7)."""
 
     def _on_heartbeat(self, msg: Any, peer: Peer, now: float) -> None:
-        """A ground station's HEARTBEAT feeds the GCS-loss failsafe (the peer is remembered)."""
-        if msg.type == mavlink.MAV_TYPE_GCS:
+        """A ground station's HEARTBEAT feeds the GCS-loss failsafe (the peer is remembered).
+        With signing on, an unsigned one still earns telemetry but not that: anyone could send
+        it, and it would keep the failsafe quiet while the real ground station is gone."""
+        if msg.type == mavlink.MAV_TYPE_GCS and (self.signing is None or carries_signature(msg)):
             self.last_gcs_heartbeat = now
 
     def _on_setup_signing(self, msg: Any, peer: Peer, now: float) -> None:
         """SETUP_SIGNING (R10): honoured only when signed with the current key (it passed the
         check in _dispatch) or received on a trusted link; an all-zero key turns signing off."""
-        signed_ok = self.signing is not None and bool(msg.get_signed())
+        signed_ok = self.signing is not None and carries_signature(msg)  # and _dispatch verified it
         if not (signed_ok or peer.address[0] in self.trusted_links):
             self.statustext(mavlink.MAV_SEVERITY_WARNING, "SETUP_SIGNING refused: not signed with the current key")
             return

@@ -29,6 +29,14 @@ SIGNATURE_BLOCK = 13
 DEFAULT_UNSIGNED_OK = frozenset({0, 109})
 
 
+def carries_signature(msg) -> bool:
+    """Whether a parsed pymavlink message came as a MAVLink 2 frame with the signed flag (only
+    `SignatureChecker.check` says whether the signature is good: pymavlink's own `get_signed()`
+    is False whenever the parser itself holds no key)."""
+    raw = msg.get_msgbuf()
+    return len(raw) > 10 and raw[0] == 0xFD and bool(raw[2] & 0x01)
+
+
 def key_from_text(text: str) -> bytes:
     """A 32-byte key from 64 hex digits, or sha256 of a passphrase (as MAVProxy does)."""
     text = text.strip()
@@ -77,8 +85,7 @@ class SignatureChecker:
     def check(self, msg) -> str | None:
         """Verify one parsed pymavlink message (its raw bytes: `msg.get_msgbuf()`)."""
         raw = bytes(msg.get_msgbuf())
-        signed = len(raw) > 10 and raw[0] == 0xFD and raw[2] & 0x01
-        if not signed:
+        if not carries_signature(msg):
             return None if msg.get_msgId() in self.unsigned_ok else self._reject("unsigned")
         expected = hashlib.sha256(self.key + raw[:-6]).digest()[:6]
         if not hmac.compare_digest(expected, raw[-6:]):

@@ -8,6 +8,7 @@ in that same thread (the vehicle is single-threaded by design).
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import queue
@@ -43,6 +44,7 @@ from autopilot.mavlink_vehicle import (  # noqa: E402
 )
 from autopilot.mission import Home, ned_to_geodetic  # noqa: E402
 from autopilot.modes import Mode  # noqa: E402
+from link.mavlink_signing import enable_outgoing  # noqa: E402
 
 HOME = Home(43.0, 5.0, 0.0)
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -303,6 +305,82 @@ def test_statustext_below_critical_is_rate_limited_and_the_suppressed_count_anno
         texts = [m.text for m in station.received() if m.get_type() == "STATUSTEXT"]
         assert texts == [f"later {n}" for n in range(int(TEXT_RATE))] + ["5 messages suppressed (rate limit)", "after"]
         assert vehicle.stats["statustext_suppressed"] == 100 - TEXT_BURST + 5
+    finally:
+        station.close()
+        vehicle.close()
+
+
+def _signed_vehicle(tmp_path: Path, key: bytes) -> tuple[MavlinkVehicle, RawStation, FakeClock]:
+    clock = FakeClock()
+    vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=clock, signing_key=key)
+    return vehicle, RawStation(vehicle.local_addresses[0][1]), clock
+
+
+def _deliver(vehicle: MavlinkVehicle, station: RawStation, *msgs: Any) -> list[Any]:
+    """Send `msgs`, let the vehicle poll them, and return what it sent back."""
+    for msg in msgs:
+        station.send(msg)
+    time.sleep(0.05)  # let the datagrams land
+    vehicle.poll()
+    return station.received()
+
+
+def _texts(received: list[Any]) -> list[str]:
+    return [m.text for m in received if m.get_type() == "STATUSTEXT"]
+
+
+def test_setup_signing_is_honoured_only_when_signed_with_the_current_key(tmp_path: Path) -> None:
+    old, new = hashlib.sha256(b"old").digest(), hashlib.sha256(b"new").digest()
+    vehicle, station, clock = _signed_vehicle(tmp_path, old)
+    setup = mavlink.MAVLink_setup_signing_message(1, 1, new, 0)
+    try:
+        _deliver(vehicle, station, mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))  # allowed unsigned
+        _deliver(vehicle, station, setup)
+        assert vehicle.signing.key == old  # an unsigned request changes nothing
+        assert vehicle.stats["signature_rejected"] == 1
+        enable_outgoing(station.encoder, old)
+        assert "signing key installed" in _texts(_deliver(vehicle, station, setup))
+        assert vehicle.signing.key == new
+        accepted = vehicle.signing.accepted
+        _deliver(vehicle, station, mavlink.MAVLink_param_request_read_message(1, 1, b"GUI_KX", -1))
+        assert vehicle.stats["signature_rejected"] == 2 and vehicle.signing.accepted == accepted  # old key now
+        enable_outgoing(station.encoder, new)
+        off = mavlink.MAVLink_setup_signing_message(1, 1, bytes(32), 0)
+        assert "signing disabled" in _texts(_deliver(vehicle, station, off))
+        assert vehicle.signing is None
+    finally:
+        station.close()
+        vehicle.close()
+
+
+def test_unsigned_setup_signing_installs_a_key_only_over_a_trusted_link(tmp_path: Path) -> None:
+    key = hashlib.sha256(b"sesame").digest()
+    for trusted, installed in (((), False), ((0,), True)):  # link 0: the vehicle's first connection
+        vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=FakeClock(),
+                                 trusted_links=trusted)
+        station = RawStation(vehicle.local_addresses[0][1])
+        try:
+            texts = _texts(_deliver(vehicle, station, mavlink.MAVLink_setup_signing_message(1, 1, key, 0)))
+            assert (vehicle.signing is not None and vehicle.signing.key == key) == installed
+            assert ("signing key installed" if installed else "SETUP_SIGNING refused: not signed with the "
+                    "current key") in "".join(texts)  # long texts come in 50-character chunks
+        finally:
+            station.close()
+            vehicle.close()
+
+
+def test_with_signing_only_a_signed_gcs_heartbeat_keeps_the_gcs_failsafe_quiet(tmp_path: Path) -> None:
+    key = hashlib.sha256(b"sesame").digest()
+    vehicle, station, clock = _signed_vehicle(tmp_path, key)
+    gcs_heartbeat = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 0, 3)
+    try:
+        received = _deliver(vehicle, station, gcs_heartbeat)
+        assert "HEARTBEAT" in [m.get_type() for m in received]  # unsigned: it gets telemetry ...
+        assert vehicle.last_gcs_heartbeat is None  # ... but no say in the failsafe
+        enable_outgoing(station.encoder, key)
+        clock.t += 1.0
+        _deliver(vehicle, station, gcs_heartbeat)
+        assert vehicle.last_gcs_heartbeat == clock.t
     finally:
         station.close()
         vehicle.close()

@@ -118,6 +118,18 @@ class Console:
                 return match
         raise AssertionError(f"MAVProxy never printed {pattern!r}; last lines:\n" + "\n".join(self.log[-30:]))
 
+    def absent(self, pattern: str, seconds: float) -> None:
+        """Assert that MAVProxy prints nothing matching `pattern` for `seconds`."""
+        deadline = time.monotonic() + seconds
+        regex = re.compile(pattern)
+        while (remaining := deadline - time.monotonic()) > 0:
+            try:
+                line = self.lines.get(timeout=min(0.2, remaining))
+            except queue.Empty:
+                continue
+            self.log.append(line)
+            assert not regex.search(line), f"MAVProxy printed {line!r}"
+
     def close(self) -> None:
         if self.proc.poll() is None:
             self.proc.terminate()
@@ -162,3 +174,38 @@ def test_mavproxy_loads_lists_saves_arms_flies_the_helix_and_disarms(tmp_path):
     assert all(same_item(a, b, xy_tolerance=2e-6) for a, b in zip(original, back))
     run = flown(tmp_path / "run")
     assert HELIX_SEQ in set(run["item"].astype(int))
+
+
+ARM_ACK = r"COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED"
+
+
+@pytest.mark.skipif(not Path(MAVPROXY).exists(), reason="MAVProxy is installed by dev.py set-up")
+def test_mavproxy_signing_key_disable_and_remove_against_a_signing_vehicle(tmp_path):
+    with MissionRun(tmp_path / "run", extra=["--signing-key", "sesame"]) as mission:
+        console = Console(mission.gcs_connection, tmp_path)
+        try:
+            console.expect(r"Detected vehicle|online system 1", 30)  # its heartbeats are signed
+            console.send("arm throttle")
+            console.absent(ARM_ACK, 3.0)  # unsigned: ignored
+            console.send("signing key sesame")
+            console.expect(r"Setup signing key", 10)
+            console.send("arm throttle")
+            console.expect(ARM_ACK, 15)
+            console.send("disarm")
+            console.expect(ARM_ACK, 15)
+            console.send("signing disable")
+            console.expect(r"Disabled signing", 10)
+            console.send("arm throttle")
+            console.absent(ARM_ACK, 3.0)  # unsigned again: ignored again
+            console.send("signing key sesame")
+            console.send("signing remove")  # SETUP_SIGNING with a zero key, signed with the key
+            console.expect(r"Removed signing", 10)
+            console.expect(r"signing disabled", 15)  # the vehicle's STATUSTEXT
+            console.send("arm throttle")
+            console.expect(ARM_ACK, 15)  # the vehicle no longer requires signing
+            console.send("disarm")
+            console.expect(ARM_ACK, 15)
+        finally:
+            console.close()
+    log = (tmp_path / "run" / "autopilot.log").read_text()
+    assert "signing disabled" in log
