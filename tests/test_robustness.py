@@ -38,6 +38,7 @@ from autopilot.node import AutopilotNode, PathFollower
 from autopilot.params import Gains
 from autopilot.scenario import path_from_dicts
 from link.can_contract import encode_actuator, encode_state
+from link.mavlink_signing import key_from_text
 from link.vehicle import VehicleState
 from plant.node import PlantNode
 from plant.plant import Plant
@@ -280,6 +281,60 @@ def test_set_message_interval_cannot_stretch_the_heartbeat_beyond_3_s(tmp_path):
 
 # --------------------------------------------------------------------------- the CAN intake, in-process
 
+SIGNED_FLOOD_PACKETS = 4_000
+
+
+def test_a_signing_vehicle_flooded_obeys_nothing_unsigned_and_keeps_flying(tmp_path):
+    """The same hostile categories against a vehicle that requires signing (some frames carry
+    garbage signatures): none changes anything, each refused frame is counted, the heartbeat
+    goes on, and the signed ground station still reads back its mission and parameters."""
+    key_text = "sesame"
+    mission = MissionRun(tmp_path, lockstep=False, speedup=SPEEDUP, rerun=False, extra=["--signing-key", key_text])
+    gcs = flood = None
+    try:
+        mission.start()
+        flood = start_flood_process(["--mavlink", f"udp:127.0.0.1:{mission.vehicle_port}", "--count",
+                                     str(SIGNED_FLOOD_PACKETS), "--rate", str(FLOOD_RATE), "--seconds", "10",
+                                     "--seed", "7"])
+        gcs = GroundStation(mission.gcs_connection, printer=lambda text: None, signing_key=key_from_text(key_text))
+        gcs.wait_heartbeat(30.0)
+        watcher = VehicleWatcher(gcs.conn)
+        items = read_mission(DEFAULT_MISSION)
+        gcs.upload(items)
+        params_before = read_params(watcher)
+        gcs.arm(True)
+        gcs.start_mission()
+        watcher.watch(3.0)
+        flood_start = time.monotonic()
+        go(flood)
+        watcher.watch(20.0, until=lambda: flood.poll() is not None)
+        report = finish_flood_process(flood, timeout=10.0)
+        watcher.watch(2.0)
+        end = time.monotonic()
+        after = download_fingerprints(watcher)
+        params_after = read_params(watcher)
+    finally:
+        if flood is not None and flood.poll() is None:
+            flood.kill()
+            flood.wait()
+        if gcs is not None:
+            gcs.close()
+        mission.stop()
+    assert report.total == SIGNED_FLOOD_PACKETS and report.errors == 0
+    assert not any(kind.startswith(("COMMAND_ACK", "MISSION_ACK", "PARAM_VALUE")) for kind in report.replies), \
+        f"an unsigned frame was answered: {report.replies}"
+    assert after == [item_fingerprint(item.message(1, 1)) for item in items]
+    assert params_after == params_before
+    beats = [b for b in watcher.data.heartbeats if flood_start <= b[0] <= end]
+    assert all(base & mavlink.MAV_MODE_FLAG_SAFETY_ARMED for _, base, _ in beats)
+    assert {custom for _, _, custom in beats} == {ARDUSUB_NUMBERS[Mode.AUTO]}
+    assert max(watcher.data.heartbeat_gaps(flood_start, end)) < 3.0
+    stats = json.loads((tmp_path / "autopilot_stats.json").read_text())["extra"]["mavlink"]
+    assert stats["signature_rejected"] > SIGNED_FLOOD_PACKETS // 2 and stats["handler_errors"] == 0
+    print(f"\nsigning vehicle: {report.total} hostile datagrams, {stats['signature_rejected']} frames refused "
+          f"for their signature, {stats['bad_frames']} bad frames; replies {report.replies}")
+
+
 class QueueBus:
     """A python-can bus stand-in: `recv` pops the queued messages (None once empty), `send` keeps them."""
 
@@ -312,13 +367,6 @@ def _autopilot(profile: str, queued: list[can.Message]) -> AutopilotNode:
     scenario = case_to_scenario(helix_case())
     controller = Controller(path_from_dicts(scenario["path"]), Gains(), 0.02)
     return AutopilotNode(QueueBus(queued), PathFollower(controller), 0.02, profile, lockstep=False)
-
-
-CAN_DRAIN_BUG = ("BUG autopilot/node.py AutopilotNode._run_realtime: `while (frame := self._receive(0.0)) is not None` "
-                 "stops draining the bus at the first frame that decodes to None (a rejected frame, or a classic part "
-                 "of an incomplete snapshot), so the state frames behind it wait for the next period; fix: loop on "
-                 "bus.recv(0.0) returning None, not on the decoded frame")
-
 
 
 def test_realtime_autopilot_reads_the_state_behind_corrupt_frames_in_the_same_period():

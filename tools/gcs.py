@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Callable, Iterable
@@ -24,6 +25,8 @@ from pathlib import Path
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from link.mavlink_signing import key_from_text
 
 GLOBAL_FRAMES = {mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_INT,
                  mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
@@ -156,9 +159,14 @@ class GroundStation:
     """A pymavlink connection acting as a GCS (sysid 255, compid 190) towards vehicle `target`."""
 
     def __init__(self, connect: str, target_system: int = 1, target_component: int = 1,
-                 printer: Callable[[str], None] = print) -> None:
+                 printer: Callable[[str], None] = print, signing_key: bytes | None = None) -> None:
+        # MAVLink 2 from the first byte: otherwise pymavlink starts on MAVLink 1 and replaces its
+        # encoder when the vehicle's first MAVLink 2 frame arrives, dropping a signing key set before
+        os.environ["MAVLINK20"] = "1"
         self.conn = mavutil.mavlink_connection(connect, source_system=255, source_component=190,
                                                dialect="ardupilotmega")
+        if signing_key is not None:  # R10: sign everything sent; accept only the vehicle's signed frames
+            self.conn.setup_signing(signing_key, sign_outgoing=True)
         self.target_system = target_system
         self.target_component = target_component
         self.say = printer
@@ -306,6 +314,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--connect", default="udpin:127.0.0.1:14550", help="pymavlink connection string")
     p.add_argument("--sysid", type=int, default=1, help="vehicle system id")
     p.add_argument("--timeout", type=float, default=600.0, help="wall seconds to wait for the mission")
+    p.add_argument("--signing-key", default=None, metavar="PASSPHRASE",
+                   help="sign with this key (64 hex digits, or a passphrase hashed as MAVProxy does)")
     sub = p.add_subparsers(dest="action", required=True)
     for name in ("upload", "fly"):
         s = sub.add_parser(name)
@@ -337,7 +347,8 @@ def fly(gcs: GroundStation, items: list[Item], timeout: float) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    gcs = GroundStation(args.connect, args.sysid)
+    gcs = GroundStation(args.connect, args.sysid,
+                        signing_key=None if args.signing_key is None else key_from_text(args.signing_key))
     try:
         gcs.wait_heartbeat()
         if args.action == "upload":
