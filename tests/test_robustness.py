@@ -33,7 +33,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.control import Controller
-from autopilot.modes import ARDUSUB_NUMBERS, Mode
+from autopilot.modes import ARDUSUB_NUMBERS, Identity, Mode, custom_mode
 from autopilot.node import AutopilotNode, PathFollower
 from autopilot.params import Gains
 from autopilot.scenario import path_from_dicts
@@ -281,22 +281,26 @@ def test_set_message_interval_cannot_stretch_the_heartbeat_beyond_3_s(tmp_path):
 
 # --------------------------------------------------------------------------- the CAN intake, in-process
 
-SIGNED_FLOOD_PACKETS = 4_000
+SHORT_FLOOD_PACKETS = 4_000
 
 
-def test_a_signing_vehicle_flooded_obeys_nothing_unsigned_and_keeps_flying(tmp_path):
-    """The same hostile categories against a vehicle that requires signing (some frames carry
-    garbage signatures): none changes anything, each refused frame is counted, the heartbeat
-    goes on, and the signed ground station still reads back its mission and parameters."""
-    key_text = "sesame"
-    mission = MissionRun(tmp_path, lockstep=False, speedup=SPEEDUP, rerun=False, extra=["--signing-key", key_text])
+@pytest.mark.parametrize("identity, key_text", [("ardusub", "sesame"), ("generic", None)],
+                         ids=["ardusub-signing", "generic-unsigned"])
+def test_a_short_flood_changes_nothing_under_signing_and_under_the_generic_identity(tmp_path, identity, key_text):
+    """The same hostile categories, 4,000 datagrams, against a vehicle that requires signing
+    (some frames carry garbage signatures: each refused frame is counted, none is answered) and
+    against the generic (PX4-layout) identity: nothing changes, the heartbeat goes on, and the
+    ground station still reads back its mission and parameters."""
+    extra = ["--signing-key", key_text] if key_text else []
+    mission = MissionRun(tmp_path, lockstep=False, speedup=SPEEDUP, rerun=False, identity=identity, extra=extra)
     gcs = flood = None
     try:
         mission.start()
         flood = start_flood_process(["--mavlink", f"udp:127.0.0.1:{mission.vehicle_port}", "--count",
-                                     str(SIGNED_FLOOD_PACKETS), "--rate", str(FLOOD_RATE), "--seconds", "10",
-                                     "--seed", "7"])
-        gcs = GroundStation(mission.gcs_connection, printer=lambda text: None, signing_key=key_from_text(key_text))
+                                     str(SHORT_FLOOD_PACKETS), "--rate", str(FLOOD_RATE), "--seconds", "10",
+                                     "--seed", "7", "--identity", identity])
+        gcs = GroundStation(mission.gcs_connection, printer=lambda text: None,
+                            signing_key=key_from_text(key_text) if key_text else None)
         gcs.wait_heartbeat(30.0)
         watcher = VehicleWatcher(gcs.conn)
         items = read_mission(DEFAULT_MISSION)
@@ -320,19 +324,26 @@ def test_a_signing_vehicle_flooded_obeys_nothing_unsigned_and_keeps_flying(tmp_p
         if gcs is not None:
             gcs.close()
         mission.stop()
-    assert report.total == SIGNED_FLOOD_PACKETS and report.errors == 0
-    assert not any(kind.startswith(("COMMAND_ACK", "MISSION_ACK", "PARAM_VALUE")) for kind in report.replies), \
-        f"an unsigned frame was answered: {report.replies}"
+    assert report.total == SHORT_FLOOD_PACKETS and report.errors == 0
+    stats = json.loads((tmp_path / "autopilot_stats.json").read_text())["extra"]["mavlink"]
+    if key_text:
+        assert not any(kind.startswith(("COMMAND_ACK", "MISSION_ACK", "PARAM_VALUE")) for kind in report.replies), \
+            f"an unsigned frame was answered: {report.replies}"
+        assert stats["signature_rejected"] > SHORT_FLOOD_PACKETS // 2
+    else:
+        assert "COMMAND_ACK MAV_RESULT_ACCEPTED" not in report.replies
+        assert "MISSION_ACK MAV_MISSION_ACCEPTED" not in report.replies
+        assert any(kind.startswith("COMMAND_ACK") for kind in report.replies)  # refused, and said so
+    assert stats["handler_errors"] == 0
     assert after == [item_fingerprint(item.message(1, 1)) for item in items]
     assert params_after == params_before
     beats = [b for b in watcher.data.heartbeats if flood_start <= b[0] <= end]
-    assert all(base & mavlink.MAV_MODE_FLAG_SAFETY_ARMED for _, base, _ in beats)
-    assert {custom for _, _, custom in beats} == {ARDUSUB_NUMBERS[Mode.AUTO]}
+    assert beats and all(base & mavlink.MAV_MODE_FLAG_SAFETY_ARMED for _, base, _ in beats)
+    assert {custom for _, _, custom in beats} == {custom_mode(Identity(identity), Mode.AUTO)}
     assert max(watcher.data.heartbeat_gaps(flood_start, end)) < 3.0
-    stats = json.loads((tmp_path / "autopilot_stats.json").read_text())["extra"]["mavlink"]
-    assert stats["signature_rejected"] > SIGNED_FLOOD_PACKETS // 2 and stats["handler_errors"] == 0
-    print(f"\nsigning vehicle: {report.total} hostile datagrams, {stats['signature_rejected']} frames refused "
-          f"for their signature, {stats['bad_frames']} bad frames; replies {report.replies}")
+    print(f"\n{identity}{' signing' if key_text else ''}: {report.total} hostile datagrams, "
+          f"{stats['signature_rejected']} frames refused for their signature, {stats['bad_frames']} bad frames; "
+          f"replies {report.replies}")
 
 
 class QueueBus:

@@ -96,6 +96,12 @@ CAN_CATEGORIES: dict[str, int] = {
 }
 
 _ARDUSUB_MODES = (0, 2, 3, 4, 9, 16, 19)
+_PX4_MAIN_MODES = (1, 2, 3, 4, 6, 7)  # the main modes of the generic (PX4-layout) identity
+#: per identity: DO_SET_MODE param2 values and SET_MODE custom modes that name no mode it has
+_UNKNOWN_MODE_NUMBERS = {"ardusub": (1.0, 5.0, 7.0, 1000.0, 3.5, -3.0),
+                         "generic": (0.0, 5.0, 8.0, 9.0, 1000.0, 3.5, -3.0)}
+_UNKNOWN_CUSTOM_MODES = {"ardusub": (1, 5, 6, 7, 13, 1000, 2**32 - 1, 4 << 16 | 4 << 24),
+                         "generic": (1, 5 << 16, 8 << 16, 4 << 16 | 99 << 24, 2**32 - 1, 19)}
 _BAD_FLOATS = (math.nan, math.inf, -math.inf)
 _FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48)
 #: command ids no MAVLink dialect defines (a defined one may be implemented some day)
@@ -186,7 +192,11 @@ class MavlinkFuzzer:
     """Deterministic generator of hostile datagrams (see the module docstring); `next()` gives
     (category, datagram). Mission-abuse scripts are spread over several calls."""
 
-    def __init__(self, seed: int, categories: dict[str, int] | None = None) -> None:
+    def __init__(self, seed: int, categories: dict[str, int] | None = None, identity: str = "ardusub") -> None:
+        if identity not in _UNKNOWN_MODE_NUMBERS:
+            raise ValueError(f"identity must be one of {sorted(_UNKNOWN_MODE_NUMBERS)}, got {identity!r}")
+        self.identity = identity
+        self._valid_modes = _ARDUSUB_MODES if identity == "ardusub" else _PX4_MAIN_MODES
         self.rng = random.Random(seed)
         self.enc = _Encoder(self.rng)
         weights = categories or MAVLINK_CATEGORIES
@@ -288,11 +298,11 @@ class MavlinkFuzzer:
         if choice == 0:    # ARM_DISARM: p1 must be exactly 1 or 0
             p = [r.choice((bad(), 2.0, -1.0, 0.5, 1e9)), r.choice((0.0, 21196.0, bad()))]
             cmd = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
-        elif choice == 1:  # DO_SET_MODE: bad base mode, or a mode number ArduSub does not have
+        elif choice == 1:  # DO_SET_MODE: bad base mode, or a mode number the identity does not have
             if r.random() < 0.5:
-                p = [r.choice((bad(), 0.0, 1.5, -1.0, 2.0)), float(r.choice(_ARDUSUB_MODES))]
+                p = [r.choice((bad(), 0.0, 1.5, -1.0, 2.0)), float(r.choice(self._valid_modes))]
             else:
-                p = [1.0, r.choice((bad(), 1.0, 5.0, 7.0, 1000.0, 3.5, -3.0))]
+                p = [1.0, r.choice((bad(), *_UNKNOWN_MODE_NUMBERS[self.identity]))]
             cmd = mavlink.MAV_CMD_DO_SET_MODE
         elif choice == 2:  # MISSION_START: items that are not integers or not in the mission
             p = [r.choice((math.inf, -math.inf, -1.0, 1.5, 1000.0, 65535.0)), r.choice((0.0, 1e9, math.inf))]
@@ -338,10 +348,11 @@ class MavlinkFuzzer:
     def _set_mode_msg(self) -> Any:
         r = self.rng
         if r.random() < 0.5:  # no custom-mode flag
-            base, custom = r.randrange(256) & ~mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, r.choice(_ARDUSUB_MODES)
+            base = r.randrange(256) & ~mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            custom = r.choice(self._valid_modes) << (0 if self.identity == "ardusub" else 16)
         else:
             base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (r.randrange(256) & 0xFE)
-            custom = r.choice((1, 5, 6, 7, 13, 1000, 2**32 - 1, 4 << 16 | 4 << 24))
+            custom = r.choice(_UNKNOWN_CUSTOM_MODES[self.identity])
         return mavlink.MAVLink_set_mode_message(r.choice((VEHICLE_SYSID, 0)), base, custom)
 
     def _set_mode(self) -> bytes:
@@ -510,14 +521,15 @@ def _paced(count: int, seconds: float, rate: float) -> Iterator[int]:
 
 def mavlink_flood(target: str, count: int = 10_000, seconds: float = 10.0, seed: int = 1,
                   rate: float = 2000.0, linger: float = 0.5,
-                  categories: dict[str, int] | None = None, finale: bool = True) -> FloodReport:
+                  categories: dict[str, int] | None = None, finale: bool = True,
+                  identity: str = "ardusub") -> FloodReport:
     """Send up to `count` hostile datagrams to `target` (udp:127.0.0.1:PORT) within `seconds`
     at `rate` per second from one UDP socket, tallying what comes back (for `linger` seconds
     more at the end). With `finale` the last datagram is `MavlinkFuzzer.finale()`: an upload
     is left open, so the vehicle must time it out after the flood. Deterministic for a seed
     except for the timing."""
     host, port = loopback_host_port(target)
-    fuzzer = MavlinkFuzzer(seed, categories)
+    fuzzer = MavlinkFuzzer(seed, categories, identity)
     report = FloodReport(target, seed)
     sent: Counter = Counter()
     replies: Counter = Counter()
@@ -1026,6 +1038,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--seconds", type=float, default=10.0, help="stop after this long at most (default 10)")
     p.add_argument("--rate", type=float, default=None, help="packets per second (MAVLink 2000, CAN 200)")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--identity", choices=tuple(_UNKNOWN_MODE_NUMBERS), default="ardusub",
+                   help="the vehicle's MAVLink identity: which mode numbers are hostile (default ardusub)")
     p.add_argument("--profile", choices=("fd", "classic"), default="fd", help="CAN profile of the run")
     p.add_argument("--only", action="append", default=None, metavar="CATEGORY",
                    help="MAVLink: send only these categories (repeatable)")
@@ -1059,7 +1073,7 @@ def main(argv: list[str] | None = None) -> int:
                     raise ValueError(f"unknown categories {sorted(unknown)}; known: {sorted(MAVLINK_CATEGORIES)}")
                 only = {name: MAVLINK_CATEGORIES[name] for name in args.only}
             report = mavlink_flood(args.mavlink, args.count, args.seconds, args.seed, args.rate or 2000.0,
-                                   categories=only)
+                                   categories=only, identity=args.identity)
         else:
             report = can_flood(args.can, args.count, args.seconds, args.seed, args.rate or 200.0, args.profile)
     except (ValueError, OSError, RuntimeError) as exc:
