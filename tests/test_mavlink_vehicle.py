@@ -256,10 +256,28 @@ class RawStation:
         self.sock.close()
 
 
-def test_stream_rates_follow_the_injected_clock(tmp_path: Path) -> None:
+def clocked_vehicle(tmp_path: Path, **options: Any) -> tuple[MavlinkVehicle, RawStation, FakeClock]:
+    """A vehicle on the injected clock, polled by the test itself, and a station talking to it."""
     clock = FakeClock()
-    vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=clock)
-    station = RawStation(vehicle.local_addresses[0][1])
+    vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=clock, **options)
+    return vehicle, RawStation(vehicle.local_addresses[0][1]), clock
+
+
+def _deliver(vehicle: MavlinkVehicle, station: RawStation, *msgs: Any) -> list[Any]:
+    """Send `msgs`, let the vehicle poll them, and return what it sent back."""
+    for msg in msgs:
+        station.send(msg)
+    time.sleep(0.05)  # let the datagrams land
+    vehicle.poll()
+    return station.received()
+
+
+def _texts(received: list[Any]) -> list[str]:
+    return [m.text for m in received if m.get_type() == "STATUSTEXT"]
+
+
+def test_stream_rates_follow_the_injected_clock(tmp_path: Path) -> None:
+    vehicle, station, clock = clocked_vehicle(tmp_path)
     try:
         station.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
         time.sleep(0.05)  # let the datagram land; no other waiting: time is the fake clock's
@@ -279,21 +297,16 @@ def test_stream_rates_follow_the_injected_clock(tmp_path: Path) -> None:
 
 
 def test_statustext_below_critical_is_rate_limited_and_the_suppressed_count_announced(tmp_path: Path) -> None:
-    clock = FakeClock()
-    vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=clock)
-    station = RawStation(vehicle.local_addresses[0][1])
+    vehicle, station, clock = clocked_vehicle(tmp_path)
     try:
-        station.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
-        time.sleep(0.05)
-        vehicle.poll()
-        station.received()  # the first heartbeat
+        _deliver(vehicle, station, mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))  # and its first heartbeat
         for n in range(100):  # a burst of refusals, all at one instant
             vehicle.statustext(mavlink.MAV_SEVERITY_WARNING, f"refused {n}")
-        texts = [m.text for m in station.received() if m.get_type() == "STATUSTEXT"]
+        texts = _texts(station.received())
         assert texts == [f"refused {n}" for n in range(TEXT_BURST)]
         assert vehicle.stats["statustext_suppressed"] == 100 - TEXT_BURST
         vehicle.statustext(mavlink.MAV_SEVERITY_CRITICAL, "depth limit")  # never held back
-        texts = [m.text for m in station.received() if m.get_type() == "STATUSTEXT"]
+        texts = _texts(station.received())
         assert texts == [f"{100 - TEXT_BURST} messages suppressed (rate limit)", "depth limit"]
         clock.t += 1.0  # one second (seen by the next poll) refills TEXT_RATE tokens
         vehicle.poll()
@@ -302,7 +315,7 @@ def test_statustext_below_critical_is_rate_limited_and_the_suppressed_count_anno
         clock.t += 1.0
         vehicle.poll()
         vehicle.statustext(mavlink.MAV_SEVERITY_INFO, "after")
-        texts = [m.text for m in station.received() if m.get_type() == "STATUSTEXT"]
+        texts = _texts(station.received())
         assert texts == [f"later {n}" for n in range(int(TEXT_RATE))] + ["5 messages suppressed (rate limit)", "after"]
         assert vehicle.stats["statustext_suppressed"] == 100 - TEXT_BURST + 5
     finally:
@@ -310,28 +323,9 @@ def test_statustext_below_critical_is_rate_limited_and_the_suppressed_count_anno
         vehicle.close()
 
 
-def _signed_vehicle(tmp_path: Path, key: bytes) -> tuple[MavlinkVehicle, RawStation, FakeClock]:
-    clock = FakeClock()
-    vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=clock, signing_key=key)
-    return vehicle, RawStation(vehicle.local_addresses[0][1]), clock
-
-
-def _deliver(vehicle: MavlinkVehicle, station: RawStation, *msgs: Any) -> list[Any]:
-    """Send `msgs`, let the vehicle poll them, and return what it sent back."""
-    for msg in msgs:
-        station.send(msg)
-    time.sleep(0.05)  # let the datagrams land
-    vehicle.poll()
-    return station.received()
-
-
-def _texts(received: list[Any]) -> list[str]:
-    return [m.text for m in received if m.get_type() == "STATUSTEXT"]
-
-
 def test_setup_signing_is_honoured_only_when_signed_with_the_current_key(tmp_path: Path) -> None:
     old, new = hashlib.sha256(b"old").digest(), hashlib.sha256(b"new").digest()
-    vehicle, station, clock = _signed_vehicle(tmp_path, old)
+    vehicle, station, _ = clocked_vehicle(tmp_path, signing_key=old)
     setup = mavlink.MAVLink_setup_signing_message(1, 1, new, 0)
     try:
         _deliver(vehicle, station, mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))  # allowed unsigned
@@ -356,9 +350,7 @@ def test_setup_signing_is_honoured_only_when_signed_with_the_current_key(tmp_pat
 def test_unsigned_setup_signing_installs_a_key_only_over_a_trusted_link(tmp_path: Path) -> None:
     key = hashlib.sha256(b"sesame").digest()
     for trusted, installed in (((), False), ((0,), True)):  # link 0: the vehicle's first connection
-        vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=FakeClock(),
-                                 trusted_links=trusted)
-        station = RawStation(vehicle.local_addresses[0][1])
+        vehicle, station, _ = clocked_vehicle(tmp_path, trusted_links=trusted)
         try:
             texts = _texts(_deliver(vehicle, station, mavlink.MAVLink_setup_signing_message(1, 1, key, 0)))
             assert (vehicle.signing is not None and vehicle.signing.key == key) == installed
@@ -371,7 +363,7 @@ def test_unsigned_setup_signing_installs_a_key_only_over_a_trusted_link(tmp_path
 
 def test_with_signing_only_a_signed_gcs_heartbeat_keeps_the_gcs_failsafe_quiet(tmp_path: Path) -> None:
     key = hashlib.sha256(b"sesame").digest()
-    vehicle, station, clock = _signed_vehicle(tmp_path, key)
+    vehicle, station, clock = clocked_vehicle(tmp_path, signing_key=key)
     gcs_heartbeat = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 0, 3)
     try:
         received = _deliver(vehicle, station, gcs_heartbeat)
@@ -387,9 +379,7 @@ def test_with_signing_only_a_signed_gcs_heartbeat_keeps_the_gcs_failsafe_quiet(t
 
 
 def test_a_snapshot_of_nans_never_breaks_poll(tmp_path: Path) -> None:
-    clock = FakeClock()
-    vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=clock)
-    station = RawStation(vehicle.local_addresses[0][1])
+    vehicle, station, clock = clocked_vehicle(tmp_path)
     nan = math.nan
     try:
         station.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
@@ -411,14 +401,9 @@ def test_a_snapshot_of_nans_never_breaks_poll(tmp_path: Path) -> None:
 
 def test_a_corrupt_state_file_is_announced(tmp_path: Path) -> None:
     (tmp_path / "mission.json").write_text('{"schema": "auv-autopilot/mission", "payl')
-    clock = FakeClock()
-    vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=clock)
-    station = RawStation(vehicle.local_addresses[0][1])
+    vehicle, station, _ = clocked_vehicle(tmp_path)
     try:
-        station.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
-        time.sleep(0.05)
-        vehicle.poll()
-        texts = [m.text for m in station.received() if m.get_type() == "STATUSTEXT"]
+        texts = _texts(_deliver(vehicle, station, mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)))
         assert any("mission.json" in t for t in texts), texts
         assert len(vehicle.mission) == 0 and list(tmp_path.glob("mission.json.corrupt-*"))
     finally:

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.mission import Home, MissionStore, VehicleConfig, ned_to_geodetic
+from autopilot.mission import Home, Mission, MissionStore, VehicleConfig, ned_to_geodetic
 from autopilot.mission_protocol import (
     ACTIVE,
     NO_MISSION,
@@ -197,12 +197,19 @@ def test_wrong_or_duplicate_seq_re_requests_the_expected_one(tmp_path: Path) -> 
     assert only(proto.handle(items[3], GCS, 0.5), "MISSION_ACK").type == R.MAV_MISSION_ACCEPTED
 
 
-def test_silence_is_retried_five_times_then_cancelled(tmp_path: Path) -> None:
+def second_upload(tmp_path: Path, first_item_at: float) -> tuple[MissionProtocol, Mission]:
+    """A vehicle with the helix mission, and a 3-item upload begun at t = 100 s whose item 0
+    came at `first_item_at`: (protocol, the helix mission)."""
     proto = make(tmp_path)
     upload(proto, helix_mission())
     old = proto.mission
     proto.handle(mavlink.MAVLink_mission_count_message(1, 1, 3, 0), GCS, 100.0)
-    proto.handle(item(0), GCS, 100.2)  # then nothing more arrives
+    proto.handle(item(0), GCS, first_item_at)
+    return proto, old
+
+
+def test_silence_is_retried_five_times_then_cancelled(tmp_path: Path) -> None:
+    proto, old = second_upload(tmp_path, 100.2)  # then nothing more arrives
     assert proto.tick(101.69) == []
     times = [100.2 + 1.5 * k for k in range(1, 6)]
     for t in times:
@@ -215,30 +222,17 @@ def test_silence_is_retried_five_times_then_cancelled(tmp_path: Path) -> None:
 
 
 def test_wrong_items_are_not_progress_and_cannot_hold_the_upload(tmp_path: Path) -> None:
-    proto = make(tmp_path)
-    upload(proto, helix_mission())
-    old = proto.mission
-    proto.handle(mavlink.MAVLink_mission_count_message(1, 1, 3, 0), GCS, 100.0)
-    proto.handle(item(0), GCS, 100.2)
-    t, cancelled = 100.2, None
-    while cancelled is None and t < 120.0:  # the uploader only ever sends item 0 again, 20 a second
-        t += 0.05
-        assert only(proto.handle(item(0), GCS, t), "MISSION_REQUEST_INT").seq == 1
-        if t > 101.8:  # stalled for retry_timeout: another station may take over ...
-            assert proto.handle(mavlink.MAVLink_mission_count_message(1, 1, 2, 0), OTHER, t)[0].to == GCS
-            proto.handle(mavlink.MAVLink_mission_clear_all_message(1, 1, 0), OTHER, t)
-            break
-    else:
-        raise AssertionError("the upload was held by wrong items")
+    proto, old = second_upload(tmp_path, 100.2)
+    for step in range(1, 33):  # the uploader only ever sends item 0 again, 20 a second, for 1.6 s
+        assert only(proto.handle(item(0), GCS, 100.2 + 0.05 * step), "MISSION_REQUEST_INT").seq == 1
+    t = 100.2 + 0.05 * 32  # no progress for more than retry_timeout: another station may take over ...
+    assert proto.handle(mavlink.MAVLink_mission_count_message(1, 1, 2, 0), OTHER, t)[0].to == GCS
+    proto.handle(mavlink.MAVLink_mission_clear_all_message(1, 1, 0), OTHER, t)
     assert proto.mission is not old  # ... and did (cleared the mission)
 
 
 def test_wrong_items_alone_end_in_cancellation_after_the_retries(tmp_path: Path) -> None:
-    proto = make(tmp_path)
-    upload(proto, helix_mission())
-    old = proto.mission
-    proto.handle(mavlink.MAVLink_mission_count_message(1, 1, 3, 0), GCS, 100.0)
-    proto.handle(item(0), GCS, 100.25)
+    proto, old = second_upload(tmp_path, 100.25)
     acks, t = [], 100.25
     while not acks and t < 120.0:
         t += 0.25  # exact in binary: the retry instants are not blurred by rounding

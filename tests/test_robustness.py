@@ -57,6 +57,7 @@ from tools.flood import (
     item_fingerprint,
     read_params,
     start_flood_process,
+    stop_flood_process,
 )
 from tools.gcs import GroundStation, read_mission
 
@@ -140,9 +141,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
         end = time.monotonic()
     finally:
         for proc in floods:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+            stop_flood_process(proc)
         if gcs is not None:
             gcs.close()
         mission.stop()
@@ -318,9 +317,7 @@ def test_a_short_flood_changes_nothing_under_signing_and_under_the_generic_ident
         after = download_fingerprints(watcher)
         params_after = read_params(watcher)
     finally:
-        if flood is not None and flood.poll() is None:
-            flood.kill()
-            flood.wait()
+        stop_flood_process(flood)
         if gcs is not None:
             gcs.close()
         mission.stop()

@@ -699,6 +699,13 @@ def start_flood_process(args: list[str], ready_timeout: float = 30.0) -> subproc
     return proc
 
 
+def stop_flood_process(proc: subprocess.Popen | None) -> None:
+    """Kill a flood child by its PID if it is still running (None: nothing was started)."""
+    if proc is not None and proc.poll() is None:
+        proc.kill()
+        proc.wait()
+
+
 def go(*procs: subprocess.Popen) -> None:
     """Start the floods of processes made by `start_flood_process`."""
     for proc in procs:
@@ -968,9 +975,7 @@ def fly_realtime(run_dir: Path, flight_seconds: float = 22.0, flood_rate: float 
             flood = None
         gcs.arm(False)
     finally:
-        if flood is not None and flood.poll() is None:
-            flood.kill()
-            flood.wait()
+        stop_flood_process(flood)
         if gcs is not None:
             gcs.close()
         mission.stop()
