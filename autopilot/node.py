@@ -36,7 +36,7 @@ from link.can_contract import (
     encode_actuator,
     encode_status,
 )
-from link.loop import CanEndpoint, CsvLog, LoopStats, Pacer
+from link.loop import CanEndpoint, CsvLog, LoopStats, Pacer, percentile
 from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
 
 log = logging.getLogger("autopilot")
@@ -135,6 +135,7 @@ class AutopilotNode:
         self.restarts = 0
         self.detect_delays: list[float] = []
         self.compute_times: list[float] = []
+        self.sample_waits: list[float] = []  # real time: wake-up to the plant's sample (or give-up)
         self._last_frames: list = []
         self._waiting: StateFrame | None = None
         self.plant_faults = 0
@@ -248,14 +249,16 @@ class AutopilotNode:
             self.csv.flush()
             self.stats.wall_time_s = self.clock() - start
             self.stats.sim_time_s = self.last_t
-            ms = sorted(c * 1e3 for c in self.compute_times)
             self.stats.extra = {
                 "plant_lost_events": self.lost_events,
                 "zero_force_commands": self.zero_commands,
                 "plant_restarts": self.restarts,
                 "plant_lost_detect_ms": [d * 1e3 for d in self.detect_delays],
-                "compute_p50_ms": ms[len(ms) // 2] if ms else math.nan,
-                "compute_p99_ms": ms[int(0.99 * (len(ms) - 1))] if ms else math.nan,
+                "compute_p50_ms": percentile(self.compute_times, 0.5) * 1e3,
+                "compute_p99_ms": percentile(self.compute_times, 0.99) * 1e3,
+                "sample_wait_p50_ms": percentile(self.sample_waits, 0.5) * 1e3,
+                "sample_wait_p99_ms": percentile(self.sample_waits, 0.99) * 1e3,
+                "sample_wait_max_ms": max(self.sample_waits, default=math.nan) * 1e3,
                 "rejected_by_reason": self.link.rejected_by_reason(),
                 "mavlink": dict(getattr(getattr(self.brain, "vehicle", None), "stats", {}) or {}),
             }
@@ -293,12 +296,11 @@ class AutopilotNode:
         last_state = self.clock()
         while not should_stop():
             now = pacer.wait(self.brain.idle)
-            self.brain.poll(now)
-            self._status(now)
             newest: StateFrame | None = None
             ended = False
             # the plant ticks on its own clock: when its next sample is not in yet, wait for it
-            # for up to half a period rather than skip it (the two loops then stay in phase)
+            # for up to half a period rather than skip it (the two loops then stay in phase);
+            # that wait is the loop's input, not its work (reported as sample_wait_*)
             wait = 0.5 * pacer.interval if self.last_counter is not None and not self.lost else 0.0
             for frame in self.link.drain(wait, until=self._is_new_state):
                 if isinstance(frame, StateFrame):
@@ -307,6 +309,10 @@ class AutopilotNode:
                     ended = self.brain.plant_ended(self.last_t)
                 elif isinstance(frame, StatusFrame):
                     self._plant_status(frame)
+            if len(self.sample_waits) < 200_000:
+                self.sample_waits.append(pacer.begin_work() - now)
+            self.brain.poll(now)
+            self._status(now)
             if newest is not None and newest.counter != self.last_counter:
                 last_state = now
                 if self._on_state(newest, now):
@@ -316,7 +322,4 @@ class AutopilotNode:
             if ended:
                 log.info("plant ended the run at t=%.2f s", self.last_t)
                 break
-        self.stats.overruns = pacer.overruns
-        self.stats.missed_deadlines = pacer.missed_deadlines
-        self.stats.overrun_log = pacer.overrun_log
-        self.stats.add_periods(pacer.periods, pacer.interval)
+        self.stats.take(pacer)

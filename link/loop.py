@@ -23,11 +23,13 @@ class Pacer:
     """Wall-clock pacing of a loop at `period` / `speedup` seconds per iteration.
 
     `wait()` sleeps until the next deadline and returns the wake-up time. An *overrun* is an
-    iteration whose own work (wake-up to the next `wait()`) took longer than the interval; a
-    *missed deadline* is a return to `wait()` more than one interval late for any reason,
-    including the machine not scheduling the process. Missed deadlines are skipped, not caught
-    up. Periods between wake-ups are kept for the jitter figures (bounded to `keep` samples),
-    and the first `keep_overruns` overruns as (seconds since the first wake-up, work in ms).
+    iteration whose own work took longer than the interval: from the wake-up, or from
+    `begin_work()` when the loop first waits for its input (a sensor sample), to the next
+    `wait()`. A *missed deadline* is a return to `wait()` more than one interval late for any
+    reason, waiting included, and the machine not scheduling the process. Missed deadlines are
+    skipped, not caught up. Periods between wake-ups and the work of each iteration are kept
+    for the jitter and budget figures (bounded to `keep` samples), and the first `keep_overruns`
+    overruns as (seconds since the first wake-up, work in ms).
     """
 
     def __init__(self, period: float, speedup: float = 1.0, clock=time.monotonic, keep: int = 200_000,
@@ -38,7 +40,9 @@ class Pacer:
         self.clock = clock
         self.next = clock()
         self.last_wake: float | None = None
+        self.work_start: float | None = None
         self.periods: list[float] = []
+        self.works: list[float] = []
         self.overruns = 0
         self.missed_deadlines = 0
         self.keep = keep
@@ -50,11 +54,14 @@ class Pacer:
         """Sleep until the next deadline, or spend that time in `idle(seconds)` (which must return
         by then, e.g. a MAVLink poll that waits on its sockets); return the wake-up time."""
         now = self.clock()
-        if self.last_wake is not None and now - self.last_wake > self.interval:
-            self.overruns += 1
-            if len(self.overrun_log) < self.keep_overruns:
-                self.overrun_log.append((round(self.last_wake - self.first_wake, 4),
-                                         round((now - self.last_wake) * 1e3, 3)))
+        if self.work_start is not None:
+            work = now - self.work_start
+            if len(self.works) < self.keep:
+                self.works.append(work)
+            if work > self.interval:
+                self.overruns += 1
+                if len(self.overrun_log) < self.keep_overruns:
+                    self.overrun_log.append((round(self.work_start - self.first_wake, 4), round(work * 1e3, 3)))
         if now > self.next + self.interval:
             missed = int((now - self.next) / self.interval)
             self.missed_deadlines += 1
@@ -68,11 +75,17 @@ class Pacer:
         wake = self.clock()
         if self.last_wake is not None and len(self.periods) < self.keep:
             self.periods.append(wake - self.last_wake)
-        self.last_wake = wake
+        self.last_wake = self.work_start = wake
         if self.first_wake is None:
             self.first_wake = wake
         self.next += self.interval
         return wake
+
+    def begin_work(self) -> float:
+        """The iteration's input is in after a wait that followed the wake-up: its own work, the
+        span an overrun is measured over, starts now. Returns the time."""
+        self.work_start = self.clock()
+        return self.work_start
 
 
 @dataclass
@@ -88,6 +101,8 @@ class LoopStats:
     period_p99_ms: float = float("nan")
     period_max_ms: float = float("nan")
     jitter_p99_ms: float = float("nan")
+    work_p50_ms: float = float("nan")  # an iteration's own work (see Pacer), of the period's budget
+    work_p99_ms: float = float("nan")
     frames_sent: int = 0
     frames_received: int = 0
     frames_rejected: int = 0
@@ -99,12 +114,20 @@ class LoopStats:
     rt_priority: int = 0  # SCHED_FIFO priority of the loop, 0: normal scheduling
     extra: dict | None = None
 
-    def add_periods(self, periods: list[float], nominal: float) -> None:
+    def take(self, pacer: Pacer) -> None:
+        """The figures of a finished real-time loop paced by `pacer`."""
+        self.overruns = pacer.overruns
+        self.missed_deadlines = pacer.missed_deadlines
+        self.overrun_log = pacer.overrun_log
+        periods = pacer.periods
         if periods:
             self.period_p50_ms = statistics.median(periods) * 1e3
             self.period_p99_ms = percentile(periods, 0.99) * 1e3
             self.period_max_ms = max(periods) * 1e3
-            self.jitter_p99_ms = percentile([abs(p - nominal) for p in periods], 0.99) * 1e3
+            self.jitter_p99_ms = percentile([abs(p - pacer.interval) for p in periods], 0.99) * 1e3
+        if pacer.works:
+            self.work_p50_ms = statistics.median(pacer.works) * 1e3
+            self.work_p99_ms = percentile(pacer.works, 0.99) * 1e3
 
     def write(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -240,7 +240,4 @@ class PlantNode:
             self._status(now, NodeMode.FAULT if timed_out or self.diverged else NodeMode.RUNNING)
             self._advance(wrench, counter)
             self.publish_state()
-        self.stats.overruns = pacer.overruns
-        self.stats.missed_deadlines = pacer.missed_deadlines
-        self.stats.overrun_log = pacer.overrun_log
-        self.stats.add_periods(pacer.periods, pacer.interval)
+        self.stats.take(pacer)

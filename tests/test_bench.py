@@ -79,3 +79,12 @@ def test_sweep_benchmark_reports_runs_per_second_for_each_worker_count_and_the_s
     assert all(f.median > 0 for f in figures)
     assert figures[2].median == pytest.approx(figures[1].median / figures[0].median)  # one round each
     assert "2 chunks of 2" in figures[0].note
+
+
+def test_the_machine_probe_counts_every_iteration_whose_work_exceeds_the_interval():
+    from tools.bench import _paced_probe
+
+    late, overruns = _paced_probe(interval=0.002, seconds=0.02, work=0.003)  # 3 ms of work per 2 ms
+    assert len(late) == 10 and overruns == 10
+    late, overruns = _paced_probe(interval=0.002, seconds=0.02, work=0.0)
+    assert len(late) == 10 and overruns == 0 and min(late) >= 0.0

@@ -7,7 +7,7 @@ import logging
 
 import pytest
 
-from link.loop import CsvLog, Pacer
+from link.loop import CsvLog, LoopStats, Pacer
 from link.runtime import set_realtime_priority
 
 
@@ -40,6 +40,39 @@ def test_pacer_counts_overruns_of_the_loops_work_apart_from_missed_deadlines() -
     clock.t += 0.0001
     assert pacer.wait(clock.idle) == pytest.approx(0.014)  # the next deadline on the old grid
     assert pacer.periods == pytest.approx([0.002, 0.003, 0.001, 0.0065, 0.0015])
+
+
+def test_pacer_measures_work_from_begin_work_after_a_wait_for_input() -> None:
+    clock = FakeClock()
+    pacer = Pacer(0.02, speedup=10.0, clock=clock)  # 2 ms interval
+    pacer.wait(clock.idle)
+    clock.t += 0.0015  # waited 1.5 ms for the sensor sample: input, not work
+    assert pacer.begin_work() == pytest.approx(0.0015)
+    clock.t += 0.001  # 1 ms of work: ends 0.5 ms past the next deadline
+    assert pacer.wait(clock.idle) == pytest.approx(0.0025)  # no sleep: late, but not by a whole interval
+    assert (pacer.overruns, pacer.missed_deadlines) == (0, 0)
+    assert pacer.works == pytest.approx([0.001])
+    assert pacer.begin_work() == pytest.approx(0.0025)  # no wait this time
+    clock.t += 0.0021  # work over the interval: an overrun, measured from begin_work
+    pacer.wait(clock.idle)
+    assert pacer.overruns == 1 and pacer.overrun_log == [(0.0025, 2.1)]
+    clock.t += 0.004  # 4 ms without begin_work: an overrun from the wake-up, and a missed deadline
+    pacer.wait(clock.idle)
+    assert (pacer.overruns, pacer.missed_deadlines) == (2, 1)
+
+
+def test_loop_stats_take_a_pacers_figures() -> None:
+    clock = FakeClock()
+    pacer = Pacer(0.02, speedup=10.0, clock=clock)
+    pacer.wait(clock.idle)
+    for work in (0.0005, 0.0005, 0.0045):
+        clock.t += work
+        pacer.wait(clock.idle)
+    stats = LoopStats("plant", "realtime x10")
+    stats.take(pacer)
+    assert (stats.overruns, stats.missed_deadlines, len(stats.overrun_log)) == (1, 1, 1)
+    assert stats.work_p50_ms == pytest.approx(0.5) and stats.work_p99_ms == pytest.approx(4.5)
+    assert stats.period_p50_ms == pytest.approx(2.0) and stats.period_max_ms == pytest.approx(4.5)
 
 
 def test_pacer_keeps_a_bounded_overrun_log() -> None:

@@ -247,30 +247,48 @@ def _outcomes(flights: list[dict[str, Any]]) -> str:
             f"{bad[0]['autopilot'].get('extra', {}).get('plant_lost_events', '?')} plant-lost events; {why})")
 
 
-def _timer_floor(repeats: int, interval: float = 0.002, seconds: float = 6.0) -> list[Figure]:
-    """What the machine itself does to a loop with no work: a sleeper paced like the x10 loops
-    (2 ms) for as long as a flight (6 s), under normal scheduling: how many wake-ups come more
-    than one interval late (those would be missed deadlines of any loop) and the worst one."""
-    stalls, worst = [], []
+def _paced_probe(interval: float, seconds: float, work: float) -> tuple[list[float], int]:
+    """A loop paced like the real-time nodes with `work` s of pure computation after each
+    wake-up (no I/O, no other thread): the lateness of every wake-up, and how many iterations the
+    machine stretched past `interval` (overruns that no loop with that much work avoids here)."""
+    late, overruns = [], 0
+    deadline = time.monotonic()
+    for _ in range(round(seconds / interval)):
+        deadline += interval
+        if (delay := deadline - time.monotonic()) > 0:
+            time.sleep(delay)
+        woke = time.monotonic()
+        late.append(woke - deadline)
+        now = woke
+        while now - woke < work:
+            now = time.monotonic()
+        overruns += now - woke > interval
+    return late, overruns
+
+
+def _timer_floor(repeats: int, interval: float = 0.002, seconds: float = 6.0, work: float = 3e-4) -> list[Figure]:
+    """What the machine itself does to the x10 loops (2 ms) over as long as a flight (6 s), under
+    normal scheduling: a sleeper with no work (wake-ups more than one interval late would be
+    missed deadlines of any loop, and the worst one), and one with `work` of computation after
+    each wake-up, about what the plant and autopilot spend per step (its overruns are the floor
+    under theirs: this VM's hypervisor stops a running vCPU for milliseconds now and then)."""
+    stalls, worst, floor = [], [], []
     for _ in range(repeats):
-        late = []
-        deadline = time.monotonic()
-        for _ in range(round(seconds / interval)):
-            deadline += interval
-            if (delay := deadline - time.monotonic()) > 0:
-                time.sleep(delay)
-            late.append(time.monotonic() - deadline)
+        late, _ = _paced_probe(interval, seconds, 0.0)
         stalls.append(sum(lateness > interval for lateness in late))
         worst.append(max(late))
-    note = f"{seconds:g} s of {1 / interval:g} Hz wake-ups with no work in between; the floor under the figures below"
-    return [_figure("machine timer: wake-ups > 2 ms late", "count", stalls, 1.0, "", note),
-            _figure("machine timer: latest wake-up", "ms", worst, 1e3, "", note)]
+        floor.append(_paced_probe(interval, seconds, work)[1])
+    note = f"{seconds:g} s of {1 / interval:g} Hz wake-ups; the floor under the figures below"
+    return [_figure("machine timer: wake-ups > 2 ms late", "count", stalls, 1.0, "", f"no work; {note}"),
+            _figure("machine timer: latest wake-up", "ms", worst, 1e3, "", f"no work; {note}"),
+            _figure(f"machine timer: overruns of {work * 1e3:g} ms of computation", "count", floor, 1.0, "",
+                    f"no I/O, no other thread; {note}")]
 
 
 def bench_realtime_jitter(repeats: int) -> list[Figure]:
     """Loop period of the autopilot and plant processes flying the 60 s helix in real time at
-    10x (nominal period 20 ms / 10 = 2 ms): p50, p99, max, |jitter| p99, overruns and missed
-    deadlines per flight, and the autopilot's plant-lost events (commands it replaced by zero
+    10x (nominal period 20 ms / 10 = 2 ms): p50, p99, max, |jitter| p99, work per step, overruns
+    and missed deadlines per flight, and the autopilot's plant-lost events (commands it replaced by zero
     forces); under normal scheduling, then with hub, plant and autopilot under SCHED_FIFO
     RT_PRIORITY (where the machine permits it)."""
     figures = _timer_floor(max(1, repeats // 3))
@@ -288,6 +306,9 @@ def bench_realtime_jitter(repeats: int) -> list[Figure]:
                                ("jitter_p99_ms", "|jitter| p99")):
                 figures.append(_figure(f"{name} {role} period {label}", "ms", [f[role][key] for f in flights],
                                        1.0, "nominal 2 ms" if label != "|jitter| p99" else "", note))
+            for key, label in (("work_p50_ms", "work per step p50"), ("work_p99_ms", "work per step p99")):
+                figures.append(_figure(f"{name} {role} {label}", "ms", [f[role].get(key, math.nan) for f in flights],
+                                       1.0, "< 2 ms (the period)", note))
             for key, label in (("overruns", "overruns"), ("missed_deadlines", "missed deadlines")):
                 figures.append(_figure(f"{name} {role} {label}", "count", [f[role][key] for f in flights],
                                        1.0, "0", f"of {flights[0][role]['steps']} steps; {note}"))

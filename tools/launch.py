@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import ctypes
 import json
+import math
 import os
 import select
 import signal
@@ -225,6 +226,8 @@ def report(run_dir: Path) -> list[str]:
             scheduling = f"SCHED_FIFO {s['rt_priority']}" if s.get("rt_priority") else "normal scheduling"
             lines.append(f"  loop period p50 {s['period_p50_ms']:.3f} ms, p99 {s['period_p99_ms']:.3f} ms, "
                          f"max {s['period_max_ms']:.3f} ms, |jitter| p99 {s['jitter_p99_ms']:.3f} ms ({scheduling})")
+            if "work_p50_ms" in s:
+                lines.append(f"  work per step p50 {s['work_p50_ms']:.3f} ms, p99 {s['work_p99_ms']:.3f} ms")
             if s.get("overrun_log"):
                 lines.append("  first overruns (s since start, work ms): "
                              + ", ".join(f"{at:.2f}:{ms:.1f}" for at, ms in s["overrun_log"][:8]))
@@ -238,6 +241,9 @@ def report(run_dir: Path) -> list[str]:
         if "compute_p50_ms" in extra:
             lines.append(f"  control computation p50 {extra['compute_p50_ms']:.3f} ms, "
                          f"p99 {extra['compute_p99_ms']:.3f} ms")
+        if not math.isnan(extra.get("sample_wait_p50_ms", math.nan)):
+            lines.append(f"  wait for the plant's sample after wake-up p50 {extra['sample_wait_p50_ms']:.3f} ms, "
+                         f"p99 {extra['sample_wait_p99_ms']:.3f} ms, max {extra['sample_wait_max_ms']:.3f} ms")
     csv_path = run_dir / "autopilot.csv"
     if csv_path.exists():
         data = np.genfromtxt(csv_path, delimiter=",", names=True)
