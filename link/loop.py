@@ -26,7 +26,7 @@ class Pacer:
     iteration whose own work took longer than the interval: from the wake-up, or from
     `begin_work()` when the loop first waits for its input (a sensor sample), to the next
     `wait()`. A *missed deadline* is a return to `wait()` more than one interval late for any
-    reason, waiting included, and the machine not scheduling the process. Missed deadlines are
+    reason: the wait for input or the machine not scheduling the process included. Missed deadlines are
     skipped, not caught up. Periods between wake-ups and the work of each iteration are kept
     for the jitter and budget figures (bounded to `keep` samples), and the first `keep_overruns`
     overruns as (seconds since the first wake-up, work in ms).
