@@ -25,6 +25,12 @@ def state_derivative(s: State, tau: Wrench, tau_e: Disturbance, p: VehicleParams
     m11 u' = m22 v r - m33 w q - d11 u + tau_u + tau_Eu; m22 v' = -m11 u r - d22 v + tau_Ev;
     m33 w' = m11 u q - d33 w + tau_Ew; m55 q' = (m33 - m11) u w - d55 q - G h s(th) + tau_q + tau_Eq;
     m66 r' = (m11 - m22) u v - d66 r + tau_r + tau_Er.
+
+    Valid for every pitch on the circle (the zero-roll orientations R_z(psi) R_y(theta) form a
+    torus; beyond 90 deg the vehicle is belly-up): the gravity direction in body axes is
+    (-sin(theta), 0, cos(theta)), so weight G at h below the centre of buoyancy gives exactly the
+    pitch moment -G h sin(theta) and no roll or yaw moment, whatever theta. The only singularity of
+    eq (1), psi' = r / cos(theta) at the vertical, is bounded by `link.vehicle.heading_rate`.
     """
     theta, u, v, w, q, r = s[3], s[5], s[6], s[7], s[8], s[9]
     st = np.sin(theta) if isinstance(theta, np.ndarray) else math.sin(theta)

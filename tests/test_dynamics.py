@@ -69,3 +69,80 @@ def test_plant_rejects_periods_that_are_not_whole_rk4_steps_and_non_finite_state
         p.advance(Wrench(0, 0, 0), 0.015)
     with pytest.raises(ValueError, match="finite"):
         Plant(VehicleState(float("nan"), 0, 0, 0, 0, 1, 0, 0, 0, 0))
+
+
+# ------------------------------------------------------------- every attitude is physics
+VERTICAL_CONE = math.cos(math.radians(85.0))
+
+
+def _energy(s, p=TABLE7) -> float:
+    """Kinetic energy of eq (2)'s inertias plus the restoring potential G h (1 - cos theta)."""
+    ke = 0.5 * (p.m11 * s.u ** 2 + p.m22 * s.v ** 2 + p.m33 * s.w ** 2 + p.m55 * s.q ** 2 + p.m66 * s.r ** 2)
+    return ke + p.G * p.h * (1.0 - math.cos(s.theta))
+
+
+def _energy_bound(force_max, p=TABLE7) -> float:
+    """The Coriolis terms of eq (2) do no work, so E' = F.x - sum d_i x_i^2: E only grows inside
+    the ellipsoid sum d_i (x_i - F_i / 2 d_i)^2 <= sum F_i^2 / 4 d_i; the largest kinetic energy
+    there, plus the whole potential 2 G h, bounds E for ever."""
+    masses = (p.m11, p.m22, p.m33, p.m55, p.m66)
+    damping = (p.d11, p.d22, p.d33, p.d55, p.d66)
+    radius2 = sum(f * f / (4.0 * d) for f, d in zip(force_max, damping))
+    return sum(0.5 * m * (abs(f) / (2.0 * d) + math.sqrt(radius2 / d)) ** 2
+               for f, m, d in zip(force_max, masses, damping)) + 2.0 * p.G * p.h
+
+
+def test_unforced_vehicle_in_the_helix_disturbance_tumbles_through_the_vertical_and_keeps_integrating():
+    from tools.cases import helix_case
+    case = helix_case()
+    plant = Plant(case.initial, TABLE7, case.profile)
+    force_max = tuple(abs(a) * 1.1 for a in Disturbance(TABLE7, SineProfile(1.0, 1.0, 0.0))(0.0))
+    bound = max(_energy(plant.state), _energy_bound(force_max))
+    thetas, energies, heading_steps, yaw_rates = [], [], [], []
+    for _ in range(6000):                                        # 120 s of zero forces
+        psi = plant.state.psi
+        s = plant.advance(Wrench(0.0, 0.0, 0.0), 0.02)
+        assert all(math.isfinite(v) for v in s)
+        thetas.append(s.theta)
+        energies.append(_energy(s))
+        heading_steps.append(abs(s.psi - psi))
+        yaw_rates.append(abs(s.r))
+    assert max(abs(t) for t in thetas) > 4.0 * math.pi            # over the top, loop after loop
+    assert max(energies) <= bound                                  # no blow-up of u, v, w, q, r
+    assert max(heading_steps) <= 1.1 * max(yaw_rates) / VERTICAL_CONE * 0.02   # psi' bounded near the vertical
+
+
+def test_vehicle_placed_exactly_vertical_with_a_yaw_rate_integrates_with_a_bounded_heading_rate():
+    s = VehicleState(0, 0, 0, math.pi / 2, 0.3, 1.0, 0, 0, 0, 0.2)
+    d = state_derivative(s, Wrench(0, 0, 0), CALM, TABLE7)
+    assert abs(d[4]) <= 0.2 / VERTICAL_CONE
+    plant = Plant(s)
+    for _ in range(500):
+        plant.advance(Wrench(0, 0, 0), 0.02)
+    assert all(math.isfinite(v) for v in plant.state)
+    assert abs(plant.state.psi - 0.3) <= 10.0 * 0.2 / VERTICAL_CONE
+
+
+def test_heading_rate_is_eq1_outside_the_vertical_cone_and_continuous_at_its_edge():
+    from link.vehicle import kinematics
+    r = 0.1
+    for theta in (0.0, 0.7, -1.2, math.radians(84.9), math.pi - 0.3, 2.0 * math.pi + 0.2):
+        assert kinematics(VehicleState(0, 0, 0, theta, 0, 0, 0, 0, 0, r))[4] == r / math.cos(theta)
+    edge = math.radians(85.0)
+    inside = kinematics(VehicleState(0, 0, 0, edge + 1e-9, 0, 0, 0, 0, 0, r))[4]
+    assert inside == pytest.approx(r / math.cos(edge), rel=1e-6)
+    assert kinematics(VehicleState(0, 0, 0, math.radians(89.0), 0, 0, 0, 0, 0, r))[4] < r / math.cos(edge)
+    assert kinematics(VehicleState(0, 0, 0, math.pi - edge - 1e-9, 0, 0, 0, 0, 0, r))[4] == pytest.approx(
+        -r / math.cos(edge), rel=1e-6)                             # belly-up side: psi' changes sign with cos
+
+
+def test_kinematics_on_arrays_matches_floats_bit_for_bit_without_warnings_at_the_vertical():
+    from link.vehicle import kinematics
+    thetas = np.array([0.0, 0.4, math.pi / 2, -math.pi / 2, math.radians(87.0), 2.5, math.pi])
+    states = VehicleState(*(np.full(thetas.shape, v) for v in (0, 0, 0, 0, 0.3, 2.0, 0.1, -0.2, 0.05, 0.1)))
+    states = states._replace(theta=thetas)
+    with np.errstate(all="raise"):
+        arr = kinematics(states)
+    for i, theta in enumerate(thetas):
+        one = kinematics(VehicleState(0, 0, 0, float(theta), 0.3, 2.0, 0.1, -0.2, 0.05, 0.1))
+        assert tuple(float(a[i]) for a in arr) == one
