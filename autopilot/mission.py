@@ -8,8 +8,9 @@ before the upload is acknowledged (`autopilot.persist`). `build_plan` turns a mi
 
 Supported commands (everything else is refused with MAV_MISSION_UNSUPPORTED):
 
-* NAV_WAYPOINT (16): p1 hold [s] (NaN = 0), p2 acceptance radius [m] (<= 0 or NaN =
-  WP_RADIUS), p3 pass radius and p4 yaw are stored but not used. Flown as a `Line` from the
+* NAV_WAYPOINT (16): p1 hold [s] (finite, >= 0: NaN is refused, R2.3, since the hold is
+  used), p2 acceptance radius [m] (<= 0 or NaN = WP_RADIUS: NaN is MAVSDK's "not set"),
+  p3 pass radius and p4 yaw are stored but not used (NaN allowed). Flown as a `Line` from the
   previous point. The first leg starts where the vehicle is when the mission starts, as
   ArduPilot does; if the vehicle is already within the acceptance radius of the first
   waypoint, that leg is skipped and the item is reached at once (this is how the paper's
@@ -31,6 +32,21 @@ Supported commands (everything else is refused with MAV_MISSION_UNSUPPORTED):
 * DO_CHANGE_SPEED (178): p2 = desired resultant speed U_d [m/s] for the following segments
   (-1 = no change, -2 = back to NAV_SPEED); p1 (speed type), p3, p4 and x/y/z (MAVSDK sends
   z = NaN) are not used.
+
+Pitch envelope (MIS_MAX_ELEV, docs/missions.md): no leg of a mission may be steeper than
+`VehicleConfig.max_elevation`, measured as the path elevation |ups_P| of eq (4). At upload
+(`check_leg`, fed item by item with the `TrackEnd` of the items before) a waypoint leg
+between two items steeper than it is refused with INVALID_PARAM7 (its depth makes it steep)
+and a helix whose start depth is fixed by the item before (its elevation is
+atan(|dz| / (turns 2 pi R))) with INVALID_PARAM1 (add turns). The first leg starts where the
+vehicle is, unknown at upload; `build_plan` flies a steep one within the limit instead: a
+waypoint leg gets a spiral first (`limited_line`: a clockwise helix of SPIRAL_RADIUS through
+the start, entered towards the target, whole turns at or below the limit, that changes the
+depth until the rest of the leg is exactly at the limit, then the straight leg), and a helix
+gets more of itself first (`limited_helix`: the same circle at the limit elevation from the
+entry depth down or up to where the item's own turns, also at the limit, end at its z).
+The same applies to any leg that turns out steep at mission start (a mission flown from
+another item, or stored before MIS_MAX_ELEV was lowered).
 
 Frames (R9): GLOBAL (0) and GLOBAL_INT (5): x/y = lat/lon * 1e7, z = altitude AMSL, depth =
 home altitude - z. GLOBAL_RELATIVE_ALT (3) and GLOBAL_RELATIVE_ALT_INT (6): z relative to
@@ -60,7 +76,7 @@ import pymap3d
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.params import PARAMS_BY_NAME, ParamSpec
-from autopilot.path import Helix, Line, PathSequence, Segment, Vec3
+from autopilot.path import Helix, Line, PathSequence, Segment, Vec3, path_elevation
 from autopilot.persist import float_from_json, float_to_json, read_document, write_document
 
 NAV_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
@@ -83,6 +99,8 @@ DEG_SCALE = 1e7    # MISSION_ITEM_INT x/y in global frames: degrees * 1e7
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 SPEED_NO_CHANGE, SPEED_DEFAULT = -1.0, -2.0
 _COINCIDENT = 1e-6  # m: points closer than this are the same point
+SPIRAL_RADIUS = 20.0  # m: radius of the spiral that brings a steep first leg within MIS_MAX_ELEV
+_ELEVATION_SLACK = 1e-6  # rad: float32 round-off of an item sitting exactly on the limit
 
 
 # --------------------------------------------------------------------------- configuration
@@ -99,6 +117,8 @@ class VehicleConfig:
     station HEARTBEAT (after one was seen) triggers gcs_action (FS_ACTIONS); fs_max_depth [m]
     deeper, or closer than fs_min_altitude [m] to a seabed at seabed_depth [m] (0: unknown),
     makes the vehicle surface; end_action (END_ACTIONS) says what follows the last item.
+    max_elevation [rad]: steepest path elevation |ups_P| (eq 4) a mission leg may have
+    (MIS_MAX_ELEV, see the module docstring).
     """
 
     max_depth: float = 300.0
@@ -111,6 +131,7 @@ class VehicleConfig:
     fs_min_altitude: float = 5.0
     seabed_depth: float = 0.0
     end_action: float = 0.0
+    max_elevation: float = math.radians(30.0)
 
 
 #: FS_GCS_ACTION values: what losing the ground station does.
@@ -136,6 +157,9 @@ VEHICLE_PARAM_TABLE: tuple[ParamSpec, ...] = (
     ParamSpec("SEABED_DEPTH", "seabed_depth", 0.0, 0.0, 11000.0, "m", "seabed depth for FS_MIN_ALT (0: unknown)"),
     ParamSpec("MIS_END_ACTION", "end_action", 0.0, 0.0, 2.0, "-",
               "after the last item: 0 loiter on the last helix, 1 hold depth, 2 surface"),
+    ParamSpec("MIS_MAX_ELEV", "max_elevation", math.radians(30.0), 0.01, 1.4, "rad",
+              "steepest mission leg (path elevation, eq 4; 0.52 = 30 deg): steeper legs between items "
+              "are refused at upload, a steeper first leg is flown as a spiral"),
 )
 
 
@@ -340,7 +364,10 @@ def check_item(item: MissionItem, *, mission_type: int, home: Home, config: Vehi
     if is_placeholder(item):
         return
     if item.command == NAV_WAYPOINT:
-        _check_optional(item, 1, "hold time")
+        if not (math.isfinite(item.param1) and item.param1 >= 0.0):
+            raise ItemRejected(mavlink.MAV_MISSION_INVALID_PARAM1,
+                               f"{where} hold time (param1) = {item.param1!r} s, must be "
+                               "finite and >= 0")
         _check_optional(item, 2, "acceptance radius")
     elif item.command == NAV_LOITER_TURNS:
         if not (math.isfinite(item.param1) and item.param1 > 0.0):
@@ -377,6 +404,135 @@ def check_item(item: MissionItem, *, mission_type: int, home: Home, config: Vehi
             raise ItemRejected(mavlink.MAV_MISSION_INVALID_PARAM5_X,
                                f"{where} is {distance:.0f} m from home, more than "
                                f"MIS_MAX_RANGE = {config.max_range:g} m")
+
+
+# --------------------------------------------------------------------------- pitch envelope
+
+@dataclass(frozen=True)
+class TrackEnd:
+    """Where the items uploaded so far leave the vehicle, as far as they alone fix it.
+
+    point: NED end (m, z = depth) of the last flown item, None while it depends on where the
+    vehicle starts (no positional item yet, or a helix entered from the vehicle's bearing);
+    depth [m]: its depth, None before the first positional item; seq: that item.
+    """
+
+    point: Vec3 | None = None
+    depth: float | None = None
+    seq: int = -1
+
+
+def _degrees(angle: float) -> str:
+    return f"{math.degrees(angle):.1f} deg"
+
+
+def _limit_text(config: VehicleConfig) -> str:
+    return f"MIS_MAX_ELEV {math.degrees(config.max_elevation):.4g} deg"
+
+
+def _item_helix(item: MissionItem, prev: Vec3, home: Home) -> tuple[Vec3, Helix]:
+    """The entry point and the helix of a NAV_LOITER_TURNS item flown from `prev` (module
+    docstring: entered on its circle at the bearing of `prev`, at the depth of `prev`)."""
+    cx, cy, z_end = item_position(item, home)
+    radius, turns = abs(item.param3), item.param1
+    off_axis = math.hypot(prev[0] - cx, prev[1] - cy)
+    bearing = math.atan2(prev[1] - cy, prev[0] - cx) if off_axis > _COINCIDENT else 0.0
+    entry = (cx + radius * math.cos(bearing), cy + radius * math.sin(bearing), prev[2])
+    helix = Helix(cx, cy, radius, item.param3 > 0.0, bearing, entry[2],
+                  (z_end - entry[2]) / (2.0 * math.pi * turns), turns)
+    return entry, helix
+
+
+def check_leg(item: MissionItem, previous: TrackEnd, *, home: Home, config: VehicleConfig,
+              home_item: bool = False) -> TrackEnd:
+    """Refuse `item` if the leg into it from `previous` is steeper than MIS_MAX_ELEV (raises
+    ItemRejected), else return the TrackEnd after it. `item` must have passed `check_item`.
+
+    A waypoint leg from a known point: INVALID_PARAM7 (its depth makes it steep). A helix from
+    a known depth: elevation atan(|dz| / (turns 2 pi R)), INVALID_PARAM1 (add turns). Legs
+    from the vehicle's position are not known here: `build_plan` flies them within the limit.
+    """
+    if home_item or is_placeholder(item) or item.command not in POSITION_COMMANDS:
+        return previous
+    where = f"mission item {item.seq}: {command_name(item.command)}"
+    limit = config.max_elevation
+    if item.command == NAV_WAYPOINT:
+        target = item_position(item, home)
+        start = previous.point
+        if start is not None and math.dist(start, target) >= _COINCIDENT:
+            elevation = path_elevation(Line(start, target))
+            if elevation > limit + _ELEVATION_SLACK:
+                dz = target[2] - start[2]
+                need = abs(dz) / math.tan(limit)
+                raise ItemRejected(
+                    mavlink.MAV_MISSION_INVALID_PARAM7,
+                    f"{where} {'descends' if dz > 0 else 'climbs'} {_degrees(elevation)} from item "
+                    f"{previous.seq}, steeper than {_limit_text(config)}: put it at least "
+                    f"{need:.0f} m away horizontally or change its depth by at most "
+                    f"{math.hypot(target[0] - start[0], target[1] - start[1]) * math.tan(limit):.1f} m")
+        return TrackEnd(target, target[2], item.seq)
+    cx, cy, z_end = item_position(item, home)
+    if previous.depth is None:
+        return TrackEnd(None, z_end, item.seq)  # starts at the vehicle's depth: see build_plan
+    # the helix's elevation does not depend on its entry bearing: enter due north if unknown
+    start = previous.point or (cx + abs(item.param3), cy, previous.depth)
+    _, helix = _item_helix(item, start, home)
+    elevation = path_elevation(helix)
+    if elevation > limit + _ELEVATION_SLACK:
+        dz = z_end - previous.depth
+        need = abs(dz) / (math.tan(limit) * 2.0 * math.pi * helix.radius)
+        raise ItemRejected(
+            mavlink.MAV_MISSION_INVALID_PARAM1,
+            f"{where} {'descends' if dz > 0 else 'climbs'} {_degrees(elevation)} "
+            f"({abs(dz):.1f} m in {item.param1:g} turns of {helix.radius:g} m), steeper than "
+            f"{_limit_text(config)}: add turns (at least {need:.2f}) or a larger radius")
+    end = helix.position(helix.w_end) if previous.point is not None else None
+    return TrackEnd(end, helix.end_z, item.seq)
+
+
+def limited_line(start: Vec3, target: Vec3, max_elevation: float,
+                 radius: float = SPIRAL_RADIUS) -> tuple[Line | Helix, ...]:
+    """Segments from `start` to `target` (NED m) none steeper than `max_elevation` [rad].
+
+    Within the limit: the straight Line. Steeper: a clockwise spiral of `radius` through
+    `start`, entered towards the target (bearing north if it is straight below or above),
+    of whole turns at or below the limit, that changes the depth by sign(dz) (|dz| - h tan L)
+    (h the horizontal distance) and so ends above or below `start`; then the Line to the
+    target, exactly at the limit (none if the target is straight below or above).
+    """
+    dx, dy, dz = (target[0] - start[0], target[1] - start[1], target[2] - start[2])
+    horizontal = math.hypot(dx, dy)
+    slope = math.tan(max_elevation)
+    if abs(dz) <= horizontal * slope or math.atan2(abs(dz), horizontal) <= max_elevation + _ELEVATION_SLACK:
+        return (Line(start, target),)
+    spiral_dz = math.copysign(abs(dz) - horizontal * slope, dz)
+    bearing = math.atan2(dy, dx) if horizontal > _COINCIDENT else 0.0
+    turns = max(1, math.ceil(abs(spiral_dz) / (2.0 * math.pi * radius * slope) - 1e-9))
+    start_angle = bearing - math.pi / 2.0  # clockwise: the tangent at angle phi points to phi + pi/2
+    spiral = Helix(start[0] - radius * math.cos(start_angle), start[1] - radius * math.sin(start_angle),
+                   radius, True, start_angle, start[2], spiral_dz / (2.0 * math.pi * turns), float(turns))
+    bottom = spiral.position(spiral.w_end)
+    if math.dist(bottom, target) < _COINCIDENT:
+        return (spiral,)
+    return spiral, Line(bottom, target)
+
+
+def limited_helix(helix: Helix, max_elevation: float) -> tuple[Helix, ...]:
+    """`helix` (finite turns), or if it is steeper than `max_elevation` [rad] the same circle
+    flown at the limit: first the extra angle that changes the depth from its start to where
+    its own turns, at the limit too, end at its final depth, then its own turns."""
+    if path_elevation(helix) <= max_elevation + _ELEVATION_SLACK:
+        return (helix,)
+    dz_total = helix.end_z - helix.start_z
+    dz_per_rad = math.copysign(helix.radius * math.tan(max_elevation), dz_total)
+    own_dz = dz_per_rad * helix.w_end
+    extra_angle = (dz_total - own_dz) / dz_per_rad
+    sign = 1.0 if helix.clockwise else -1.0
+    first = Helix(helix.centre_x, helix.centre_y, helix.radius, helix.clockwise, helix.start_angle,
+                  helix.start_z, dz_per_rad, extra_angle / (2.0 * math.pi))
+    own = Helix(helix.centre_x, helix.centre_y, helix.radius, helix.clockwise,
+                helix.start_angle + sign * extra_angle, first.end_z, dz_per_rad, helix.turns)
+    return first, own
 
 
 # --------------------------------------------------------------------------- mission + store
@@ -504,7 +660,8 @@ def build_plan(mission: Mission | Sequence[MissionItem], *, start: Vec3, home: H
     before `first` still set the speed, so a mission resumed at item k flies at the speed in
     force at k; `default_speed` (NAV_SPEED) applies until the first DO_CHANGE_SPEED.
     Items are assumed to have passed `check_item`. See the module docstring for how each
-    command becomes segments.
+    command becomes segments; no segment is steeper than config.max_elevation (MIS_MAX_ELEV):
+    a steeper waypoint leg is flown as `limited_line`, a steeper helix as `limited_helix`.
     """
     items = tuple(mission.items if isinstance(mission, Mission) else mission)
     if not items:
@@ -536,20 +693,18 @@ def build_plan(mission: Mission | Sequence[MissionItem], *, start: Vec3, home: H
             if distance < _COINCIDENT or (lead_in and distance <= radius):
                 legs.append(Leg(item.seq, None, speed, hold=_hold(item.param1)))
             else:
-                legs.append(Leg(item.seq, Line(prev, target), speed, hold=_hold(item.param1)))
+                segments = limited_line(prev, target, config.max_elevation)
+                legs.extend(Leg(item.seq, segment, speed, reached=False) for segment in segments[:-1])
+                legs.append(Leg(item.seq, segments[-1], speed, hold=_hold(item.param1)))
             prev = target
         elif item.command == NAV_LOITER_TURNS:
-            cx, cy, z_end = item_position(item, home)
-            radius, turns = abs(item.param3), item.param1
-            off_axis = math.hypot(prev[0] - cx, prev[1] - cy)
-            bearing = math.atan2(prev[1] - cy, prev[0] - cx) if off_axis > _COINCIDENT else 0.0
-            entry = (cx + radius * math.cos(bearing), cy + radius * math.sin(bearing), prev[2])
+            entry, helix = _item_helix(item, prev, home)
             if math.dist(prev, entry) > config.wp_radius:
                 legs.append(Leg(item.seq, Line(prev, entry), speed, reached=False))
-            helix = Helix(cx, cy, radius, item.param3 > 0.0, bearing, entry[2],
-                          (z_end - entry[2]) / (2.0 * math.pi * turns), turns)
-            legs.append(Leg(item.seq, helix, speed))
-            prev = helix.position(helix.w_end)
+            *extra, own = limited_helix(helix, config.max_elevation)
+            legs.extend(Leg(item.seq, segment, speed, reached=False) for segment in extra)
+            legs.append(Leg(item.seq, own, speed))
+            prev = own.position(own.w_end)
         else:
             raise ValueError(f"mission item {item.seq}: {command_name(item.command)} "
                              "cannot be flown")

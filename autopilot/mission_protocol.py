@@ -11,9 +11,12 @@ Upload (R4): MISSION_COUNT -> MISSION_REQUEST_INT(0..n-1), one at a time, in ord
 sender's sysid/compid (R4.1, R4.2). A wrong or duplicate seq is answered by re-requesting
 the expected one; no progress (silence, or only wrong items) by re-requesting every
 `retry_timeout` (1.5 s) up to `max_retries` (5) times, then MISSION_ACK OPERATION_CANCELLED (R4.3). Each item is checked
-with `autopilot.mission.check_item` and a bad one ends the upload with its
-MAV_MISSION_RESULT (R4.5). MISSION_ACK ACCEPTED is sent only after the last item, and only
-once the new mission has been persisted (R4.4); a rejected, abandoned or wrong-type upload
+with `autopilot.mission.check_item` (the item alone: every used parameter finite and in
+range) and `autopilot.mission.check_leg` (the leg into it from the items before it within
+the pitch envelope MIS_MAX_ELEV), and a bad one ends the upload with its MAV_MISSION_RESULT
+(R4.5) and a Notice saying which item, what is wrong and what to change. MISSION_ACK
+ACCEPTED is sent only after the last item, and only once the new mission has been
+persisted (R4.4); a rejected, abandoned or wrong-type upload
 leaves the old mission intact. An upload from another ground station is refused (DENIED)
 while the current one progresses; once it has stalled for `retry_timeout` the new upload
 takes over, and the stalled sender gets OPERATION_CANCELLED. count = 0 clears (R4.7);
@@ -47,8 +50,10 @@ from autopilot.mission import (
     Mission,
     MissionItem,
     MissionStore,
+    TrackEnd,
     VehicleConfig,
     check_item,
+    check_leg,
 )
 
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
@@ -113,6 +118,7 @@ class _Upload:
     requested_at: float
     items: list[MissionItem] = field(default_factory=list)
     retries: int = 0
+    track: TrackEnd = TrackEnd()  # where the items so far leave the vehicle (check_leg)
 
     @property
     def expected(self) -> int:
@@ -317,13 +323,17 @@ class MissionProtocol:
             return [self._request(sender, upload.expected, upload.mission_type)]
         try:
             item = MissionItem.from_mavlink(msg)
-            check_item(item, mission_type=upload.mission_type, home=self.home,
-                       config=self.config(), home_item=self.home_is_item0 and item.seq == 0)
+            config = self.config()
+            home_item = self.home_is_item0 and item.seq == 0
+            check_item(item, mission_type=upload.mission_type, home=self.home, config=config,
+                       home_item=home_item)
+            track = check_leg(item, upload.track, home=self.home, config=config, home_item=home_item)
         except ItemRejected as exc:
             self._upload = None
             self._notice(mavlink.MAV_SEVERITY_WARNING, str(exc))
             return [self._ack(sender, exc.code, upload.mission_type)]
         upload.items.append(item)
+        upload.track = track
         upload.retries = 0
         upload.requested_at = now
         if upload.expected < upload.count:

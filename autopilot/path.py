@@ -4,6 +4,15 @@ Guidance (eqs 4-10) needs only these two functions of w; the parameterisation is
 eq (10) divides by |p_P'(w)|. Lines are parameterised by arc length, helices by the angle
 travelled around the centre (rad). All positions are NED metres, z = depth (positive down).
 Functions accept floats, or numpy arrays of w (pass `xp=numpy`).
+
+Guard not in the paper: the path parameter never goes below its segment's domain start
+(`clamp_to_domain_start`, applied by `PathSequence.advance`). Eq (10)'s rate
+w_dot = (U_d cos chi_r cos ups_r + k_x x_e) / |p_P'| is negative once k_x x_e < -U_d cos chi_r
+cos ups_r, i.e. when the vehicle is far behind the virtual target; w would then run back
+along the segment's extension before its start (above the surface on a steep dive, behind
+the vehicle for a waypoint behind it). Clamped, the target waits at the segment's start
+until the vehicle catches up. The paper's two cases never reach the clamp (w increases
+throughout), so they are unchanged.
 """
 
 from __future__ import annotations
@@ -13,7 +22,17 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Protocol
 
+from autopilot.geometry import azimuth_elevation
+
 Vec3 = tuple[float, float, float]
+
+
+def clamp_to_domain_start(w: float, xp: ModuleType = math) -> float:
+    """w clamped to >= 0, the start of every segment's domain (guard not in the paper, see
+    the module docstring); element-wise for numpy arrays (`xp=numpy`)."""
+    if xp is math:
+        return 0.0 if w < 0.0 else w
+    return xp.maximum(w, 0.0)
 
 
 class Segment(Protocol):
@@ -141,7 +160,12 @@ class PathSequence:
             raise ValueError("a path needs at least one segment")
 
     def advance(self, index: int, w: float) -> tuple[int, float]:
-        """(segment index, w) after hand-overs for a parameter that may have passed w_end."""
+        """(segment index, w) after hand-overs for a parameter that may have passed w_end.
+
+        A parameter below 0 (eq (10)'s rate was negative) is clamped to 0, the segment's
+        domain start: the virtual target never runs back off the path (module docstring).
+        """
+        w = clamp_to_domain_start(w)
         while index < len(self.segments) - 1 and w >= self.segments[index].w_end:
             w -= self.segments[index].w_end
             index += 1
@@ -150,3 +174,9 @@ class PathSequence:
     def finished(self, index: int, w: float) -> bool:
         """True once the last segment's parameter has reached its end."""
         return index == len(self.segments) - 1 and w >= self.segments[index].w_end
+
+
+def path_elevation(segment: Line | Helix) -> float:
+    """|ups_P| [rad], eq (4), of a line or helix: its steepness, constant along either
+    (atan(|dz| / horizontal length) for a line, atan(|dz_per_rad| / R) for a helix)."""
+    return abs(azimuth_elevation(*segment.derivative(0.0))[1])

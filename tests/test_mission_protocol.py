@@ -373,7 +373,9 @@ def test_mission_current_reports_state_and_mode(tmp_path: Path) -> None:
     proto = MissionProtocol(MissionStore(tmp_path), home=HOME, home_is_item0=False)
     empty = proto.mission_current()
     assert (empty.total, empty.mission_state) == (65535, NO_MISSION)
-    upload(proto, helix_mission())
+    # generic: item 0 is flown, so it is a waypoint at the entry depth (not home at the surface,
+    # from where the dive to item 2 would be steeper than MIS_MAX_ELEV)
+    assert upload(proto, [item(0, z=-50.0)] + helix_mission()[1:]).type == R.MAV_MISSION_ACCEPTED
     proto.progress, proto.in_mission_mode = ACTIVE, True
     current = proto.mission_current()
     assert (current.total, current.mission_state, current.mission_mode) == (4, ACTIVE, 1)
