@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import sys
 
@@ -17,6 +18,7 @@ from link.runtime import (
     run_node,
     setup_logging,
 )
+from plant.environment import KINDS, Environment, environment_from_options
 from plant.node import PlantNode
 from plant.scenario import PlantSetup
 
@@ -32,16 +34,49 @@ def parser() -> argparse.ArgumentParser:
                    help="real time: zero forces after this many simulated seconds without a command")
     p.add_argument("--announce-interval", type=float, default=0.25,
                    help="lockstep: re-publish the waiting state every N wall seconds")
+    add_environment_arguments(p)
     return p
 
 
+def add_environment_arguments(parser: argparse.ArgumentParser) -> None:
+    """--environment, --current, --current-sigma, --current-tau, --current-seed (docs/environment.md)."""
+    group = parser.add_argument_group("water")
+    group.add_argument("--environment", choices=tuple(KINDS), default=None,
+                       help="paper: the scenario's own section-4 disturbance (default); calm: none; "
+                            "current: an ocean current (NED), mean plus Gauss-Markov variation")
+    group.add_argument("--current", metavar="N,E,D", default=None,
+                       help="--environment current: mean current [m/s] north, east, down (default 0,0.5,0)")
+    group.add_argument("--current-sigma", metavar="S", type=float, default=None,
+                       help="--environment current: standard deviation of its variation [m/s] (default 0.05)")
+    group.add_argument("--current-tau", metavar="T", type=float, default=None,
+                       help="--environment current: correlation time of its variation [s] (default 60)")
+    group.add_argument("--current-seed", metavar="N", type=int, default=None,
+                       help="--environment current: seed of its variation (default 1)")
+
+
+def environment_from_args(args: argparse.Namespace) -> Environment | None:
+    """The environment the options select, None when none was given (the scenario's own);
+    ValueError naming the option."""
+    values = (args.environment, args.current, args.current_sigma, args.current_tau, args.current_seed)
+    if all(v is None for v in values):
+        return None
+    return environment_from_options(*values)
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    p = parser()
+    args = p.parse_args(argv)
+    try:
+        environment = environment_from_args(args)
+    except ValueError as exc:
+        p.error(str(exc))  # exits 2
     setup_logging("plant", args.log_level)
     stop = StopFlag()
     try:
         scenario = read_scenario(args.scenario)
         setup = PlantSetup.from_dict(scenario["plant"])
+        if environment is not None:
+            setup = dataclasses.replace(setup, environment=environment)
         period = args.control_period or float(scenario.get("control_period", 0.02))
         duration = args.duration if args.duration is not None else scenario.get("duration")
         plant = setup.build()

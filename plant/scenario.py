@@ -2,7 +2,10 @@
 
 JSON form: `{"initial": {"x": .., "y": .., ..., "r": ..}, "disturbance": {"profile": "sine",
 "mean": 1, "amplitude": 0.1, "omega": 0.2} | {"profile": "step", "t_start": 0, "t_end": 60} |
-{"profile": "none"}, "disturbance_scale": 1.0, "rk4_step": 0.01, "vehicle": {Table 7 overrides}}`.
+{"profile": "none"}, "disturbance_scale": 1.0, "rk4_step": 0.01, "vehicle": {Table 7 overrides},
+"environment": {"kind": "paper"} | {"kind": "calm"} | {"kind": "current", "mean": [N, E, D], "sigma": 0.05,
+"tau": 60, "seed": 1}}`. Without "environment" the water is "paper": the "disturbance" profile above; "calm"
+and "current" replace it (`plant.environment`, docs/environment.md).
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from typing import Any
 
 from link.vehicle import TABLE7, VehicleParams, VehicleState
 from plant.disturbance import NoProfile, Profile, SineProfile, StepProfile
+from plant.environment import PAPER, Environment, PaperEnvironment, environment_from_dict, environment_to_dict
 from plant.plant import Plant
 
 _PROFILES: dict[str, type] = {"sine": SineProfile, "step": StepProfile, "none": NoProfile}
@@ -24,16 +28,20 @@ class PlantSetup:
     disturbance_scale: float = 1.0
     rk4_step: float = 0.01
     vehicle: VehicleParams = TABLE7
+    environment: Environment = PAPER
 
     def build(self) -> Plant:
         return Plant(self.initial, self.vehicle, self.profile, self.rk4_step,
-                     disturbance_scale=self.disturbance_scale)
+                     disturbance_scale=self.disturbance_scale, environment=self.environment)
 
     def to_dict(self) -> dict[str, Any]:
         name = next(k for k, v in _PROFILES.items() if isinstance(self.profile, v))
-        return {"initial": self.initial._asdict(), "disturbance": {"profile": name, **asdict(self.profile)},
+        data = {"initial": self.initial._asdict(), "disturbance": {"profile": name, **asdict(self.profile)},
                 "disturbance_scale": self.disturbance_scale, "rk4_step": self.rk4_step,
                 "vehicle": asdict(self.vehicle)}
+        if not isinstance(self.environment, PaperEnvironment):
+            data["environment"] = environment_to_dict(self.environment)
+        return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PlantSetup:
@@ -56,6 +64,6 @@ class PlantSetup:
                 raise ValueError(f"unknown vehicle parameters {sorted(unknown)}")
             vehicle = VehicleParams(**{k: float(v) for k, v in overrides.items()})
             return cls(state, profile, float(data.get("disturbance_scale", 1.0)),
-                       float(data.get("rk4_step", 0.01)), vehicle)
+                       float(data.get("rk4_step", 0.01)), vehicle, environment_from_dict(data.get("environment")))
         except (KeyError, TypeError) as exc:
             raise ValueError(f"plant scenario: {exc!r}") from exc
