@@ -40,11 +40,12 @@ between two items steeper than it is refused with INVALID_PARAM7 (its depth make
 and a helix whose start depth is fixed by the item before (its elevation is
 atan(|dz| / (turns 2 pi R))) with INVALID_PARAM1 (add turns). The first leg starts where the
 vehicle is, unknown at upload; `build_plan` flies a steep one within the limit instead: a
-waypoint leg gets a spiral first (`limited_line`: a clockwise helix of SPIRAL_RADIUS through
-the start, entered towards the target, whole turns at or below the limit, that changes the
-depth until the rest of the leg is exactly at the limit, then the straight leg), and a helix
-gets more of itself first (`limited_helix`: the same circle at the limit elevation from the
-entry depth down or up to where the item's own turns, also at the limit, end at its z).
+waypoint leg becomes a spiral and a level leg (`limited_line`: a clockwise helix of
+MIS_SPIRAL_RAD through the start, entered towards the target, of whole turns at or below
+the limit, that changes the whole depth and so ends straight above or below the start, then
+the leg to the waypoint at its depth), and a helix gets more of itself first
+(`limited_helix`: the same circle at the limit elevation from the entry depth down or up
+to where the item's own turns, also at the limit, end at its z).
 The same applies to any leg that turns out steep at mission start (a mission flown from
 another item, or stored before MIS_MAX_ELEV was lowered).
 
@@ -99,7 +100,6 @@ DEG_SCALE = 1e7    # MISSION_ITEM_INT x/y in global frames: degrees * 1e7
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 SPEED_NO_CHANGE, SPEED_DEFAULT = -1.0, -2.0
 _COINCIDENT = 1e-6  # m: points closer than this are the same point
-SPIRAL_RADIUS = 20.0  # m: radius of the spiral that brings a steep first leg within MIS_MAX_ELEV
 _ELEVATION_SLACK = 1e-6  # rad: float32 round-off of an item sitting exactly on the limit
 
 
@@ -118,7 +118,8 @@ class VehicleConfig:
     deeper, or closer than fs_min_altitude [m] to a seabed at seabed_depth [m] (0: unknown),
     makes the vehicle surface; end_action (END_ACTIONS) says what follows the last item.
     max_elevation [rad]: steepest path elevation |ups_P| (eq 4) a mission leg may have
-    (MIS_MAX_ELEV, see the module docstring).
+    (MIS_MAX_ELEV, see the module docstring); spiral_radius [m]: radius of the spiral that
+    flies a steep first leg within it (MIS_SPIRAL_RAD).
     """
 
     max_depth: float = 300.0
@@ -132,6 +133,7 @@ class VehicleConfig:
     seabed_depth: float = 0.0
     end_action: float = 0.0
     max_elevation: float = math.radians(30.0)
+    spiral_radius: float = 60.0
 
 
 #: FS_GCS_ACTION values: what losing the ground station does.
@@ -160,6 +162,9 @@ VEHICLE_PARAM_TABLE: tuple[ParamSpec, ...] = (
     ParamSpec("MIS_MAX_ELEV", "max_elevation", math.radians(30.0), 0.01, 1.4, "rad",
               "steepest mission leg (path elevation, eq 4; 0.52 = 30 deg): steeper legs between items "
               "are refused at upload, a steeper first leg is flown as a spiral"),
+    ParamSpec("MIS_SPIRAL_RAD", "spiral_radius", 60.0, 5.0, 1000.0, "m",
+              "radius of the spiral that flies a first leg steeper than MIS_MAX_ELEV "
+              "(the vehicle side-slips on circles under 40 m at 4.5 m/s)"),
 )
 
 
@@ -490,27 +495,24 @@ def check_leg(item: MissionItem, previous: TrackEnd, *, home: Home, config: Vehi
     return TrackEnd(end, helix.end_z, item.seq)
 
 
-def limited_line(start: Vec3, target: Vec3, max_elevation: float,
-                 radius: float = SPIRAL_RADIUS) -> tuple[Line | Helix, ...]:
+def limited_line(start: Vec3, target: Vec3, max_elevation: float, radius: float) -> tuple[Line | Helix, ...]:
     """Segments from `start` to `target` (NED m) none steeper than `max_elevation` [rad].
 
-    Within the limit: the straight Line. Steeper: a clockwise spiral of `radius` through
-    `start`, entered towards the target (bearing north if it is straight below or above),
-    of whole turns at or below the limit, that changes the depth by sign(dz) (|dz| - h tan L)
-    (h the horizontal distance) and so ends above or below `start`; then the Line to the
-    target, exactly at the limit (none if the target is straight below or above).
+    Within the limit: the straight Line. Steeper: a clockwise spiral of `radius` [m] through
+    `start`, entered towards the target (north if the target is straight below or above), of
+    the fewest whole turns at or below the limit, that changes the whole depth and so ends
+    straight below or above `start`; then the level Line to the target at its depth (none if
+    the target is straight below or above).
     """
     dx, dy, dz = (target[0] - start[0], target[1] - start[1], target[2] - start[2])
     horizontal = math.hypot(dx, dy)
-    slope = math.tan(max_elevation)
-    if abs(dz) <= horizontal * slope or math.atan2(abs(dz), horizontal) <= max_elevation + _ELEVATION_SLACK:
+    if math.atan2(abs(dz), horizontal) <= max_elevation + _ELEVATION_SLACK:
         return (Line(start, target),)
-    spiral_dz = math.copysign(abs(dz) - horizontal * slope, dz)
     bearing = math.atan2(dy, dx) if horizontal > _COINCIDENT else 0.0
-    turns = max(1, math.ceil(abs(spiral_dz) / (2.0 * math.pi * radius * slope) - 1e-9))
+    turns = max(1, math.ceil(abs(dz) / (2.0 * math.pi * radius * math.tan(max_elevation)) - 1e-9))
     start_angle = bearing - math.pi / 2.0  # clockwise: the tangent at angle phi points to phi + pi/2
     spiral = Helix(start[0] - radius * math.cos(start_angle), start[1] - radius * math.sin(start_angle),
-                   radius, True, start_angle, start[2], spiral_dz / (2.0 * math.pi * turns), float(turns))
+                   radius, True, start_angle, start[2], dz / (2.0 * math.pi * turns), float(turns))
     bottom = spiral.position(spiral.w_end)
     if math.dist(bottom, target) < _COINCIDENT:
         return (spiral,)
@@ -693,7 +695,7 @@ def build_plan(mission: Mission | Sequence[MissionItem], *, start: Vec3, home: H
             if distance < _COINCIDENT or (lead_in and distance <= radius):
                 legs.append(Leg(item.seq, None, speed, hold=_hold(item.param1)))
             else:
-                segments = limited_line(prev, target, config.max_elevation)
+                segments = limited_line(prev, target, config.max_elevation, config.spiral_radius)
                 legs.extend(Leg(item.seq, segment, speed, reached=False) for segment in segments[:-1])
                 legs.append(Leg(item.seq, segments[-1], speed, hold=_hold(item.param1)))
             prev = target

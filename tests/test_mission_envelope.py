@@ -11,7 +11,6 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.mission import (
-    SPIRAL_RADIUS,
     VEHICLE_PARAM_TABLE,
     Home,
     ItemRejected,
@@ -75,10 +74,12 @@ def continuous(plan) -> bool:
 # --------------------------------------------------------------------------- the parameter
 
 def test_mis_max_elev_is_a_vehicle_parameter_of_30_deg_by_default() -> None:
-    (spec,) = [p for p in VEHICLE_PARAM_TABLE if p.name == "MIS_MAX_ELEV"]
+    specs = {p.name: p for p in VEHICLE_PARAM_TABLE}
+    spec = specs["MIS_MAX_ELEV"]
     assert spec.field == "max_elevation" and spec.unit == "rad"
     assert math.isclose(math.degrees(spec.default), 30.0)
     assert math.isclose(VehicleConfig().max_elevation, spec.default)
+    assert specs["MIS_SPIRAL_RAD"].default == VehicleConfig().spiral_radius == 60.0
 
 
 # --------------------------------------------------------------------------- upload
@@ -197,30 +198,34 @@ def test_unused_parameters_may_be_nan(label: str, ok: MissionItem) -> None:
 
 # --------------------------------------------------------------------------- at mission start
 
-def test_steep_first_waypoint_leg_is_flown_as_a_spiral_then_a_leg_at_the_limit() -> None:
+def test_steep_first_waypoint_leg_is_flown_as_a_spiral_then_a_level_leg() -> None:
     """A 60 deg dive from the vehicle to a waypoint 50 m away and 86.6 m deeper."""
     start, target = (0.0, 0.0, 10.0), (50.0, 0.0, 96.6)
     plan = build_plan(Mission((local(0, 16, *target),)), start=start, home=HOME, default_speed=2.0,
                       home_is_item0=False)
     spiral, line = plan.segments
     assert isinstance(spiral, Helix) and isinstance(line, Line)
-    assert spiral.radius == SPIRAL_RADIUS and spiral.turns == int(spiral.turns) >= 1
+    assert spiral.radius == VehicleConfig().spiral_radius and spiral.turns == int(spiral.turns) >= 1
     assert math.dist(spiral.position(0.0), start) < 1e-9
     assert spiral.derivative(0.0)[0] > 0.0 and abs(spiral.derivative(0.0)[1]) < 1e-9  # towards the target
-    assert math.isclose(path_elevation(line), LIMIT, abs_tol=1e-9)  # the rest exactly at the limit
+    assert math.dist(line.start, (0.0, 0.0, 96.6)) < 1e-9  # below the start, at the target's depth
+    assert path_elevation(line) < 1e-9
+    # the fewest whole turns: one turn fewer would be steeper than the limit
+    assert math.atan(86.6 / (2 * math.pi * spiral.radius * (spiral.turns - 1) or 1e-9)) > LIMIT
     assert math.dist(line.end, target) < 1e-9 and continuous(plan) and segments_within(plan)
     assert [(leg.seq, leg.reached) for leg in plan.legs] == [(0, False), (0, True)]
 
 
 def test_straight_down_is_a_spiral_alone() -> None:
-    segments = limited_line((5.0, 5.0, 0.0), (5.0, 5.0, 150.0), LIMIT)
+    segments = limited_line((5.0, 5.0, 0.0), (5.0, 5.0, 150.0), LIMIT, 20.0)
     (spiral,) = segments
     assert isinstance(spiral, Helix) and math.dist(spiral.position(spiral.w_end), (5.0, 5.0, 150.0)) < 1e-9
     assert path_elevation(spiral) <= LIMIT
 
 
 def test_legs_within_the_limit_stay_straight() -> None:
-    assert limited_line((0.0, 0.0, 0.0), (100.0, 0.0, 57.0), LIMIT) == (Line((0.0, 0.0, 0.0), (100.0, 0.0, 57.0)),)
+    assert limited_line((0.0, 0.0, 0.0), (100.0, 0.0, 57.0), LIMIT, 60.0) == (
+        Line((0.0, 0.0, 0.0), (100.0, 0.0, 57.0)),)
 
 
 def test_steep_first_helix_is_preceded_by_more_of_itself_at_the_limit() -> None:

@@ -61,3 +61,28 @@ def test_invalid_segments_are_rejected_with_a_reason():
         Helix(0, 0, 5.0, True, 0, 0, 0, turns=float("nan"))
     with pytest.raises(ValueError, match="finite"):
         Line((float("nan"), 0, 0), (1, 0, 0))
+
+
+def test_parameter_below_the_segment_start_is_clamped_there():
+    """Guard not in the paper: a negative eq (10) rate never takes w before the segment's start
+    (on an extended line that would run back up off the path)."""
+    seq = PathSequence((Line((0, 0, 0), (10, 0, 0), extend=True),))
+    assert seq.advance(0, -0.3) == (0, 0.0)
+    two = PathSequence((Line((0, 0, 0), (10, 0, 0)), Line((10, 0, 0), (10, 10, 0))))
+    assert two.advance(1, -2.0) == (1, 0.0)  # never back onto the previous segment either
+    assert two.advance(0, 3.0) == (0, 3.0)
+
+
+def test_clamp_to_domain_start_works_on_arrays():
+    import numpy as np
+
+    from autopilot.path import clamp_to_domain_start
+    assert list(clamp_to_domain_start(np.array([-1.0, 0.0, 2.5]), np)) == [0.0, 0.0, 2.5]
+    assert clamp_to_domain_start(-1e-12) == 0.0
+
+
+def test_path_elevation_is_eq4_elevation_magnitude():
+    from autopilot.path import path_elevation
+    assert path_elevation(Line((0, 0, 0), (1, 0, 1))) == pytest.approx(math.pi / 4)
+    assert path_elevation(Line((0, 0, 1), (1, 0, 0))) == pytest.approx(math.pi / 4)
+    assert path_elevation(paper_helix()) == pytest.approx(math.radians(1.37), abs=1e-4)
