@@ -18,7 +18,7 @@ from link.runtime import (
     run_node,
     setup_logging,
 )
-from plant.environment import KINDS, Environment, environment_from_options
+from plant.environment import KINDS, Environment, PaperEnvironment, environment_from_options
 from plant.node import PlantNode
 from plant.scenario import PlantSetup
 
@@ -80,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
         period = args.control_period or float(scenario.get("control_period", 0.02))
         duration = args.duration if args.duration is not None else scenario.get("duration")
         plant = setup.build()
+        water = setup.profile if isinstance(setup.environment, PaperEnvironment) else setup.environment
+        log.info("water: %s", water)
         telemetry = open_telemetry(args, "plant")
         bus = bus_from_args(args)
     except (ValueError, KeyError) as exc:

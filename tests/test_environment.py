@@ -205,3 +205,27 @@ def test_auv_plant_options_override_the_scenarios_water(tmp_path):
                                 "--current-seed", "5"])
     assert environment_from_args(args) == OceanCurrent((0.1, 0.2, 0.0), 0.05, 60.0, 5)
     assert environment_from_args(parser().parse_args(["--scenario", "x.json"])) is None
+
+
+# ------------------------------------------------------------------ cases and the report
+def test_a_paper_case_scenario_can_carry_another_water_and_todays_scenarios_are_unchanged():
+    from tools.cases import CASES, case_to_scenario
+    case = CASES["helix"]()
+    assert "environment" not in case_to_scenario(case)["plant"]
+    east = OceanCurrent((0.0, 0.5, 0.0), 0.0)
+    scenario = case_to_scenario(case, environment=east)
+    assert PlantSetup.from_dict(scenario["plant"]).build().environment == east
+
+
+def test_current_report_flies_the_helix_as_simulate_does_and_the_current_moves_it_off_track():
+    from tools.cases import helix_case
+    from tools.current_report import fly
+    from tools.simulate import simulate
+    case = helix_case()
+    run = simulate(case, duration=64.0)
+    after = run["off_track"][run["t"] >= 60.0 - 1e-9]
+    paper = fly(case, PAPER, duration=64.0)
+    assert paper.max == float(after.max())
+    assert paper.final == float(after[-1])
+    east = fly(case, OceanCurrent((0.0, 0.5, 0.0), 0.0), duration=64.0)
+    assert east.max != paper.max and east.max < 1.0

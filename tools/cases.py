@@ -12,6 +12,7 @@ from autopilot.path import Helix, Line, PathSequence
 from autopilot.scenario import path_from_dicts, path_to_dicts
 from link.vehicle import VehicleState
 from plant.disturbance import Profile, SineProfile, StepProfile
+from plant.environment import PAPER, Environment
 from plant.scenario import PlantSetup
 
 #: Angular rate 0.2618 rad per unit of w and climb 0.5 m per unit of w (section 4.2).
@@ -52,9 +53,10 @@ CASES = {"line": line_case, "helix": helix_case}
 
 
 def case_to_scenario(case: Case, control_period: float = 0.02, rk4_step: float = 0.01,
-                     disturbance_scale: float = 1.0) -> dict[str, Any]:
-    """The JSON scenario both processes read: the plant's part and the autopilot's path."""
-    plant = PlantSetup(case.initial, case.profile, disturbance_scale, rk4_step)
+                     disturbance_scale: float = 1.0, environment: Environment = PAPER) -> dict[str, Any]:
+    """The JSON scenario both processes read: the plant's part and the autopilot's path.
+    `environment` (`plant.environment`) replaces the case's disturbance unless it is PAPER."""
+    plant = PlantSetup(case.initial, case.profile, disturbance_scale, rk4_step, environment=environment)
     return {"name": case.name, "duration": case.duration, "control_period": control_period,
             "plant": plant.to_dict(), "path": path_to_dicts(case.path)}
 
