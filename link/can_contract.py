@@ -36,6 +36,7 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Literal
 
 import can
@@ -315,11 +316,44 @@ def encode_actuator(
     """Frames of the actuator command for step ``counter`` (t [s], tau_u [N], tau_q/tau_r [N m]).
 
     One FD frame (``"fd"``) or five 8-byte parts (``"classic"``). ValueError on a non-finite
-    or out-of-range value, a counter outside uint32 or flags outside uint8.
+    or out-of-range value, a counter outside uint32 or flags outside uint8 (a sender that must
+    not fail on the forces clamps them first with :func:`clamp_actuator`).
     """
     name = ACTUATOR_MESSAGE[_check_profile(profile)]
     floats = {"t": t, "tau_u": tau_u, "tau_q": tau_q, "tau_r": tau_r}
     return _encode_snapshot(name, counter, floats, {"flags": flags})
+
+
+@functools.cache
+def actuator_ranges(profile: Profile) -> Mapping[str, tuple[float, float]]:
+    """The DBC range [low, high] of each of :data:`ACTUATOR_FIELDS` in ``profile``'s message."""
+    message = dbc_message(ACTUATOR_MESSAGE[_check_profile(profile)])
+    ranges = {}
+    for name in ACTUATOR_FIELDS:
+        signal = message.get_signal_by_name(name)
+        ranges[name] = (float(signal.minimum), float(signal.maximum))
+    return MappingProxyType(ranges)
+
+
+def clamp_actuator(profile: Profile, tau_u: float, tau_q: float, tau_r: float) -> tuple[tuple[float, float, float],
+                                                                                        tuple[str, ...]]:
+    """The forces as :func:`encode_actuator` accepts them: each inside its DBC range, a
+    non-finite one 0, and the names of the fields that had to change (empty: none did).
+
+    For a sender that must never fail on its own command (the autopilot): what the controller
+    asks beyond the contract is saturated at the contract, not a reason to stop.
+    """
+    ranges = actuator_ranges(profile)
+    out: list[float] = []
+    changed: list[str] = []
+    for name, value in zip(ACTUATOR_FIELDS, (tau_u, tau_q, tau_r)):
+        low, high = ranges[name]
+        value = float(value)
+        safe = min(high, max(low, value)) if math.isfinite(value) else 0.0
+        if safe != value:
+            changed.append(name)
+        out.append(safe)
+    return (out[0], out[1], out[2]), tuple(changed)
 
 
 def encode_state(profile: Profile, counter: int, t: float, values: Sequence[float]) -> list[can.Message]:

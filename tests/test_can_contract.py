@@ -323,3 +323,19 @@ def test_bus_load_at_1_mbit_per_s_and_50_hz() -> None:
     fd_brs = cc.step_bus_load("fd", 50.0, 1_000_000, 5_000_000)
     assert fd_brs == pytest.approx((33 + 33 + (679 + 359) / 5) * 1e-6 * 50)
     assert fd_brs < fd_same_rate < classic < 0.2
+
+
+@pytest.mark.parametrize("profile", cc.PROFILES)
+def test_clamped_forces_are_inside_the_dbc_range_and_always_encodable(profile) -> None:
+    forces, changed = cc.clamp_actuator(profile, 12.5, math.nan, 1e7)
+    assert forces == (12.5, 0.0, 1e6) and changed == ("tau_q", "tau_r")
+    assert cc.clamp_actuator(profile, -1e7, math.inf, -3.0) == ((-1e6, 0.0, -3.0), ("tau_u", "tau_q"))
+    assert cc.clamp_actuator(profile, 1.0, 2.0, 3.0) == ((1.0, 2.0, 3.0), ())
+    with pytest.raises(ValueError, match="outside the DBC range"):
+        cc.encode_actuator(profile, 7, 0.14, 0.0, 0.0, 1e7)  # the contract itself stays strict
+    decoder = cc.Decoder(profile)
+    frame = None
+    for msg in cc.encode_actuator(profile, 7, 0.14, *forces):
+        frame = decoder.feed(msg)
+    assert (frame.tau_u, frame.tau_q, frame.tau_r) == (12.5, 0.0, 1e6)
+    assert cc.actuator_ranges(profile)["tau_r"] == (-1e6, 1e6)
