@@ -12,6 +12,10 @@ The control loop owns one `MavlinkVehicle` and, once per iteration, in its own t
 3. As the mission progresses: ``set_current_item(seq)`` when a leg of item seq begins,
    ``item_reached(seq)`` when an item completes, ``mission_finished()`` at the end; and
    ``statustext(severity, text)`` for anything the operator should read.
+4. Health: ``set_condition(key, severity, text)`` while something the vehicle cannot do holds
+   (every step is fine: it is announced once, and again only when its severity changes),
+   ``clear_condition(key, text)`` when its cause is gone (docs/health.md). HEARTBEAT
+   system_status and the SYS_STATUS health bits follow the active `conditions`.
 
 Events (what changed; the loop reacts on the next iteration), one per cause:
 * `ArmedChanged(armed)`, `ModeChanged(mode, previous)`.
@@ -28,7 +32,9 @@ Events (what changed; the loop reacts on the next iteration), one per cause:
 * `ManualInput(x, y, z, r, buttons, time)`: MANUAL_CONTROL (also kept in `vehicle.manual`).
 * `ParamChanged(name, value)`: read `vehicle.params.gains()` / `config()` again.
 Changes the vehicle makes by itself (AUTO -> MANUAL on disarm, AUTO -> POSHOLD at the end
-of a mission or when the mission is replaced in flight) are reported the same way.
+of a mission or when the mission is replaced in flight) are reported the same way. Disarming
+also clears the mission progress (NOT_STARTED, current item = the first one flown): arming
+again and entering AUTO flies the mission from its start, from where the vehicle is.
 
 Rules it enforces (R-numbers of MAVLINK-CLIENTS.md):
 * HEARTBEAT from compid 1, MAV_TYPE_SUBMARINE, MAVLink 2, 1 Hz and again at once after
@@ -144,6 +150,23 @@ _CONTROL = (mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
             | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
             | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
             | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL)
+# what the navigation state stands for: attitude, rates, accelerations, depth and position
+_NAVIGATION = (mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+               | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
+_SENSORS |= _NAVIGATION
+
+# Health conditions (set_condition keys) and the SYS_STATUS health bits each one makes unhealthy;
+# a key not listed here (or "timing", "mission") shows in HEARTBEAT system_status only.
+NAVIGATION_KEYS = ("navigation", "plant", "plant_stalled")
+CONDITION_UNHEALTHY: dict[str, int] = {
+    **dict.fromkeys(NAVIGATION_KEYS, _NAVIGATION | _CONTROL),
+    "attitude": mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION,
+    "failsafe": _CONTROL,
+}
+# Rerun event level of a MAV_SEVERITY_* (link.rerun_telemetry.LEVELS)
+_EVENT_LEVEL = {mavlink.MAV_SEVERITY_EMERGENCY: "CRITICAL", mavlink.MAV_SEVERITY_ALERT: "CRITICAL",
+                mavlink.MAV_SEVERITY_CRITICAL: "CRITICAL", mavlink.MAV_SEVERITY_ERROR: "ERROR",
+                mavlink.MAV_SEVERITY_WARNING: "WARN"}
 
 # Default telemetry intervals [s]; None = only on request (REQUEST_MESSAGE / SET_MESSAGE_INTERVAL).
 DEFAULT_INTERVALS: dict[int, float | None] = {
@@ -394,6 +417,26 @@ def _clamp_int(value: float, low: int, high: int, default: int = 0) -> int:
     return int(max(low, min(high, round(value))))
 
 
+def system_status(conditions: dict[str, tuple[int, str]], armed: bool, failsafe: bool) -> int:
+    """HEARTBEAT system_status (MAVLINK-CLIENTS R12): any active condition of severity EMERGENCY
+    -> MAV_STATE_EMERGENCY; ALERT or CRITICAL (or the snapshot's failsafe) -> MAV_STATE_CRITICAL;
+    otherwise ACTIVE when armed, STANDBY when not."""
+    worst = min((severity for severity, _ in conditions.values()), default=mavlink.MAV_SEVERITY_DEBUG)
+    if worst <= mavlink.MAV_SEVERITY_EMERGENCY:
+        return mavlink.MAV_STATE_EMERGENCY
+    if worst <= mavlink.MAV_SEVERITY_CRITICAL or failsafe:
+        return mavlink.MAV_STATE_CRITICAL
+    return mavlink.MAV_STATE_ACTIVE if armed else mavlink.MAV_STATE_STANDBY
+
+
+def unhealthy_bits(conditions: dict[str, tuple[int, str]]) -> int:
+    """The SYS_STATUS health bits the active conditions make unhealthy (CONDITION_UNHEALTHY)."""
+    bits = 0
+    for key in conditions:
+        bits |= CONDITION_UNHEALTHY.get(key, 0)
+    return bits
+
+
 # --------------------------------------------------------------------------- the vehicle
 
 class _Stream:
@@ -441,6 +484,9 @@ class MavlinkVehicle:
             ("datagrams", "messages", "bad_frames", "unknown_messages", "ignored",
              "handler_errors", "send_errors", "telemetry_errors", "dropped_frames", "signature_rejected",
              "statustext_suppressed"), 0)
+        self._conditions: dict[str, tuple[int, str]] = {}
+        self.loop_load: float | None = None  # the control loop's own figure (set_loop_load)
+        self.telemetry = None  # a RerunTelemetry: conditions also go there as events
         self._text_tokens = float(TEXT_BURST)
         self._text_time: float | None = None
         self._texts_suppressed = 0
@@ -500,6 +546,11 @@ class MavlinkVehicle:
         return self.missions.mission_state()
 
     @property
+    def conditions(self) -> dict[str, tuple[int, str]]:
+        """Active health conditions: {key: (MAV_SEVERITY_*, text)} (a copy)."""
+        return dict(self._conditions)
+
+    @property
     def local_addresses(self) -> list[Any]:
         """Bound (host, port) of each link (None for stream links), in connection order."""
         return [link.local_address for link in self._links]
@@ -537,6 +588,42 @@ class MavlinkVehicle:
         """Send STATUSTEXT (MAV_SEVERITY_*) to every ground station; long text is chunked."""
         self._queue_text(severity, text)
         self._flush()
+
+    def set_condition(self, key: str, severity: int, text: str) -> None:
+        """Condition `key` holds (MAV_SEVERITY_* `severity`, operator's `text`); call it every
+        step while it does. Announced (STATUSTEXT at that severity, an extra HEARTBEAT and
+        SYS_STATUS, a Rerun event) when it becomes active or its severity changes; a new text
+        alone is kept, not announced. STATUSTEXT goes through the rate limit, which never holds
+        back CRITICAL or worse."""
+        if not 0 <= severity <= mavlink.MAV_SEVERITY_DEBUG:
+            raise ValueError(f"condition {key!r}: severity {severity!r} is not a MAV_SEVERITY_* (0..7)")
+        previous = self._conditions.get(key)
+        self._conditions[key] = (severity, text)
+        if previous is None or previous[0] != severity:
+            self._announce_condition(severity, text)
+
+    def clear_condition(self, key: str, text: str) -> None:
+        """Condition `key` no longer holds: announce the recovery (MAV_SEVERITY_NOTICE, `text`)
+        the same way; nothing happens if it was not active."""
+        if self._conditions.pop(key, None) is not None:
+            self._announce_condition(mavlink.MAV_SEVERITY_NOTICE, text)
+
+    def _announce_condition(self, severity: int, text: str) -> None:
+        self._heartbeat_now()
+        self._send_now(mavlink.MAVLINK_MSG_ID_SYS_STATUS)
+        self._queue_text(severity, text)
+        if self.telemetry is not None:
+            try:
+                self.telemetry.event(self._now, text, _EVENT_LEVEL.get(severity, "INFO"))
+            except Exception:  # noqa: BLE001 - a telemetry sink must never stop the vehicle
+                log.warning("cannot log the condition to Rerun", exc_info=True)
+        self._flush()
+
+    def set_loop_load(self, fraction: float) -> None:
+        """The control loop's load: its own work over its period (1.0 = the whole period),
+        shown in SYS_STATUS.load in per-mille (clamped to 0..1000); it replaces the
+        snapshot's `load`."""
+        self.loop_load = fraction
 
     def _queue_text(self, severity: int, text: str) -> None:
         """Queue a STATUSTEXT, at most TEXT_RATE per second (bursts of TEXT_BURST) below
@@ -851,10 +938,7 @@ class MavlinkVehicle:
         if self._armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         snap = self._snapshot
-        if snap is not None and snap.failsafe:
-            state = mavlink.MAV_STATE_CRITICAL
-        else:
-            state = mavlink.MAV_STATE_ACTIVE if self._armed else mavlink.MAV_STATE_STANDBY
+        state = system_status(self._conditions, self._armed, snap is not None and bool(snap.failsafe))
         return mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_SUBMARINE, self.identity.autopilot, base,
             custom_mode(self.identity, self._mode), state, 3)
@@ -863,7 +947,9 @@ class MavlinkVehicle:
         """SYS_STATUS (R7): PREARM_CHECK healthy iff the loop says it may arm (MAVSDK
         is_armable); GEOFENCE set in health only (there is no fence: not present, not
         enabled, and MAVProxy reports no breach); MOTOR_OUTPUTS enabled iff armed (MAVProxy's
-        safety status); errors_comm = bad frames received, saturating at 65535."""
+        safety status); errors_comm = bad frames received, saturating at 65535. Active
+        conditions clear their bits of CONDITION_UNHEALTHY from health; load is the loop's own
+        figure (set_loop_load) when it gave one, else the snapshot's, in per-mille up to 1000."""
         snap = self._snapshot
         enabled = _SENSORS & ~mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
         if self._armed:
@@ -871,12 +957,14 @@ class MavlinkVehicle:
         health = mavlink.MAV_SYS_STATUS_GEOFENCE | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
         if snap is not None:
             if snap.nav_ok:
-                health |= mavlink.MAV_SYS_STATUS_AHRS
+                health |= _NAVIGATION
             if snap.prearm_ok:
                 health |= mavlink.MAV_SYS_STATUS_PREARM_CHECK
             if not snap.failsafe:
                 health |= _CONTROL
-        load = 0 if snap is None else _clamp_int(snap.load * 1000.0, 0, 1000)
+        health &= ~unhealthy_bits(self._conditions)
+        fraction = self.loop_load if self.loop_load is not None else (0.0 if snap is None else snap.load)
+        load = _clamp_int(fraction * 1000.0, 0, 1000)
         errors = min(self.stats["bad_frames"], 65535)
         return mavlink.MAVLink_sys_status_message(
             _SENSORS, enabled, health, load, 65535, -1, -1, 0, errors, 0, 0, 0, 0)
@@ -1001,8 +1089,14 @@ class MavlinkVehicle:
             return
         self._armed = armed
         self._events.append(ArmedChanged(armed))
-        if not armed and self._mode is Mode.AUTO:
-            self._apply_mode(DISARM_MODE)  # R3.4
+        if not armed:
+            if self._mode is Mode.AUTO:
+                self._apply_mode(DISARM_MODE)  # R3.4
+            # a known state to come back to: the next AUTO flies the mission from its start
+            self.missions.progress = NOT_STARTED
+            flown = self._flown()
+            self.missions.set_current(flown[0] if flown else 0)
+            self._send_mission_current()
         self._heartbeat_now()
         self._queue_text(mavlink.MAV_SEVERITY_INFO, "armed" if armed else "disarmed")
 

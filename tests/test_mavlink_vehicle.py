@@ -44,6 +44,7 @@ from autopilot.mavlink_vehicle import (  # noqa: E402
 )
 from autopilot.mission import Home, ned_to_geodetic  # noqa: E402
 from autopilot.modes import Mode  # noqa: E402
+from autopilot.params import Gains  # noqa: E402
 from link.mavlink_signing import enable_outgoing  # noqa: E402
 
 HOME = Home(43.0, 5.0, 0.0)
@@ -619,12 +620,15 @@ def test_telemetry_carries_the_snapshot(ardusub: Running) -> None:
     assert abs(att.pitch - 0.02) < 1e-6 and abs(att.yaw - 3 * math.pi / 4) < 1e-6
     nav = wait_for(conn, "NAV_CONTROLLER_OUTPUT")
     assert abs(nav.xtrack_error - 1.25) < 1e-6 and nav.wp_dist == 42
+    g = Gains()  # servo and throttle are scaled by the LIM_TAU_* defaults
     servo = wait_for(conn, "SERVO_OUTPUT_RAW")
-    assert (servo.servo1_raw, servo.servo2_raw, servo.servo3_raw) == (1750, 1375, 1750)
+    assert (servo.servo1_raw, servo.servo2_raw, servo.servo3_raw) == tuple(
+        round(1500 + 500 * tau / limit) for tau, limit in ((1000.0, g.tau_u_max), (-2500.0, g.tau_q_max),
+                                                           (5000.0, g.tau_r_max)))
     act = wait_for(conn, "ACTUATOR_OUTPUT_STATUS")
     assert act.actuator[:3] == [1000.0, -2500.0, 5000.0] and act.active == 0b111
     hud = wait_for(conn, "VFR_HUD")
-    assert hud.alt == -55.0 and hud.heading == 135 and hud.throttle == 50
+    assert hud.alt == -55.0 and hud.heading == 135 and hud.throttle == round(100 * 1000.0 / g.tau_u_max)
     status = wait_for(conn, "SYS_STATUS")
     assert status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK
     assert status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_GEOFENCE
