@@ -11,6 +11,25 @@
   `stale_periods` control periods the plant is declared silent: zero forces are commanded, the
   status frame reports RX_TIMEOUT and an event is logged; control resumes when new state arrives
   (with fresh memories if the plant restarted).
+
+Health (docs/health.md): what the node sees goes to `Brain.condition(key, severity, text)`
+(MAV_SEVERITY_*; None = cleared), which the MAVLink brain turns into HEARTBEAT, SYS_STATUS and
+STATUSTEXT:
+- "navigation" CRITICAL: no navigation state (real time: stale; lockstep: none while armed for
+  `lockstep_timeout`); forces are zero meanwhile. Cleared when state is back.
+- "plant" CRITICAL: the plant's status frame reports NON_FINITE or RX_TIMEOUT, or mode FAULT;
+  cleared when its status is clean of those (RX_REJECTED and TX_FAILED, which a node keeps once
+  a bad frame was seen, are only logged).
+- "plant_stalled" CRITICAL (lockstep): the plant re-announces a counter our command already
+  answered for longer than `lockstep_timeout`: it stopped advancing. Cleared when it advances.
+- "timing" CRITICAL (real time): more than `TimingWatch.trip` of the last `TimingWatch.window`
+  periods overran or missed their deadline (the `Pacer` figures); cleared once no more than
+  `TimingWatch.recover` of them do. The loop's load goes to the vehicle's SYS_STATUS.
+- "control" EMERGENCY: the brain raised in `step` (zero forces are sent); "software" CRITICAL:
+  it raised in `poll` or `idle`. Logged with the traceback at most once a second, cleared after
+  a second without error. Nothing a ground station or the bus sends stops the loop.
+Forces are clamped to the DBC ranges (non-finite: 0) before they are encoded
+(`link.can_contract.clamp_actuator`), counted in `clamped_commands` and logged once a second.
 """
 
 from __future__ import annotations
@@ -18,9 +37,12 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.control import Controller, ControlOutput
 from autopilot.record import COLUMNS, record_row
@@ -33,6 +55,7 @@ from link.can_contract import (
     NodeMode,
     StateFrame,
     StatusFrame,
+    clamp_actuator,
     encode_actuator,
     encode_status,
 )
@@ -40,6 +63,47 @@ from link.loop import CanEndpoint, CsvLog, LoopStats, Pacer, percentile
 from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
 
 log = logging.getLogger("autopilot")
+
+CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
+EMERGENCY = mavlink.MAV_SEVERITY_EMERGENCY
+PLANT_CRITICAL_FAULTS = Fault.NON_FINITE | Fault.RX_TIMEOUT  # of the plant's status frame
+ERROR_HOLD = 1.0  # s without an error before "control" / "software" clear; also the log interval
+
+
+class TimingWatch:
+    """Real time: can the loop keep its period? Each period is late when it overran (its own work
+    took longer than the interval) or missed its deadline (`link.loop.Pacer` counts both). More
+    than `trip` of the last `window` periods late: it cannot (`add` returns True once); it can
+    again (`add` returns False once) when no more than `recover` of them are late. `load` is the
+    mean work over the interval of the same periods (1.0 = the whole period)."""
+
+    def __init__(self, window: int = 50, trip: float = 0.2, recover: float = 0.04) -> None:
+        self.window, self.trip, self.recover = window, trip, recover
+        self._late: deque[bool] = deque(maxlen=window)
+        self._load: deque[float] = deque(maxlen=window)
+        self.failing = False
+
+    @property
+    def late_fraction(self) -> float:
+        """Late periods among the last `window` (those not yet run count as on time)."""
+        return sum(self._late) / self.window
+
+    @property
+    def load(self) -> float:
+        return sum(self._load) / len(self._load) if self._load else 0.0
+
+    def add(self, late: bool, work_fraction: float) -> bool | None:
+        """One period: True when the loop starts failing its period, False when it recovers,
+        None when nothing changed."""
+        self._late.append(late)
+        self._load.append(work_fraction)
+        if not self.failing and self.late_fraction > self.trip:
+            self.failing = True
+            return True
+        if self.failing and self.late_fraction <= self.recover:
+            self.failing = False
+            return False
+        return None
 
 
 class Brain(Protocol):
@@ -61,6 +125,11 @@ class Brain(Protocol):
 
     def idle(self, seconds: float) -> None: ...
 
+    def condition(self, key: str, severity: int | None, text: str) -> None:
+        """Health condition `key` holds with MAV_SEVERITY_* `severity` (None: it cleared);
+        called every step while it holds (module docstring, docs/health.md)."""
+        ...
+
     @property
     def armed(self) -> bool: ...
 
@@ -74,6 +143,7 @@ class PathFollower:
     def __init__(self, controller: Controller, duration: float | None = None) -> None:
         self.controller = controller
         self.duration = duration
+        self._conditions: dict[str, int] = {}
 
     def step(self, t: float, state: VehicleState, periods: int = 1) -> tuple[Wrench, ControlOutput | None]:
         out = self.controller.step(state, periods=periods)
@@ -102,6 +172,15 @@ class PathFollower:
 
     def idle(self, seconds: float) -> None:
         time.sleep(seconds)
+
+    def condition(self, key: str, severity: int | None, text: str) -> None:
+        """No ground station to tell: log each change."""
+        if severity is None:
+            if self._conditions.pop(key, None) is not None:
+                log.info("%s", text)
+        elif self._conditions.get(key) != severity:
+            self._conditions[key] = severity
+            log.log(logging.ERROR if severity <= CRITICAL else logging.WARNING, "%s", text)
 
 
 class AutopilotNode:
@@ -139,7 +218,18 @@ class AutopilotNode:
         self._last_frames: list = []
         self._waiting: StateFrame | None = None
         self.plant_faults = 0
+        self._plant_mode: int | None = None
         self._last_status = -math.inf
+        self.conditions: dict[str, int] = {}  # what the node told the brain: key -> severity
+        self._repeat_since: float | None = None  # lockstep: the plant re-announces an answered counter
+        self.timing = TimingWatch()
+        self.clamped_commands = 0
+        self._last_clamp_log = -math.inf
+        self._errors: dict[str, float] = {}  # "control" / "software": time of the last error
+        self._error_logged: dict[str, float] = {}
+        self.brain_errors = 0
+        self._vehicle = getattr(brain, "vehicle", None)  # its SYS_STATUS shows the loop's load
+        self._work = 0.0  # real time: the last iteration's work over the interval
         self._path_of = path_of
         self.csv = CsvLog(log_path, COLUMNS)
 
@@ -153,8 +243,57 @@ class AutopilotNode:
             flags |= ActuatorFlags.ARMED
         if self.lost:
             flags |= ActuatorFlags.FAILSAFE
-        self._last_frames = encode_actuator(self.profile, counter, t, *wrench, flags=int(flags))
+        forces, changed = clamp_actuator(self.profile, *wrench)
+        if changed:
+            self.clamped_commands += 1
+            now = self.clock()
+            if now - self._last_clamp_log >= 1.0:
+                self._last_clamp_log = now
+                log.warning("t=%.2f s: actuator command %s clamped to the CAN contract's range (%s -> %s); "
+                            "%d commands clamped so far", t, ", ".join(changed), tuple(wrench), forces,
+                            self.clamped_commands)
+        self._last_frames = encode_actuator(self.profile, counter, t, *forces, flags=int(flags))
         self._send(self._last_frames)
+
+    # --------------------------------------------------------------- health
+    def _condition(self, key: str, severity: int | None, text: str) -> None:
+        """Tell the brain (every call while a condition holds; a clear only once)."""
+        if severity is None:
+            if self.conditions.pop(key, None) is None:
+                return
+        else:
+            self.conditions[key] = severity
+        try:
+            self.brain.condition(key, severity, text)
+        except Exception:  # noqa: BLE001 - reporting a problem must not become one
+            log.exception("brain.condition(%r) failed", key)
+
+    def _brain_error(self, key: str, severity: int, what: str, exc: Exception) -> None:
+        now = self.clock()
+        self.brain_errors += 1
+        self._errors[key] = now
+        if now - self._error_logged.get(key, -math.inf) >= ERROR_HOLD:
+            self._error_logged[key] = now
+            log.error("%s raised (%d errors so far)", what, self.brain_errors, exc_info=exc)
+        self._condition(key, severity, f"internal error in {what}: {type(exc).__name__}: {exc}"[:200])
+
+    def _brain_ok(self, key: str) -> None:
+        if key in self.conditions and self.clock() - self._errors.get(key, -math.inf) >= ERROR_HOLD:
+            self._condition(key, None, "control back" if key == "control" else "software error gone")
+
+    def _poll(self, now: float) -> None:
+        try:
+            self.brain.poll(now)
+        except Exception as exc:  # noqa: BLE001 - see the module docstring
+            self._brain_error("software", CRITICAL, "brain.poll", exc)
+        else:
+            self._brain_ok("software")
+
+    def _idle(self, seconds: float) -> None:
+        try:
+            self.brain.idle(seconds)
+        except Exception as exc:  # noqa: BLE001 - see the module docstring
+            self._brain_error("software", CRITICAL, "brain.idle", exc)
 
     def _status(self, now: float) -> None:
         if now - self._last_status >= 1.0:
@@ -177,7 +316,13 @@ class AutopilotNode:
         started = time.perf_counter()
         gap = frame.counter - self.last_counter if self.last_counter is not None else 1
         periods = gap if 1 <= gap <= 50 else 1  # samples a real-time loop missed
-        wrench, out = self.brain.step(t, state, periods)
+        try:
+            wrench, out = self.brain.step(t, state, periods)
+        except Exception as exc:  # noqa: BLE001 - see the module docstring: zero forces, EMERGENCY
+            self._brain_error("control", EMERGENCY, "brain.step", exc)
+            wrench, out = ZERO_WRENCH, None
+        else:
+            self._brain_ok("control")
         self.compute_times.append(time.perf_counter() - started) if len(self.compute_times) < 200_000 else None
         self._send_actuator(frame.counter, t, wrench)
         self.last_counter, self.last_t = frame.counter, t
@@ -200,6 +345,8 @@ class AutopilotNode:
         """Handle a state frame; True when the brain says the run is finished."""
         if self.lockstep and not self.brain.armed:
             # lockstep holds the plant while disarmed: simulated time starts at arming
+            if self.lost:  # state is here again (a restarted plant is seen as such at arming)
+                self._state_back(frame, restarted=False)
             self.brain.observe(self.sample_time(frame), VehicleState(*frame.values))
             self._waiting = frame
             return False
@@ -207,23 +354,52 @@ class AutopilotNode:
         if restarted:
             self.restarts += 1
         if self.lost or restarted:
-            self.lost = False
-            self.faults &= ~Fault.RX_TIMEOUT
-            self.brain.plant_back(self.sample_time(frame), restarted)
+            self._state_back(frame, restarted)
         if frame.counter == self.last_counter and self._last_frames:
-            self._send(self._last_frames)  # the plant re-announced: our frame was lost
+            self._send(self._last_frames)  # the plant re-announced: our frame was lost, or it is stuck
+            self._check_stalled(frame, now)
             return False
+        self._repeat_since = None
+        if "plant_stalled" in self.conditions:
+            self._condition("plant_stalled", None, f"plant advancing again (step {frame.counter})")
         self._control(frame)
         return self.brain.finished(self.sample_time(frame))
+
+    def _state_back(self, frame: StateFrame, restarted: bool) -> None:
+        self.lost = False
+        self.faults &= ~Fault.RX_TIMEOUT
+        self.brain.plant_back(self.sample_time(frame), restarted)
+        self._condition("navigation", None, "navigation state back" + (" (plant restarted)" if restarted else ""))
+
+    def _check_stalled(self, frame: StateFrame, now: float) -> None:
+        """Lockstep: the plant re-announces step k although command k was sent. Once is a lost
+        frame; for longer than `lockstep_timeout` it has stopped advancing."""
+        if not self.lockstep:
+            return
+        if self._repeat_since is None:
+            self._repeat_since = now
+        elif now - self._repeat_since > self.lockstep_timeout:
+            self._condition("plant_stalled", CRITICAL,
+                            f"plant stalled at step {frame.counter} (t={self.sample_time(frame):.2f} s): "
+                            "it re-announces the state it was commanded from")
 
     def _is_new_state(self, frame) -> bool:
         return isinstance(frame, StateFrame) and frame.counter != self.last_counter
 
     def _plant_status(self, frame: StatusFrame) -> None:
-        if frame.node_id == NodeId.PLANT and frame.faults != self.plant_faults:
-            self.plant_faults = frame.faults
+        if frame.node_id != NodeId.PLANT:
+            return
+        if frame.faults != self.plant_faults or frame.mode != self._plant_mode:
+            self.plant_faults, self._plant_mode = frame.faults, frame.mode
             names = [f.name for f in Fault if f & frame.faults] or ["none"]
             log.warning("plant status %s, faults: %s", NodeMode(frame.mode).name, ", ".join(map(str, names)))
+        problems = [str(f.name) for f in Fault if f & frame.faults & PLANT_CRITICAL_FAULTS]
+        if frame.mode == NodeMode.FAULT:
+            problems.insert(0, "mode FAULT")
+        if problems:
+            self._condition("plant", CRITICAL, "plant fault: " + ", ".join(problems))
+        else:
+            self._condition("plant", None, "plant status clean again")
 
     def _declare_lost(self, since: float, now: float) -> None:
         if self.last_counter is None:
@@ -234,6 +410,7 @@ class AutopilotNode:
             self.detect_delays.append(now - since)
             self.faults |= Fault.RX_TIMEOUT
             self.brain.plant_lost(self.last_t)
+        self._condition("navigation", CRITICAL, "navigation state lost: zero forces")
         self._send_actuator(self.last_counter or 0, self.last_t, ZERO_WRENCH)
         self.zero_commands += 1
 
@@ -260,6 +437,9 @@ class AutopilotNode:
                 "sample_wait_p99_ms": percentile(self.sample_waits, 0.99) * 1e3,
                 "sample_wait_max_ms": max(self.sample_waits, default=math.nan) * 1e3,
                 "rejected_by_reason": self.link.rejected_by_reason(),
+                "clamped_commands": self.clamped_commands,
+                "brain_errors": self.brain_errors,
+                "conditions": dict(self.conditions),
                 "mavlink": dict(getattr(getattr(self.brain, "vehicle", None), "stats", {}) or {}),
             }
         return self.stats
@@ -268,7 +448,7 @@ class AutopilotNode:
         last_state = self.clock()
         while not should_stop():
             now = self.clock()
-            self.brain.poll(now)
+            self._poll(now)
             self._status(now)
             if self._waiting is not None and self.brain.armed:
                 frame, self._waiting = self._waiting, None
@@ -294,8 +474,12 @@ class AutopilotNode:
     def _run_realtime(self, should_stop: Callable[[], bool]) -> None:
         pacer = Pacer(self.period, self.speedup, self.clock)
         last_state = self.clock()
+        seen = (0, 0)  # the pacer's overruns and missed deadlines so far
         while not should_stop():
-            now = pacer.wait(self.brain.idle)
+            now = pacer.wait(self._idle)
+            counted = (pacer.overruns, pacer.missed_deadlines)
+            self._watch_timing(counted != seen)
+            seen = counted
             newest: StateFrame | None = None
             ended = False
             # the plant ticks on its own clock: when its next sample is not in yet, wait for it
@@ -311,7 +495,7 @@ class AutopilotNode:
                     self._plant_status(frame)
             if len(self.sample_waits) < 200_000:
                 self.sample_waits.append(pacer.begin_work() - now)
-            self.brain.poll(now)
+            self._poll(now)
             self._status(now)
             if newest is not None and newest.counter != self.last_counter:
                 last_state = now
@@ -322,4 +506,17 @@ class AutopilotNode:
             if ended:
                 log.info("plant ended the run at t=%.2f s", self.last_t)
                 break
+            self._work = (self.clock() - (pacer.work_start or now)) / pacer.interval
         self.stats.take(pacer)
+
+    def _watch_timing(self, late: bool) -> None:
+        """Real time, after each wake-up: was the last period late (Pacer), and what was its work."""
+        change = self.timing.add(late, self._work)
+        if self._vehicle is not None and hasattr(self._vehicle, "set_loop_load"):
+            self._vehicle.set_loop_load(self.timing.load)
+        if self.timing.failing:
+            self._condition("timing", CRITICAL,
+                            f"control loop cannot keep its {self.period * 1e3:g} ms period: "
+                            f"{self.timing.late_fraction:.0%} of the last {self.timing.window} late")
+        elif change is False:
+            self._condition("timing", None, "control loop keeps its period again")

@@ -128,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
         telemetry.log_blueprint()
         telemetry.mode(0.0, getattr(brain, "mode", "AUTO"))
         brain.telemetry = telemetry
+        if vehicle is not None:
+            vehicle.telemetry = telemetry  # health conditions become Rerun events
         logging.getLogger().addHandler(TelemetryLogHandler(telemetry, lambda: node.last_t))
     return run_node("autopilot", node, bus, stop, args.run_dir, telemetry,
                     closers=[vehicle.close] if vehicle is not None else [], rt_priority=args.rt_priority)

@@ -1,0 +1,570 @@
+"""Honest health (docs/health.md): the vehicle's condition API, what the node reports through the
+brain, and the wire clamps that keep a process alive whatever a client sends.
+
+The vehicle tests poll a MavlinkVehicle on an injected clock and read what a bare UDP station
+on 127.0.0.1 received. The node tests drive AutopilotNode on an injected clock over a fake
+python-can bus that plays the plant, with a small brain that records the conditions it is told.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavwp  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+from autopilot.mavlink_vehicle import (  # noqa: E402
+    TEXT_BURST,
+    MavlinkVehicle,
+    TelemetrySnapshot,
+    system_status,
+)
+from autopilot.mission import Home, Mission, MissionItem  # noqa: E402
+from autopilot.modes import Identity, Mode, custom_mode  # noqa: E402
+from autopilot.node import AutopilotNode, TimingWatch  # noqa: E402
+from link.can_contract import (  # noqa: E402
+    ActuatorFrame,
+    Decoder,
+    Fault,
+    NodeId,
+    NodeMode,
+    encode_state,
+    encode_status,
+)
+from link.vehicle import Wrench  # noqa: E402
+
+HOME = Home(43.0, 5.0, 0.0)
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+CRITICAL, EMERGENCY, NOTICE, WARNING = (mavlink.MAV_SEVERITY_CRITICAL, mavlink.MAV_SEVERITY_EMERGENCY,
+                                        mavlink.MAV_SEVERITY_NOTICE, mavlink.MAV_SEVERITY_WARNING)
+SNAPSHOT = TelemetrySnapshot(time=0.0, x=1.0, y=2.0, z=10.0, theta=0.0, psi=0.0, u=1.0, v=0.0, w=0.0,
+                             q=0.0, r=0.0)
+NAVIGATION_BITS = (mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+                   | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
+PERIOD = 0.02
+FORCES = Wrench(100.0, 10.0, 20.0)
+
+
+# --------------------------------------------------------------------------- helpers
+
+class FakeClock:
+    def __init__(self, t: float = 1000.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class Station:
+    """A bare UDP ground station: it says hello, then collects what the vehicle sends."""
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = port
+        self.encoder = mavlink.MAVLink(None, 255, 190)
+
+    def send(self, msg: Any) -> None:
+        self.sock.sendto(msg.pack(self.encoder), ("127.0.0.1", self.port))
+        self.encoder.seq = (self.encoder.seq + 1) % 256
+
+    def received(self) -> list[Any]:
+        self.sock.settimeout(0.2)
+        out: list[Any] = []
+        try:
+            while True:
+                out += mavlink.MAVLink(None).parse_buffer(self.sock.recv(4096)) or []
+                self.sock.settimeout(0.05)
+        except TimeoutError:
+            return out
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def clocked_vehicle(tmp_path: Path) -> tuple[MavlinkVehicle, Station, FakeClock]:
+    clock = FakeClock()
+    vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=clock)
+    station = Station(vehicle.local_addresses[0][1])
+    station.send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
+    time.sleep(0.05)  # let the datagram land: the vehicle then knows the station
+    vehicle.update_telemetry(SNAPSHOT)
+    vehicle.poll()
+    station.received()  # the first stream of telemetry
+    return vehicle, station, clock
+
+
+def texts(received: list[Any]) -> list[tuple[int, str]]:
+    return [(m.severity, m.text) for m in received if m.get_type() == "STATUSTEXT"]
+
+
+def last(received: list[Any], kind: str) -> Any:
+    found = [m for m in received if m.get_type() == kind]
+    assert found, f"no {kind} among {[m.get_type() for m in received]}"
+    return found[-1]
+
+
+class Recorder:
+    """Stands in for RerunTelemetry.event."""
+
+    def __init__(self) -> None:
+        self.events: list[tuple[float, str, str]] = []
+
+    def event(self, t: float, text: str, level: str = "INFO") -> None:
+        self.events.append((t, text, level))
+
+
+# --------------------------------------------------------------------------- the vehicle
+
+def test_a_condition_is_announced_once_per_severity_and_its_recovery_once(tmp_path: Path) -> None:
+    vehicle, station, clock = clocked_vehicle(tmp_path)
+    try:
+        for _ in range(3):  # the loop calls it every step while it holds
+            vehicle.set_condition("plant", CRITICAL, "plant fault: NON_FINITE")
+        got = station.received()
+        assert texts(got) == [(CRITICAL, "plant fault: NON_FINITE")]
+        assert last(got, "HEARTBEAT").system_status == mavlink.MAV_STATE_CRITICAL  # at once, not at 1 Hz
+        vehicle.set_condition("plant", CRITICAL, "plant fault: NON_FINITE, RX_TIMEOUT")  # text alone: kept
+        assert texts(station.received()) == []
+        assert vehicle.conditions == {"plant": (CRITICAL, "plant fault: NON_FINITE, RX_TIMEOUT")}
+        vehicle.set_condition("plant", EMERGENCY, "plant lost")
+        got = station.received()
+        assert texts(got) == [(EMERGENCY, "plant lost")]
+        assert last(got, "HEARTBEAT").system_status == mavlink.MAV_STATE_EMERGENCY
+        vehicle.clear_condition("plant", "plant status clean again")
+        vehicle.clear_condition("plant", "plant status clean again")  # not active: nothing
+        got = station.received()
+        assert texts(got) == [(NOTICE, "plant status clean again")]
+        assert last(got, "HEARTBEAT").system_status == mavlink.MAV_STATE_STANDBY
+        assert vehicle.conditions == {}
+    finally:
+        station.close()
+        vehicle.close()
+
+
+def test_critical_conditions_pass_the_statustext_rate_limit(tmp_path: Path) -> None:
+    vehicle, station, clock = clocked_vehicle(tmp_path)
+    try:
+        for n in range(TEXT_BURST + 10):
+            vehicle.statustext(WARNING, f"refused {n}")
+        vehicle.set_condition("navigation", CRITICAL, "navigation state lost: zero forces")
+        got = texts(station.received())
+        assert got[-1] == (CRITICAL, "navigation state lost: zero forces")
+        assert vehicle.stats["statustext_suppressed"] == 10
+    finally:
+        station.close()
+        vehicle.close()
+
+
+@pytest.mark.parametrize("conditions, armed, failsafe, expected", [
+    ({}, False, False, mavlink.MAV_STATE_STANDBY),
+    ({}, True, False, mavlink.MAV_STATE_ACTIVE),
+    ({}, True, True, mavlink.MAV_STATE_CRITICAL),
+    ({"mission": (WARNING, "x")}, True, False, mavlink.MAV_STATE_ACTIVE),
+    ({"timing": (CRITICAL, "x")}, False, False, mavlink.MAV_STATE_CRITICAL),
+    ({"x": (mavlink.MAV_SEVERITY_ALERT, "x")}, True, False, mavlink.MAV_STATE_CRITICAL),
+    ({"a": (CRITICAL, "x"), "b": (EMERGENCY, "y")}, True, False, mavlink.MAV_STATE_EMERGENCY),
+])
+def test_heartbeat_system_status_follows_the_worst_condition(conditions, armed, failsafe, expected) -> None:
+    assert system_status(conditions, armed, failsafe) == expected
+
+
+@pytest.mark.parametrize("key, unhealthy, healthy", [
+    ("navigation", NAVIGATION_BITS | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL,
+     mavlink.MAV_SYS_STATUS_GEOFENCE),
+    ("plant", NAVIGATION_BITS, mavlink.MAV_SYS_STATUS_PREARM_CHECK),
+    ("plant_stalled", NAVIGATION_BITS, mavlink.MAV_SYS_STATUS_PREARM_CHECK),
+    ("attitude", mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION, NAVIGATION_BITS),
+    ("failsafe", mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL, NAVIGATION_BITS),
+])
+def test_sys_status_health_bits_follow_the_conditions(tmp_path: Path, key: str, unhealthy: int, healthy: int) -> None:
+    vehicle, station, clock = clocked_vehicle(tmp_path)
+    try:
+        before = last(station.received() or _next_second(vehicle, station, clock), "SYS_STATUS")
+        assert before.onboard_control_sensors_health & (unhealthy | healthy) == unhealthy | healthy
+        assert before.onboard_control_sensors_present & unhealthy == unhealthy
+        vehicle.set_condition(key, CRITICAL, f"{key} problem")
+        status = last(station.received(), "SYS_STATUS")  # sent at once with the announcement
+        assert status.onboard_control_sensors_health & unhealthy == 0
+        assert status.onboard_control_sensors_health & healthy == healthy
+        vehicle.clear_condition(key, f"{key} fine")
+        status = last(station.received(), "SYS_STATUS")
+        assert status.onboard_control_sensors_health & unhealthy == unhealthy
+    finally:
+        station.close()
+        vehicle.close()
+
+
+def _next_second(vehicle: MavlinkVehicle, station: Station, clock: FakeClock) -> list[Any]:
+    clock.t += 1.0
+    vehicle.poll()
+    return station.received()
+
+
+def test_sys_status_load_is_the_loops_own_figure_clamped_to_1000(tmp_path: Path) -> None:
+    vehicle, station, clock = clocked_vehicle(tmp_path)
+    try:
+        vehicle.set_loop_load(0.25)
+        assert last(_next_second(vehicle, station, clock), "SYS_STATUS").load == 250
+        vehicle.set_loop_load(3.7)  # a loop three times over its period
+        assert last(_next_second(vehicle, station, clock), "SYS_STATUS").load == 1000
+    finally:
+        station.close()
+        vehicle.close()
+
+
+def test_each_activation_and_clearing_is_a_rerun_event(tmp_path: Path) -> None:
+    vehicle, station, clock = clocked_vehicle(tmp_path)
+    vehicle.telemetry = recorder = Recorder()
+    try:
+        vehicle.set_condition("timing", CRITICAL, "loop late")
+        vehicle.set_condition("timing", CRITICAL, "loop late")
+        vehicle.set_condition("mission", WARNING, "mission cannot be flown")
+        clock.t += 2.0
+        vehicle.poll()
+        vehicle.clear_condition("timing", "loop on time")
+        assert recorder.events == [(1000.0, "loop late", "CRITICAL"), (1000.0, "mission cannot be flown", "WARN"),
+                                   (1002.0, "loop on time", "INFO")]
+    finally:
+        station.close()
+        vehicle.close()
+
+
+def helix_mission() -> Mission:
+    loader = mavwp.MAVWPLoader()
+    loader.load(str(EXAMPLES / "helix.waypoints"))
+    items = []
+    for i in range(loader.count()):
+        wp = loader.wp(i)
+        items.append(MissionItem.from_mavlink(mavlink.MAVLink_mission_item_int_message(
+            1, 1, wp.seq, wp.frame, wp.command, 0, wp.autocontinue, wp.param1, wp.param2, wp.param3,
+            wp.param4, int(wp.x * 1e7), int(wp.y * 1e7), wp.z, 0)))
+    return Mission(tuple(items))
+
+
+def test_disarming_clears_the_mission_progress_so_auto_flies_from_the_start(tmp_path: Path) -> None:
+    vehicle, station, clock = clocked_vehicle(tmp_path)
+    try:
+        vehicle.missions.store.replace(helix_mission())
+        first = vehicle.mission.flown_seqs(True)[0]
+        vehicle.set_mode(Mode.MANUAL)
+        station.send(mavlink.MAVLink_command_long_message(1, 1, 400, 0, 1.0, 0, 0, 0, 0, 0, 0))  # arm
+        time.sleep(0.05)
+        vehicle.poll()
+        assert vehicle.armed
+        assert vehicle.set_mode(Mode.AUTO)
+        vehicle.set_current_item(first + 1)  # the loop flew on
+        station.received()
+        station.send(mavlink.MAVLink_command_long_message(1, 1, 400, 0, 0.0, 0, 0, 0, 0, 0, 0))  # disarm
+        time.sleep(0.05)
+        vehicle.poll()
+        current = last(station.received(), "MISSION_CURRENT")
+        assert (current.seq, current.mission_state) == (first, mavlink.MISSION_STATE_NOT_STARTED)
+        assert vehicle.mode is Mode.MANUAL
+        station.send(mavlink.MAVLink_command_long_message(1, 1, 400, 0, 1.0, 0, 0, 0, 0, 0, 0))
+        time.sleep(0.05)
+        vehicle.poll()
+        events = []
+        assert vehicle.set_mode(Mode.AUTO)
+        events = vehicle.poll()
+        assert [(e.first, e.last) for e in events if type(e).__name__ == "MissionStart"] == [
+            (first, len(vehicle.mission) - 1)]
+    finally:
+        station.close()
+        vehicle.close()
+
+
+# --------------------------------------------------------------------------- the node
+
+class PlantBus:
+    """A python-can bus that plays the plant. Lockstep: every receive (`step` s of the clock)
+    announces state k, which advances when command k arrives (unless `stalled`). Real time: a
+    new state whenever the clock passed the next sample. `silent`: nothing at all. `status`
+    frames queued are delivered first."""
+
+    def __init__(self, clock: FakeClock, lockstep: bool, step: float = 0.1, profile: str = "fd") -> None:
+        self.clock, self.lockstep, self.step, self.profile = clock, lockstep, step, profile
+        self.decoder = Decoder(profile)
+        self.k = 0
+        self.stalled = False
+        self.silent = False
+        self.queue: list[Any] = []
+        self.commands: list[ActuatorFrame] = []
+        self._last_sent: int | None = None
+        self._start = clock.t
+
+    def send(self, msg: Any, timeout: float | None = None) -> bool:
+        frame = self.decoder.feed(msg)
+        if isinstance(frame, ActuatorFrame):
+            self.commands.append(frame)
+            if self.lockstep and frame.counter == self.k and not self.stalled:
+                self.k += 1
+        return True
+
+    def state(self) -> Any:
+        values = (0.0, 0.0, 10.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+        return encode_state(self.profile, self.k, self.k * PERIOD, values)[0]
+
+    def recv(self, timeout: float | None = None) -> Any:
+        if self.lockstep:
+            self.clock.t += self.step
+        if self.queue:
+            return self.queue.pop(0)
+        if self.silent:
+            return None
+        if not self.lockstep:
+            self.k = int((self.clock.t - self._start) / PERIOD + 1e-9)
+            if self.k == self._last_sent:
+                return None
+        self._last_sent = self.k
+        return self.state()
+
+    def status(self, mode: NodeMode, faults: int) -> None:
+        self.queue.append(encode_status(self.profile, NodeId.PLANT, mode, faults)[0])
+
+
+class RecordingBrain:
+    """Stands in for MissionBrain in the node's unit tests: fixed forces, conditions recorded."""
+
+    def __init__(self, clock: FakeClock, wrench: Wrench = FORCES) -> None:
+        self.clock = clock
+        self.wrench = wrench
+        self.armed = True
+        self.step_cost = 0.0  # s of the clock each step takes
+        self.fail: Exception | None = None
+        self.conditions: list[tuple[str, int | None, str]] = []
+        self.lost: list[float] = []
+        self.back: list[bool] = []
+
+    def step(self, t: float, state: Any, periods: int = 1) -> tuple[Wrench, None]:
+        self.clock.t += self.step_cost
+        if self.fail is not None:
+            raise self.fail
+        return self.wrench, None
+
+    def plant_lost(self, t: float) -> None:
+        self.lost.append(t)
+
+    def plant_back(self, t: float, restarted: bool) -> None:
+        self.back.append(restarted)
+
+    def finished(self, t: float) -> bool:
+        return False
+
+    def poll(self, now: float) -> None:
+        return None
+
+    def observe(self, t: float, state: Any) -> None:
+        return None
+
+    def plant_ended(self, t: float) -> bool:
+        return False
+
+    def idle(self, seconds: float) -> None:
+        self.clock.t += seconds
+
+    def condition(self, key: str, severity: int | None, text: str) -> None:
+        self.conditions.append((key, severity, text))
+
+    def changes(self, key: str) -> list[int | None]:
+        """The severities told for `key`, repeats of the same one collapsed."""
+        out: list[int | None] = []
+        for k, severity, _ in self.conditions:
+            if k == key and (not out or out[-1] != severity):
+                out.append(severity)
+        return out
+
+
+def run_node(node: AutopilotNode, clock: FakeClock, script: dict[float, Callable[[], None]], until: float) -> None:
+    """Run the node until `until` s after the start, doing each action of `script` once its
+    time has come (times relative to the start)."""
+    start = clock.t
+    pending = sorted(script.items())
+
+    def should_stop() -> bool:
+        while pending and clock.t - start >= pending[0][0]:
+            pending.pop(0)[1]()
+        return clock.t - start >= until
+
+    node.run(should_stop)
+
+
+def lockstep_node(**options: Any) -> tuple[AutopilotNode, PlantBus, RecordingBrain, FakeClock]:
+    clock = FakeClock()
+    bus = PlantBus(clock, lockstep=True)
+    brain = RecordingBrain(clock, **options)
+    return AutopilotNode(bus, brain, PERIOD, lockstep=True, lockstep_timeout=1.0, clock=clock), bus, brain, clock
+
+
+def realtime_node() -> tuple[AutopilotNode, PlantBus, RecordingBrain, FakeClock]:
+    clock = FakeClock()
+    bus = PlantBus(clock, lockstep=False)
+    brain = RecordingBrain(clock)
+    return AutopilotNode(bus, brain, PERIOD, lockstep=False, clock=clock), bus, brain, clock
+
+
+def test_lockstep_plant_that_stops_advancing_is_reported_stalled_and_cleared_when_it_advances() -> None:
+    node, bus, brain, clock = lockstep_node()
+    marks: dict[str, int] = {}
+
+    def stall() -> None:
+        bus.stalled = True
+
+    def resume() -> None:
+        marks["stalled"] = len([c for c in brain.conditions if c[0] == "plant_stalled"])
+        bus.stalled = False
+
+    run_node(node, clock, {1.0: stall, 4.0: resume}, until=6.0)
+    assert brain.changes("plant_stalled") == [CRITICAL, None]
+    assert marks["stalled"] >= 1  # it was active before the plant moved again
+    assert "navigation" not in node.conditions  # the plant kept talking: not a lost plant
+    assert node.conditions == {}
+    stalled = [c for c in brain.conditions if c[0] == "plant_stalled" and c[1] == CRITICAL]
+    assert "step" in stalled[0][2]
+
+
+def test_lockstep_navigation_lost_while_armed_is_critical_with_zero_forces_and_cleared_when_back() -> None:
+    node, bus, brain, clock = lockstep_node()
+
+    def silence() -> None:
+        bus.silent = True
+
+    def speak() -> None:
+        bus.silent = False
+
+    run_node(node, clock, {1.0: silence, 4.0: speak}, until=6.0)
+    assert brain.changes("navigation") == [CRITICAL, None]
+    assert brain.lost and brain.back == [False]  # the plant_lost / plant_back calls stay
+    zero = [c for c in bus.commands if (c.tau_u, c.tau_q, c.tau_r) == (0.0, 0.0, 0.0)]
+    assert zero and all(c.flags & 0x02 for c in zero)  # FAILSAFE flag on the zero commands
+    assert bus.commands[-1].tau_u == 100.0
+
+
+def test_plant_faults_in_its_status_frame_are_critical_and_cleared_when_clean() -> None:
+    node, bus, brain, clock = lockstep_node()
+    script = {
+        0.5: lambda: bus.status(NodeMode.RUNNING, Fault.RX_REJECTED),  # a bad frame once seen: logged only
+        1.0: lambda: bus.status(NodeMode.FAULT, Fault.NON_FINITE | Fault.RX_REJECTED),
+        2.0: lambda: bus.status(NodeMode.FAULT, Fault.NON_FINITE | Fault.RX_REJECTED),
+        3.0: lambda: bus.status(NodeMode.RUNNING, Fault.RX_REJECTED),
+    }
+    run_node(node, clock, script, until=4.0)
+    assert brain.changes("plant") == [CRITICAL, None]
+    texts_told = [text for key, severity, text in brain.conditions if key == "plant" and severity == CRITICAL]
+    assert texts_told[0] == "plant fault: mode FAULT, NON_FINITE"
+
+
+def test_realtime_navigation_lost_is_critical_and_cleared_when_state_is_back() -> None:
+    node, bus, brain, clock = realtime_node()
+
+    def silence() -> None:
+        bus.silent = True
+
+    def speak() -> None:
+        bus.silent = False
+
+    run_node(node, clock, {1.0: silence, 2.0: speak}, until=3.0)
+    assert brain.changes("navigation") == [CRITICAL, None]
+    assert "timing" not in [c[0] for c in brain.conditions]  # an idle loop keeps its period
+
+
+def test_realtime_loop_that_cannot_keep_its_period_is_critical_and_cleared_with_hysteresis() -> None:
+    node, bus, brain, clock = realtime_node()
+    told: dict[str, list[int | None]] = {}
+
+    def slow() -> None:
+        brain.step_cost = 1.5 * PERIOD  # each step overruns its period
+
+    def fast() -> None:
+        told["while slow"] = brain.changes("timing")
+        brain.step_cost = 0.0
+
+    run_node(node, clock, {1.0: slow, 3.0: fast}, until=5.0)
+    assert told["while slow"] == [CRITICAL]
+    assert brain.changes("timing") == [CRITICAL, None]
+    assert node.stats.overruns > 0
+
+
+def test_timing_watch_trips_above_a_fifth_of_50_periods_late_and_recovers_at_two() -> None:
+    watch = TimingWatch()
+    assert [watch.add(True, 1.2) for _ in range(11)][-1] is True  # 11 of 50 > 20 %
+    assert watch.failing and math.isclose(watch.load, 1.2)
+    changes = [watch.add(False, 0.1) for _ in range(50)]
+    assert changes.index(False) == 47  # the 48th on-time period leaves 2 late among the last 50
+    assert not watch.failing
+
+
+def test_out_of_range_and_nan_forces_are_clamped_and_counted_never_raised() -> None:
+    node, bus, brain, clock = lockstep_node(wrench=Wrench(1e7, math.nan, -1e7))
+    run_node(node, clock, {}, until=1.0)
+    assert bus.commands
+    assert all((c.tau_u, c.tau_q, c.tau_r) == (1e6, 0.0, -1e6) for c in bus.commands)
+    assert node.clamped_commands == len({c.counter for c in bus.commands})
+    assert node.stats.steps > 0
+
+
+def test_a_brain_that_raises_is_an_emergency_with_zero_forces_and_the_loop_goes_on() -> None:
+    node, bus, brain, clock = lockstep_node()
+
+    def break_it() -> None:
+        brain.fail = RuntimeError("bug")
+
+    def fix_it() -> None:
+        brain.fail = None
+
+    run_node(node, clock, {1.0: break_it, 2.0: fix_it}, until=4.0)
+    assert brain.changes("control") == [EMERGENCY, None]
+    assert any((c.tau_u, c.tau_q, c.tau_r) == (0.0, 0.0, 0.0) for c in bus.commands)
+    assert bus.commands[-1].tau_u == 100.0
+
+
+# --------------------------------------------------------------------------- over the wire
+
+def test_mission_brain_tells_a_ground_station_a_lost_plant_by_heartbeat_and_statustext(tmp_path: Path) -> None:
+    from autopilot.brain import MissionBrain
+    from autopilot.control import Controller
+    from autopilot.path import Line, PathSequence
+
+    if not hasattr(MissionBrain, "condition"):
+        pytest.skip("MissionBrain.condition is not there yet (the lead's slice)")
+    clock = FakeClock()
+    vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=clock)
+    controller = Controller(PathSequence((Line((0.0, 0.0, 10.0), (1.0, 0.0, 10.0), extend=True),)),
+                            vehicle.params.gains(), PERIOD)
+    brain = MissionBrain(vehicle, controller)
+    bus = PlantBus(clock, lockstep=True)
+    node = AutopilotNode(bus, brain, PERIOD, lockstep=True, lockstep_timeout=1.0, clock=clock)
+    station = Station(vehicle.local_addresses[0][1])
+    try:
+        station.send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
+        station.send(mavlink.MAVLink_command_long_message(1, 1, 400, 0, 1.0, 21196.0, 0, 0, 0, 0, 0))  # force arm
+        time.sleep(0.05)
+
+        def silence() -> None:
+            bus.silent = True
+
+        def speak() -> None:
+            bus.silent = False
+
+        run_node(node, clock, {1.0: silence, 3.0: speak}, until=4.5)  # before FS_GCS_TIMEOUT (5 s)
+        got = station.received()
+        told = texts(got)
+        lost, back = (CRITICAL, "navigation state lost: zero forces"), (NOTICE, "navigation state back")
+        assert lost in told and back in told
+        assert told.index(lost) < told.index(back)
+        states = [m.system_status for m in got if m.get_type() == "HEARTBEAT"]
+        assert mavlink.MAV_STATE_CRITICAL in states
+        assert states[-1] == mavlink.MAV_STATE_ACTIVE  # armed and healthy again
+        assert last(got, "HEARTBEAT").custom_mode == custom_mode(Identity.ARDUSUB, Mode.MANUAL)
+    finally:
+        station.close()
+        vehicle.close()
