@@ -473,8 +473,9 @@ def check_leg(item: MissionItem, previous: TrackEnd, *, home: Home, config: Vehi
                     mavlink.MAV_MISSION_INVALID_PARAM7,
                     f"{where} {'descends' if dz > 0 else 'climbs'} {_degrees(elevation)} from item "
                     f"{previous.seq}, steeper than {_limit_text(config)}: put it at least "
-                    f"{need:.0f} m away horizontally or change its depth by at most "
-                    f"{math.hypot(target[0] - start[0], target[1] - start[1]) * math.tan(limit):.1f} m")
+                    f"{need:.0f} m away horizontally or within "
+                    f"{math.hypot(target[0] - start[0], target[1] - start[1]) * math.tan(limit):.1f} m "
+                    f"of item {previous.seq}'s depth")
         return TrackEnd(target, target[2], item.seq)
     cx, cy, z_end = item_position(item, home)
     if previous.depth is None:
