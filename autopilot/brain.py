@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.control import Controller, ControlOutput
+from autopilot.control import NAN_GUIDANCE, Controller, ControlOutput, saturate
 from autopilot.mavlink_vehicle import (
     ArmedChanged,
     ManualInput,
@@ -46,6 +46,7 @@ from autopilot.mission import FS_ACTIONS, Leg, MissionPlan
 from autopilot.mission_protocol import CurrentItemSet
 from autopilot.modes import Mode
 from autopilot.path import Helix, Line, PathSequence, Segment
+from autopilot.recovery import AttitudeGuard, recovery_wrench
 from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
 
 log = logging.getLogger("autopilot")
@@ -111,6 +112,7 @@ class MissionBrain:
         self.failsafe = ""  # the active failsafe, shown in HEARTBEAT and SYS_STATUS
         self._gcs_lost = False
         self._end_loiter: Helix | None = None
+        self.guard = AttitudeGuard()
 
     # ---------------------------------------------------------------- Brain protocol
     @property
@@ -165,9 +167,24 @@ class MissionBrain:
         if self.mode is not Mode.SURFACE:
             self._trigger(reason + ": surface", "surface")
 
+    def condition(self, key: str, severity: int | None, text: str) -> None:
+        """A health condition found by the loop or the brain (severity MAV_SEVERITY_*, None when
+        it cleared): HEARTBEAT, SYS_STATUS and STATUSTEXT say it (MavlinkVehicle), and so does
+        Rerun."""
+        if severity is None:
+            active = key in self.vehicle.conditions
+            self.vehicle.clear_condition(key, text)
+        else:
+            active = self.vehicle.conditions.get(key, (None,))[0] != severity
+            self.vehicle.set_condition(key, severity, text)
+        if active:
+            log.warning("%s", text) if severity is not None else log.info("%s", text)
+            if self.telemetry is not None:
+                self.telemetry.event(self.t, text, "INFO" if severity is None else "WARN")
+
     def _trigger(self, text: str, action: str) -> None:
         self.failsafe = text
-        self.vehicle.statustext(mavlink.MAV_SEVERITY_CRITICAL, f"failsafe: {text}")
+        self.condition("failsafe", mavlink.MAV_SEVERITY_CRITICAL, f"failsafe: {text}")
         if action == "hold depth":
             self._switch(Mode.ALT_HOLD, text)
         elif action == "surface":
@@ -177,7 +194,7 @@ class MissionBrain:
 
     def _clear(self, text: str) -> None:
         self.failsafe = ""
-        self.vehicle.statustext(mavlink.MAV_SEVERITY_NOTICE, text)
+        self.condition("failsafe", None, text)
 
     def _switch(self, mode: Mode, reason: str) -> None:
         """Change mode on the vehicle's own account and act on it from this step on."""
@@ -187,13 +204,14 @@ class MissionBrain:
             self.plan = None
 
     def plant_lost(self, t: float) -> None:
-        self.vehicle.statustext(mavlink.MAV_SEVERITY_CRITICAL, "navigation state lost: zero forces")
+        """The node announces the loss as the "navigation" condition; the law's memories are
+        of a vehicle it no longer sees."""
 
     def plant_back(self, t: float, restarted: bool) -> None:
-        self.vehicle.statustext(mavlink.MAV_SEVERITY_NOTICE,
-                                "navigation state back" + (" (plant restarted)" if restarted else ""))
         if restarted:
             self.controller.reset()
+        else:
+            self.controller.resume()
 
     def finished(self, t: float) -> bool:
         return False  # a vehicle runs until it is stopped
@@ -205,14 +223,39 @@ class MissionBrain:
     def observe(self, t: float, state: VehicleState) -> None:
         """A state sample that is not acted on (lockstep while disarmed): telemetry only."""
         self.t, self.state = t, state
+        self._watch_attitude(state, controlled=False)
         self._telemetry(None, ZERO_WRENCH)
+
+    def _watch_attitude(self, state: VehicleState, controlled: bool) -> bool:
+        """The flight envelope (autopilot/recovery.py): True when this step recovers attitude.
+        A tumble is announced in every mode; only controlled modes (armed, not MANUAL) fly the
+        recovery law, then hand back to the mode from where the vehicle is."""
+        limit = self.controller.gains.recovery_pitch
+        recovering = self.guard.update(state, limit, self.speed_d())
+        if self.guard.entered:
+            action = (f"recovering attitude, then {self.mode.value}" if controlled
+                      else f"{self.mode.value if self.vehicle.armed else 'disarmed'}: no control")
+            self.condition("attitude", mavlink.MAV_SEVERITY_CRITICAL,
+                           f"attitude: pitch {math.degrees(state.theta):.0f} deg beyond RCV_PITCH "
+                           f"{math.degrees(limit):.0f} deg, {action}")
+        elif self.guard.left:
+            self.condition("attitude", None, "attitude: level again" + (
+                f", {self.mode.value} resumes" if controlled else ""))
+            if controlled:
+                self.controller.resume()
+        return recovering and controlled
 
     def step(self, t: float, state: VehicleState, periods: int = 1) -> tuple[Wrench, ControlOutput | None]:
         self.t, self.state = t, state
         out: ControlOutput | None = None
+        controlled = self.vehicle.armed and self.mode is not Mode.MANUAL
         if self.vehicle.armed:
             self._check_depth(state)
-        if not self.vehicle.armed:
+        if self._watch_attitude(state, controlled):
+            wrench = recovery_wrench(state, self.controller.model, self.controller.gains, self.speed_d())
+            cs = self.controller.state
+            out = ControlOutput(NAN_GUIDANCE, cs.path_index, cs.w, *(math.nan,) * 13, wrench)
+        elif not self.vehicle.armed:
             wrench = ZERO_WRENCH
         elif self.mode is Mode.MANUAL:
             wrench = self._manual_wrench()
@@ -222,7 +265,7 @@ class MissionBrain:
         else:
             if self.behaviour is None:
                 self._enter_behaviour(state)
-            out = self.controller.step(state, periods=periods) if self.behaviour is not None else None
+            out = self.controller.step(state, self.speed_d(), periods) if self.behaviour is not None else None
             wrench = out.wrench if out is not None else ZERO_WRENCH
         self.last_output = out
         self._telemetry(out, wrench)
@@ -232,9 +275,12 @@ class MissionBrain:
     def _on_event(self, event, now: float) -> None:
         if isinstance(event, ArmedChanged):
             log.info("%s", "armed" if event.armed else "disarmed")
-            if not event.armed:
-                self.plan = None
-                self.behaviour = None
+            self.plan = None
+            self.behaviour = None
+            self.hold = None
+            self._end_loiter = None
+            if event.armed:  # a known state: the law starts afresh from where the vehicle is
+                self.controller.reset()
         elif isinstance(event, ModeChanged):
             log.info("mode %s -> %s", event.previous.value, event.mode.value)
             self.mode = event.mode
@@ -320,8 +366,7 @@ class MissionBrain:
         leg = self._leg()
         if leg is None:
             return None
-        speed = self.speed_override if self.speed_override is not None else leg.speed
-        out = self.controller.step(state, speed, periods)
+        out = self.controller.step(state, self.speed_d(), periods)
         if self.hold is not None:
             if t >= self.hold.until:
                 self._leg_done(leg)
@@ -352,7 +397,17 @@ class MissionBrain:
         if m is None or self.vehicle_time() - m.time > MANUAL_TIMEOUT:
             return ZERO_WRENCH
         g = self.controller.gains
-        return Wrench(m.x / 1000.0 * g.tau_u_max, (m.z - 500) / 500.0 * g.tau_q_max, m.r / 1000.0 * g.tau_r_max)
+        # MANUAL_CONTROL axes are +-1000 (z 0..1000, 500 neutral) but int16 on the wire: scale,
+        # then saturate, so no input can ask for more than LIM_TAU_*
+        return Wrench(saturate(m.x / 1000.0, 1.0) * g.tau_u_max, saturate((m.z - 500) / 500.0, 1.0) * g.tau_q_max,
+                      saturate(m.r / 1000.0, 1.0) * g.tau_r_max)
+
+    def speed_d(self) -> float:
+        """The desired resultant speed U_d now: DO_CHANGE_SPEED's, the leg's in AUTO, else NAV_SPEED."""
+        if self.speed_override is not None:
+            return self.speed_override
+        leg = self._leg() if self.mode is Mode.AUTO else None
+        return leg.speed if leg is not None else self.controller.gains.speed
 
     def vehicle_time(self) -> float:
         return self.vehicle.clock()
@@ -368,7 +423,7 @@ class MissionBrain:
             g = out.guidance
             segment: Segment = self.controller.path.segments[out.path_index]
             end = segment.position(segment.w_end) if math.isfinite(segment.w_end) else None
-            values.update(speed_d=self.controller.gains.speed if self.speed_override is None else self.speed_override,
+            values.update(speed_d=self.speed_d(),
                           theta_d=g.theta_d, psi_d=g.psi_d, cross_track=g.y_e, vertical_track=g.z_e,
                           wp_dist=math.dist((s.x, s.y, s.z), end) if end is not None else math.nan)
         self.vehicle.update_telemetry(TelemetrySnapshot(**values))

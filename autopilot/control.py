@@ -188,6 +188,12 @@ class Controller:
         """Forget integrators and filters (after a period without control)."""
         self.state = ControllerState(path_index=self.state.path_index, w=self.state.w)
 
+    def resume(self) -> None:
+        """Take over again after another law flew the vehicle (attitude recovery): the
+        derivative filters restart on the next sample; the integrals (what the law has learnt
+        of the disturbance) and the path position are kept."""
+        self.state.started = False
+
     def step(self, state: VehicleState, speed_d: float | None = None, periods: int = 1) -> ControlOutput:
         """One control period on the sampled `state`; returns the saturated wrench and all
         intermediate signals. `speed_d` overrides the desired resultant speed U_d [m/s].
@@ -223,6 +229,9 @@ class Controller:
             psi_d_dot = f_psi.start(gd.psi_d)
         q_d, r_d = desired_rates(theta_d_dot, psi_d_dot, e_theta, e_psi, state.theta,
                                  state.r, g.k_theta, g.k_psi, xp.cos)               # eq (21)
+        # not in the paper: a turn-back (e_psi near pi) asks for a yaw rate the vehicle cannot
+        # follow without sliding sideways into the flow limits; the paper's cases stay inside
+        q_d, r_d = saturate(q_d, g.rate_max), saturate(r_d, g.rate_max)
         e_u = gd.u_d - state.u                                                      # eq (22)
         e_q = q_d - state.q
         e_r = r_d - state.r

@@ -72,11 +72,16 @@ PARAM_TABLE: tuple[ParamSpec, ...] = (
     ParamSpec("NAV_SPEED", "speed", 4.5, 0.1, 10.0, "m/s", "desired resultant speed U_d"),
     ParamSpec("LIM_FLOW", "flow_max", 0.6, 0.1, 1.4, "rad",
               "limit on the attack and sideslip angles fed to eqs (16), (18): beyond 90 deg they command reverse"),
-    ParamSpec("LIM_PITCH", "pitch_max", 0.785398, 0.1, 1.4, "rad",
-              "desired pitch limit: eq (18) is singular as the sideslip nears 90 deg (not in the paper)"),
-    ParamSpec("LIM_TAU_U", "tau_u_max", 2000.0, 1.0, 1e5, "N", "surge force saturation, +- limit on tau_u"),
-    ParamSpec("LIM_TAU_Q", "tau_q_max", 10000.0, 1.0, 1e6, "N m", "pitch moment saturation, +- limit on tau_q"),
-    ParamSpec("LIM_TAU_R", "tau_r_max", 10000.0, 1.0, 1e6, "N m", "yaw moment saturation, +- limit on tau_r"),
+    ParamSpec("LIM_PITCH", "pitch_max", 0.523599, 0.1, 1.4, "rad",
+              "desired pitch limit (not in the paper): eq (18) is singular as the sideslip nears 90 deg, and "
+              "steeper, the Munk moment of eq (2) outgrows LIM_TAU_Q under the section-4 water"),
+    ParamSpec("LIM_RATE", "rate_max", 0.6, 0.05, 3.0, "rad/s",
+              "limit on the desired pitch and yaw rates q_d, r_d of eq (21) (not in the paper)"),
+    ParamSpec("RCV_PITCH", "recovery_pitch", 1.047198, 0.2, 1.5, "rad",
+              "|pitch| beyond which any controlled mode recovers attitude first (autopilot/recovery.py)"),
+    ParamSpec("LIM_TAU_U", "tau_u_max", 4000.0, 1.0, 1e5, "N", "surge force saturation, +- limit on tau_u"),
+    ParamSpec("LIM_TAU_Q", "tau_q_max", 20000.0, 1.0, 1e6, "N m", "pitch moment saturation, +- limit on tau_q"),
+    ParamSpec("LIM_TAU_R", "tau_r_max", 20000.0, 1.0, 1e6, "N m", "yaw moment saturation, +- limit on tau_r"),
 )
 
 PARAMS_BY_NAME: dict[str, ParamSpec] = {p.name: p for p in PARAM_TABLE}
@@ -112,6 +117,8 @@ class Gains:
     speed: float = _DEFAULTS["speed"]
     flow_max: float = _DEFAULTS["flow_max"]
     pitch_max: float = _DEFAULTS["pitch_max"]
+    rate_max: float = _DEFAULTS["rate_max"]
+    recovery_pitch: float = _DEFAULTS["recovery_pitch"]
     tau_u_max: float = _DEFAULTS["tau_u_max"]
     tau_q_max: float = _DEFAULTS["tau_q_max"]
     tau_r_max: float = _DEFAULTS["tau_r_max"]
