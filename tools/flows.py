@@ -58,6 +58,7 @@ RT_TARGET = 3
 RT_HOLD = 2.0  # wall seconds watched after the real-time target
 MAX_PITCH_DEG = 85.0  # beyond it eqs (1)-(2) do not model the vehicle (plant/node.py MAX_PITCH)
 ARM_WAIT = 1.5  # wall seconds between arming and starting the mission, as MAVSDK's examples do
+ARM_ATTEMPTS = 10  # `arm throttle` tries (1 s apart) of the MAVProxy operator before giving up
 
 
 @dataclass(frozen=True)
@@ -235,6 +236,12 @@ def fly_mavsdk(port: int, mission: Path, target: int | None, timeout: float, wai
             items.append(MissionItem(item.seq, item.frame, item.command, item.current, item.autocontinue,
                                      item.param1, item.param2, item.param3, item.param4, x, y, item.z, 0))
         mission_raw.upload_mission(items)
+        ready_by = time.monotonic() + 30.0  # as MAVSDK's examples wait for health before arming
+        while not telemetry.health().is_armable:
+            if time.monotonic() > ready_by:
+                return ClientReport(error=mavsdk_error(RuntimeError("vehicle not armable within 30 s"), texts),
+                                    texts=tuple(texts))
+            time.sleep(0.1)  # polling the client's view, not timing the simulation
         action.arm()
         time.sleep(wait)  # the operator's pause this flow is about (MAVLINK-CLIENTS R12)
         mission_raw.start_mission()
@@ -260,9 +267,17 @@ def fly_mavsdk(port: int, mission: Path, target: int | None, timeout: float, wai
             texts.append(f"(client) disarm failed: {exc}")
         return ClientReport(tuple(currents), complete, None, tuple(texts))
     except Exception as exc:  # noqa: BLE001 - MavsdkError subclasses: the run failed, say where
-        return ClientReport(tuple(currents), complete, f"mavsdk: {exc}", tuple(texts))
+        return ClientReport(tuple(currents), complete, mavsdk_error(exc, texts), tuple(texts))
     finally:
         sdk.destroy()
+
+
+def mavsdk_error(exc: Exception, texts: Sequence[str]) -> str:
+    """`exc` as "mavsdk upload_mission(): INVALID_ARGUMENT", with the vehicle's last STATUSTEXT,
+    which says why it refused (MAVSDK's own message repeats the call's arguments)."""
+    result, origin = getattr(exc, "result", None), getattr(exc, "origin", None)
+    text = f"mavsdk {origin}: {result.name}" if result is not None and origin else f"mavsdk: {exc}"
+    return f"{text} (vehicle: {texts[-1]})" if texts else text
 
 
 def mavsdk_child(port: int, mission: Path, target: int | None, timeout: float, wait: float, hold: float,
@@ -313,12 +328,18 @@ class MavproxyConsole:
             env={**os.environ, "HOME": str(workdir)})
         self.lines: queue.Queue[str] = queue.Queue()
         self.log: list[str] = []
+        self.currents: list[int] = []  # each new `waypoint N` (MISSION_CURRENT seq), from any line read
+        self.complete = False  # the vehicle's "mission complete" STATUSTEXT was printed
         threading.Thread(target=self._read, daemon=True).start()
 
     def _read(self) -> None:
         assert self.proc.stdout is not None
         for line in self.proc.stdout:
             self.lines.put(line.rstrip())
+
+    def report(self, error: str | None = None) -> ClientReport:
+        texts = tuple(m[1] for line in self.log if (m := AP_TEXT.search(line)))
+        return ClientReport(tuple(self.currents), self.complete, error, texts)
 
     def send(self, command: str) -> None:
         assert self.proc.stdin is not None
@@ -331,6 +352,9 @@ class MavproxyConsole:
         except queue.Empty:
             return None
         self.log.append(line)
+        if (m := WAYPOINT.search(line)) and (not self.currents or self.currents[-1] != int(m[1])):
+            self.currents.append(int(m[1]))
+        self.complete = self.complete or "mission complete" in line
         return line
 
     def expect(self, pattern: str, timeout: float) -> re.Match:
@@ -365,40 +389,42 @@ def fly_mavproxy(master: str, mission: Path, target: int | None, timeout: float,
     `abort()` gives a reason."""
     deadline = time.monotonic() + timeout
     console = MavproxyConsole(master, workdir)
-    currents: list[int] = []
-    complete = False
-
-    def texts() -> tuple[str, ...]:
-        return tuple(m[1] for line in console.log if (m := AP_TEXT.search(line)))
-
     try:
         console.expect(r"Detected vehicle|online system 1", 30)
         console.send(f"wp load {mission}")
-        console.expect(r"Sent all \d+ (waypoints|mission items)|Flight plan received", 30)
-        console.send("arm throttle")
-        console.expect(r"COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", 15)
+        ack = console.expect(r"MISSION_ACK: TYPE_MISSION: (\w+)", 30)
+        if ack[1] != "ACCEPTED":
+            texts = console.report().texts
+            return console.report(f"mavproxy wp load: {ack[1]}" + (f" (vehicle: {texts[-1]})" if texts else ""))
+        for _attempt in range(ARM_ATTEMPTS):  # an operator tries again when arming is refused
+            console.send("arm throttle")
+            if (arm := console.expect(r"COMMAND_ACK: COMPONENT_ARM_DISARM: (\w+)", 15))[1] == "ACCEPTED":
+                break
+            time.sleep(1.0)  # the operator reads the refusal, then types again
+        else:
+            texts = console.report().texts
+            return console.report(f"mavproxy arm throttle: {arm[1]} {ARM_ATTEMPTS} times"
+                                  + (f" (vehicle: {texts[-1]})" if texts else ""))
         time.sleep(wait)  # the operator's pause this flow is about (MAVLINK-CLIENTS R12)
         console.send("mode auto")
         console.expect(r"COMMAND_ACK: DO_SET_MODE: ACCEPTED", 15)
         reached_at = None
         while time.monotonic() < deadline:
             if (why := abort()) is not None:
-                return ClientReport(tuple(currents), complete, f"aborted: {why}", texts())
-            line = console.next_line(0.2)
-            if line is not None:
-                if (m := WAYPOINT.search(line)) and (not currents or currents[-1] != int(m[1])):
-                    currents.append(int(m[1]))
-                complete = complete or "mission complete" in line
-            if reached_at is None and (complete or (target is not None and currents and max(currents) >= target)):
+                return console.report(f"aborted: {why}")
+            console.next_line(0.2)
+            target_seen = target is not None and console.currents and max(console.currents) >= target
+            if reached_at is None and (console.complete or target_seen):
                 reached_at = time.monotonic()
-            if reached_at is not None and (complete or time.monotonic() - reached_at >= hold):
+            if reached_at is not None and (console.complete or time.monotonic() - reached_at >= hold):
                 break
         else:
-            return ClientReport(tuple(currents), complete, f"timeout: {timeout:.0f} s wall", texts())
+            return console.report(f"timeout: {timeout:.0f} s wall")
         console.send("disarm")
-        return ClientReport(tuple(currents), complete, None, texts())
+        return console.report()
     except TimeoutError as exc:
-        return ClientReport(tuple(currents), complete, f"timeout: {exc}", texts())
+        why = abort()
+        return console.report(f"aborted: {why}; {exc}" if why else f"timeout: {exc}")
     finally:
         console.close()
         (workdir / "mavproxy.out").write_text("\n".join(console.log) + "\n")
@@ -406,16 +432,18 @@ def fly_mavproxy(master: str, mission: Path, target: int | None, timeout: float,
 
 # ------------------------------------------------------------------ runs and the table
 def run_flow(flow: str, clock: Clock, run_dir: Path, mission: Path = DEFAULT_MISSION, wait: float = ARM_WAIT,
-             target: int | None | str = "default", timeout: float | None = None) -> FlowRun:
-    """Start hub, plant and autopilot (the identity `flow` needs), fly `flow`, stop, judge.
-    `target`: the MISSION_CURRENT seq to reach ("default": the whole mission in lockstep,
-    `RT_TARGET` in real time; None: the whole mission)."""
+             target: int | None | str = "default", timeout: float | None = None,
+             params: Sequence[str] = ()) -> FlowRun:
+    """Start hub, plant and autopilot (the identity `flow` needs, vehicle parameters `params` as
+    NAME=VALUE), fly `flow`, stop, judge. `target`: the MISSION_CURRENT seq to reach ("default":
+    the whole mission in lockstep, `RT_TARGET` in real time; None: the whole mission)."""
     if target == "default":
         target = None if clock.lockstep else RT_TARGET
     timeout = clock.timeout if timeout is None else timeout
     hold = 0.0 if clock.lockstep else RT_HOLD
     started = time.monotonic()
-    run = MissionRun(run_dir, lockstep=clock.lockstep, speedup=clock.speedup, identity=IDENTITY[flow], rerun=False)
+    run = MissionRun(run_dir, lockstep=clock.lockstep, speedup=clock.speedup, identity=IDENTITY[flow], rerun=False,
+                     extra=[arg for param in params for arg in ("--param", param)])
     dead: list[str] = []
     try:
         run.start()
@@ -439,7 +467,7 @@ def run_flow(flow: str, clock: Clock, run_dir: Path, mission: Path = DEFAULT_MIS
 REASON_KIND = (("aborted", "aborted"), ("tumble", "tumble"), ("plant fault", "plant fault"),
                ("non-finite", "non-finite state"), ("plant stopped", "plant stopped"), ("timeout", "timeout"),
                ("out of order", "out of order"), ("not completed", "incomplete"), ("never current", "target missed"),
-               ("client exited", "client crash"), ("died with", "process died"))
+               ("client exited", "client crash"), ("died with", "process died"), ("no state", "no plant state"))
 
 
 def reason_kind(reason: str) -> str:
@@ -447,7 +475,8 @@ def reason_kind(reason: str) -> str:
     for needle, kind in REASON_KIND:
         if needle in reason:
             return kind
-    return reason if len(reason) <= 40 else reason[:37] + "..."
+    reason = reason.split(" (vehicle:")[0]
+    return reason if len(reason) <= 50 else reason[:47] + "..."
 
 
 @dataclass
@@ -486,6 +515,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--mission", type=Path, default=DEFAULT_MISSION)
     p.add_argument("--wait", type=float, default=ARM_WAIT, help="wall seconds between arming and starting")
     p.add_argument("--timeout", type=float, default=None, help="wall seconds per run (default: per clock)")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="vehicle parameter for every run (repeatable), as auv-autopilot --param")
     p.add_argument("--run-dir", type=Path, default=None, help="keep each run's files here (default: a temp dir)")
     return p
 
@@ -513,7 +544,7 @@ def main(argv: list[str] | None = None, printer: Callable[[str], None] = print) 
         for clock in clocks:
             for i in range(args.runs):
                 r = run_flow(flow, CLOCKS[clock], root / f"{flow}-{clock}-{i}", args.mission, args.wait,
-                             timeout=args.timeout)
+                             timeout=args.timeout, params=args.param)
                 runs.append(r)
                 status = "pass" if r.passed else "FAIL: " + "; ".join(r.reasons)
                 printer(f"{flow} {clock} run {i + 1}/{args.runs}: {r.wall_s:.1f} s, "
