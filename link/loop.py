@@ -5,8 +5,10 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import math
 import statistics
 import time
+from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -27,16 +29,21 @@ class Pacer:
     `begin_work()` when the loop first waits for its input (a sensor sample), to the next
     `wait()`. A *missed deadline* is a return to `wait()` more than one interval late for any
     reason: the wait for input or the machine not scheduling the process included. Missed deadlines are
-    skipped, not caught up. Periods between wake-ups and the work of each iteration are kept
+    skipped, not caught up: the deadlines stay on the grid of the first wake-up. With
+    `rebase=True` (a loop whose speedup is a ceiling, see docs/realtime.md) any late return
+    re-bases the grid instead: the next deadline is one interval after the late wake-up, so a
+    loop that waited for its input slows down rather than running the following iterations
+    back to back. Periods between wake-ups and the work of each iteration are kept
     for the jitter and budget figures (bounded to `keep` samples), and the first `keep_overruns`
     overruns as (seconds since the first wake-up, work in ms).
     """
 
     def __init__(self, period: float, speedup: float = 1.0, clock=time.monotonic, keep: int = 200_000,
-                 keep_overruns: int = 100) -> None:
+                 keep_overruns: int = 100, rebase: bool = False) -> None:
         if not period > 0 or not speedup > 0:
             raise ValueError(f"period and speedup must be > 0, got {period}, {speedup}")
         self.interval = period / speedup
+        self.rebase = rebase
         self.clock = clock
         self.next = clock()
         self.last_wake: float | None = None
@@ -66,6 +73,8 @@ class Pacer:
             missed = int((now - self.next) / self.interval)
             self.missed_deadlines += 1
             self.next += missed * self.interval
+        if self.rebase and now > self.next:
+            self.next = now
         delay = self.next - now
         if delay > 0:
             (idle or time.sleep)(delay)
@@ -112,6 +121,9 @@ class LoopStats:
     sim_time_s: float = 0.0
     overrun_log: list | None = None
     rt_priority: int = 0  # SCHED_FIFO priority of the loop, 0: normal scheduling
+    requested_speedup: float | None = None  # real time only: --speedup (a ceiling above 1)
+    achieved_speedup: float = float("nan")  # simulated s / wall s since the simulated clock started
+    achieved_speedup_recent: float = float("nan")  # the same over the last few wall seconds
     extra: dict | None = None
 
     def take(self, pacer: Pacer) -> None:
@@ -129,11 +141,63 @@ class LoopStats:
             self.work_p50_ms = statistics.median(pacer.works) * 1e3
             self.work_p99_ms = percentile(pacer.works, 0.99) * 1e3
 
+    def take_speedup(self, meter: SpeedupMeter) -> None:
+        """The achieved speedup figures of `meter`."""
+        self.requested_speedup = meter.requested
+        self.achieved_speedup = meter.overall
+        self.achieved_speedup_recent = meter.recent
+
     def write(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp")
         tmp.write_text(json.dumps(asdict(self), indent=2, default=float))
         tmp.replace(path)
+
+
+class SpeedupMeter:
+    """The speedup a loop achieves: simulated seconds per wall second since (`wall0`, `sim0`)
+    (`overall`) and over the last `window` wall seconds (`recent`; NaN before any wall time
+    has passed). `record(wall, sim)` after each step returns a warning sentence, at most once
+    every `warn_every` wall seconds, while `recent` is below `warn_below` of the `requested`
+    speedup (None, lockstep: never)."""
+
+    def __init__(self, requested: float | None, wall0: float, sim0: float = 0.0, window: float = 5.0,
+                 warn_every: float = 10.0, warn_below: float = 0.9) -> None:
+        self.requested = requested
+        self.wall0, self.sim0 = wall0, sim0
+        self.window, self.warn_every, self.warn_below = window, warn_every, warn_below
+        self.wall, self.sim = wall0, sim0
+        self._samples: deque[tuple[float, float]] = deque([(wall0, sim0)])
+        self._last_warning = wall0
+
+    @staticmethod
+    def _ratio(sim: float, wall: float) -> float:
+        return sim / wall if wall > 0 else math.nan
+
+    @property
+    def overall(self) -> float:
+        return self._ratio(self.sim - self.sim0, self.wall - self.wall0)
+
+    @property
+    def recent(self) -> float:
+        wall, sim = self._samples[0]
+        return self._ratio(self.sim - sim, self.wall - wall)
+
+    def record(self, wall: float, sim: float) -> str | None:
+        self.wall, self.sim = wall, sim
+        if wall - self._samples[-1][0] >= self.window / 20:
+            self._samples.append((wall, sim))
+        while len(self._samples) > 1 and self._samples[1][0] <= wall - self.window:
+            self._samples.popleft()
+        if self.requested is None or wall - self._last_warning < self.warn_every:
+            return None
+        recent = self.recent
+        if not recent < self.warn_below * self.requested:
+            return None
+        self._last_warning = wall
+        return (f"simulated time runs at {recent:.1f}x over the last {self.window:.0f} s "
+                f"({self.overall:.1f}x since the start), below the requested x{self.requested:g}: "
+                "the machine or a process cannot keep the period")
 
 
 class CsvLog:

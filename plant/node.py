@@ -6,18 +6,27 @@ computed on that state and is applied from t_k to t_k+1.
 - lockstep: the plant advances from k to k+1 only when the command for k has arrived; while it
   waits it re-publishes state k every `announce_interval` wall seconds, so a lost frame, a
   restarted autopilot or a restarted hub costs time, never a step.
-- real time: the plant holds its initial state until the first command answers it, then
-  advances every period (wall clock / speedup) with the last valid command; when no new
-  command has arrived for `command_timeout` simulated seconds it applies zero forces (fault
-  RX_TIMEOUT) until commands return.
-- a state the model cannot represent (non-finite, |pitch| > 85 deg where eq (1) is singular,
-  beyond the CAN contract's ranges) is never published: the plant holds its last valid state,
-  reports NON_FINITE in its status frame and keeps answering.
+- real time (docs/realtime.md): the plant holds its initial state until the first command
+  answers it, then advances on the wall clock (period / speedup) with the newest valid command.
+  At speedup 1 the wall clock rules, as hardware in the loop: the plant advances every period
+  with the last command, late or not. Above 1 the speedup is a ceiling: the plant does not
+  advance from k to k+1 before the command for k has arrived, waiting for it up to
+  `command_wait` wall seconds (then it applies the held command and counts a stall), and its
+  pacer re-bases its deadlines after a late step, so the simulated clock slows down when the
+  machine cannot keep the period. In both, when no new command has arrived for
+  `command_timeout` seconds (simulated above x1, wall at x1) it applies zero forces (fault
+  RX_TIMEOUT, and above x1 no more waiting) until commands return. The achieved speedup is
+  reported in the stats and logged every ~10 s while below 90 % of the request.
+- every attitude is a state: theta and psi are published wrapped to [-pi, pi]. Only a state the
+  wire cannot carry (non-finite, beyond the CAN contract's ranges) is never published: the
+  plant then holds its last valid state for the rest of the run, reports NON_FINITE in its
+  status frame and keeps answering (re-publishing the held state).
 Malformed frames are rejected by the decoder, counted and reported in the status frame.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -25,16 +34,19 @@ from collections.abc import Callable
 from pathlib import Path
 
 from link.can_contract import (
+    STATE_FIELDS,
+    STATE_MESSAGE,
     ActuatorFrame,
     Fault,
     LockstepCommand,
     NodeId,
     NodeMode,
+    dbc_message,
     encode_lockstep,
     encode_state,
     encode_status,
 )
-from link.loop import CanEndpoint, CsvLog, LoopStats, Pacer, percentile
+from link.loop import CanEndpoint, CsvLog, LoopStats, Pacer, SpeedupMeter, percentile
 from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
 from plant.plant import Plant
 
@@ -45,24 +57,30 @@ PLANT_COLUMNS = ("t", "x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r",
 
 
 def published_values(state: VehicleState) -> tuple[float, ...]:
-    """The 10 state values the plant puts on the wire: psi wrapped to [-pi, pi] so the float32
-    signal keeps its resolution however many turns the vehicle has made."""
-    return (*state[:4], math.remainder(state.psi, 2 * math.pi), *state[5:])
+    """The 10 state values the plant puts on the wire: theta and psi wrapped to [-pi, pi] (IEEE
+    remainder, exact inside that range) so the float32 signals keep their resolution however
+    many loops or turns the vehicle has made."""
+    return (*state[:3], math.remainder(state.theta, 2 * math.pi), math.remainder(state.psi, 2 * math.pi),
+            *state[5:])
 
 
-#: |pitch| beyond which eqs (1)-(2) are not a model of the vehicle (psi' = r / cos(theta) is
-#: singular at 90 deg)
-MAX_PITCH = math.radians(85.0)
+@functools.cache
+def wire_ranges() -> tuple[tuple[str, float, float], ...]:
+    """(name, low, high) of each published state value, from the DBC's NavigationState signals
+    (the classic profile's parts carry the same ranges)."""
+    message = dbc_message(STATE_MESSAGE["fd"])
+    signals = (message.get_signal_by_name(name) for name in STATE_FIELDS)
+    return tuple((s.name, float(s.minimum), float(s.maximum)) for s in signals)
 
 
 def invalid_state(state: VehicleState) -> str | None:
-    """Why `state` is outside what the 5-DOF model and the wire can carry, or None."""
+    """Why `state` cannot be put on the wire (a non-finite value, a published value outside its
+    CAN contract range), or None. Every attitude is valid: the model covers the whole circle."""
     if not all(math.isfinite(v) for v in state):
         return "non-finite state"
-    if abs(state.theta) > MAX_PITCH:
-        return f"pitch {math.degrees(state.theta):.1f} deg beyond +-{math.degrees(MAX_PITCH):.0f} deg"
-    if max(abs(state.x), abs(state.y)) > 1e6 or abs(state.z) > 1e5 or max(map(abs, state[5:])) > 1000:
-        return "state outside the CAN contract's ranges"
+    for (name, low, high), value in zip(wire_ranges(), published_values(state)):
+        if not low <= value <= high:
+            return f"{name} = {value:g} outside the CAN contract's range [{low:g}, {high:g}]"
     return None
 
 
@@ -72,7 +90,12 @@ class PlantNode:
     def __init__(self, bus, plant: Plant, period: float = 0.02, profile: str = "fd", lockstep: bool = True,
                  speedup: float = 1.0, command_timeout: float = 0.1, announce_interval: float = 0.25,
                  duration: float | None = None, log_path: Path | None = None,
-                 clock: Callable[[], float] = time.monotonic, telemetry=None) -> None:
+                 clock: Callable[[], float] = time.monotonic, telemetry=None,
+                 command_wait: float | None = None, sleep: Callable[[float], None] = time.sleep) -> None:
+        """`command_wait`: above x1, the wall seconds the plant waits for the command on its
+        state before it applies the held one (default max(command_timeout / speedup, 0.1): a hub
+        or scheduler hiccup is not a lost autopilot). `clock` and `sleep` are the wall clock's
+        (a test injects a simulated one)."""
         plant.substeps(period)  # validates period against the RK4 step
         self.bus = bus
         self.plant = plant
@@ -84,12 +107,18 @@ class PlantNode:
         self.announce_interval = announce_interval
         self.duration = duration
         self.clock = clock
+        self.sleep = sleep
         self.telemetry = telemetry
+        self.command_wait = max(command_timeout / speedup, 0.1) if command_wait is None else command_wait
         self.k = 0
         self.stats = LoopStats("plant", "lockstep" if lockstep else f"realtime x{speedup:g}")
         self.link = CanEndpoint(bus, profile, self.stats, log)
         self.faults = 0  # RX_TIMEOUT and NON_FINITE; the link adds TX_FAILED and RX_REJECTED
         self.stale_commands = 0
+        self.command_waits = 0  # above x1: steps that waited for their command ...
+        self.command_wait_time = 0.0  # ... for this many wall seconds in all
+        self.command_stalls = 0  # ... and steps whose command did not come within command_wait
+        self.meter: SpeedupMeter | None = None
         self.diverged: str | None = None
         self.round_trips: list[float] = []
         self._published_at: dict[int, float] = {}
@@ -143,8 +172,16 @@ class PlantNode:
         return self.duration is not None and self.plant.t >= self.duration - 1e-9
 
     # ------------------------------------------------------------------ loops
+    def _record_speed(self) -> None:
+        if self.meter is not None:
+            warning = self.meter.record(self.clock(), self.plant.t)
+            if warning is not None:
+                log.warning("%s", warning)
+
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> LoopStats:
         start = self.clock()
+        if self.lockstep:
+            self.meter = SpeedupMeter(None, start, self.plant.t)
         try:
             if self.lockstep:
                 self._run_lockstep(should_stop)
@@ -154,8 +191,14 @@ class PlantNode:
             self.csv.flush()
             self.stats.wall_time_s = self.clock() - start
             self.stats.sim_time_s = self.plant.t
+            if self.meter is not None:
+                self.meter.record(self.clock(), self.plant.t)
+                self.stats.take_speedup(self.meter)
             self.stats.extra = {
                 "stale_commands": self.stale_commands,
+                "command_waits": self.command_waits,
+                "command_wait_s": self.command_wait_time,
+                "command_stalls": self.command_stalls,
                 "diverged": self.diverged,
                 "round_trip_p50_ms": percentile(self.round_trips, 0.5) * 1e3,
                 "round_trip_p99_ms": percentile(self.round_trips, 0.99) * 1e3,
@@ -189,6 +232,7 @@ class PlantNode:
                 continue
             self._accept_round_trip(frame)
             self._advance(Wrench(frame.tau_u, frame.tau_q, frame.tau_r), frame.counter)
+            self._record_speed()
             if self.diverged is None:  # a held state is only re-announced, not echoed at once
                 self.publish_state()
                 last_publish = self.clock()
@@ -207,25 +251,68 @@ class PlantNode:
                 return frame
         return None
 
+    def _newer(self, frame: ActuatorFrame, command: ActuatorFrame | None) -> bool:
+        """Whether `frame` replaces `command` (a restarted autopilot's counters may go back)."""
+        return command is None or frame.counter > command.counter or frame.counter + 50 < command.counter
+
+    def _await_command(self, command: ActuatorFrame,
+                       should_stop: Callable[[], bool]) -> tuple[ActuatorFrame | None, bool]:
+        """Above x1: wait up to `command_wait` wall seconds for the command on state k (state k is
+        re-published once half-way, in case its frame was lost). Returns the newest command that
+        came (None: none) and whether it is the one for k (False: a stall)."""
+        started = self.clock()
+        deadline = started + self.command_wait
+        republished = False
+        newest: ActuatorFrame | None = None
+        while not should_stop() and (now := self.clock()) < deadline:
+            if not republished and now >= started + 0.5 * self.command_wait:
+                republished = True
+                self.publish_state()
+            frame = self._receive(min(deadline - now, 0.5 * self.command_wait, 0.05))
+            if frame is None:
+                continue
+            if not self._newer(frame, newest or command):
+                self.stale_commands += 1
+                continue
+            self._accept_round_trip(frame)
+            newest = frame
+            if frame.counter == self.k:
+                break
+        self.command_waits += 1
+        self.command_wait_time += self.clock() - started
+        return newest, newest is not None and newest.counter == self.k
+
     def _run_realtime(self, should_stop: Callable[[], bool]) -> None:
-        # a floor of 100 ms wall: at high speedups a hub or scheduler hiccup is not a lost autopilot
-        timeout_wall = max(self.command_timeout / self.speedup, 0.1)
+        ceiling = self.speedup > 1.0
+        timeout_wall = max(self.command_timeout / self.speedup, 0.1)  # x1 only
         timed_out = True
         command = self._wait_first_command(should_stop)
-        command_time = self.clock()
-        pacer = Pacer(self.period, self.speedup, self.clock)
+        command_time, command_sim = self.clock(), self.plant.t
+        pacer = Pacer(self.period, self.speedup, self.clock, rebase=ceiling)
+        self.meter = SpeedupMeter(self.speedup, self.clock(), self.plant.t)
         while not should_stop() and not self._done():
-            now = pacer.wait()
+            now = pacer.wait(self.sleep)
             for frame in self.link.drain():
                 if not isinstance(frame, ActuatorFrame):
                     continue
-                newer = command is None or frame.counter > command.counter or frame.counter + 50 < command.counter
-                if newer:
+                if self._newer(frame, command):
                     self._accept_round_trip(frame)
-                    command, command_time = frame, now
+                    command, command_time, command_sim = frame, now, self.plant.t
                 else:
                     self.stale_commands += 1
-            if command is None or now - command_time > timeout_wall:
+            if ceiling:
+                stale = command is None or self.plant.t - command_sim > self.command_timeout + 1e-9
+                if not stale and command is not None and command.counter != self.k and self.diverged is None:
+                    newest, arrived = self._await_command(command, should_stop)
+                    if newest is not None:
+                        command, command_time, command_sim = newest, self.clock(), self.plant.t
+                    if not arrived:
+                        self.command_stalls += 1
+                    now = pacer.begin_work()  # the wait was input, not work
+                    stale = self.plant.t - command_sim > self.command_timeout + 1e-9
+            else:
+                stale = command is None or now - command_time > timeout_wall
+            if stale:
                 if not timed_out:
                     log.warning("no actuator command for %.3f s: zero forces", self.command_timeout)
                 timed_out = True
@@ -240,4 +327,5 @@ class PlantNode:
             self._status(now, NodeMode.FAULT if timed_out or self.diverged else NodeMode.RUNNING)
             self._advance(wrench, counter)
             self.publish_state()
+            self._record_speed()
         self.stats.take(pacer)

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import csv
 import logging
+import math
 
 import pytest
 
-from link.loop import CsvLog, LoopStats, Pacer
+from link.loop import CsvLog, LoopStats, Pacer, SpeedupMeter
 from link.runtime import set_realtime_priority
 
 
@@ -116,3 +117,41 @@ def test_an_impossible_rt_priority_is_refused_with_a_warning(caplog) -> None:
     with caplog.at_level(logging.WARNING):
         assert set_realtime_priority(1000, log) == 0
     assert "--rt-priority 1000 not applied" in caplog.text and "normal priority" in caplog.text
+
+
+def test_a_rebasing_pacer_measures_the_next_deadline_from_a_late_wake_up_instead_of_catching_up() -> None:
+    clock = FakeClock()
+    pacer = Pacer(0.02, speedup=10.0, clock=clock, rebase=True)  # 2 ms interval
+    pacer.wait(clock.idle)
+    clock.t += 0.0035  # the input came 3.5 ms late: 1.5 ms past the next deadline
+    assert pacer.wait(clock.idle) == pytest.approx(0.0035)  # no sleep: late
+    clock.t += 0.0001
+    assert pacer.wait(clock.idle) == pytest.approx(0.0055)  # one interval after the late wake-up, not at 4 ms
+    clock.t += 0.0100  # 10 ms late: a missed deadline, and again no burst of catch-up steps
+    assert pacer.wait(clock.idle) == pytest.approx(0.0155)
+    assert pacer.wait(clock.idle) == pytest.approx(0.0175)
+    assert pacer.missed_deadlines == 1
+
+
+def test_speedup_meter_reports_the_factor_over_the_run_and_the_last_seconds() -> None:
+    meter = SpeedupMeter(requested=10.0, wall0=0.0, window=5.0)
+    assert math.isnan(meter.overall) and math.isnan(meter.recent)
+    for k in range(1, 101):  # 10 s of wall time at x10 ...
+        meter.record(0.1 * k, 1.0 * k)
+    assert meter.overall == pytest.approx(10.0) and meter.recent == pytest.approx(10.0)
+    for k in range(1, 101):  # ... then 10 s at x2
+        meter.record(10.0 + 0.1 * k, 100.0 + 0.2 * k)
+    assert meter.overall == pytest.approx(120.0 / 20.0)
+    assert meter.recent == pytest.approx(2.0, rel=0.05)
+
+
+def test_speedup_meter_warns_every_ten_wall_seconds_while_below_90_percent_of_the_request() -> None:
+    meter = SpeedupMeter(requested=10.0, wall0=0.0, window=5.0, warn_every=10.0)
+    fast = [meter.record(0.1 * k, 1.0 * k) for k in range(1, 101)]
+    assert not any(fast)
+    slow = [meter.record(10.0 + 0.1 * k, 100.0 + 0.5 * k) for k in range(1, 301)]  # 30 s at x5
+    warnings = [text for text in slow if text]
+    assert len(warnings) == 3  # one per 10 s of wall time, not one per step
+    assert "x10" in warnings[0] and "5.0x" in warnings[-1]
+    lockstep = SpeedupMeter(requested=None, wall0=0.0)  # nothing requested: nothing to fall short of
+    assert not any(lockstep.record(float(k), 0.1 * k) for k in range(1, 100))
