@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import signal
 import sys
 from pathlib import Path
@@ -143,7 +144,8 @@ def favour_the_control_thread(interval: float) -> None:
 def run_node(role: str, node, bus, stop: StopFlag, run_dir: Path, telemetry=None, closers=(),
              rt_priority: int = 0) -> int:
     """Run a node's loop until it ends or is stopped, then close the bus, `closers` and the
-    telemetry whatever happened, and write RUN_DIR/<role>_stats.json."""
+    telemetry whatever happened, and write RUN_DIR/<role>_stats.json (with `achieved_speedup`:
+    the node's own figure, or simulated over wall seconds of the whole run when it has none)."""
     log = logging.getLogger(role)
     log.info("%s %s on %s (%s), period %.3f s", role, node.stats.mode, bus.channel_info, bus.profile, node.period)
     if not node.lockstep:
@@ -157,6 +159,11 @@ def run_node(role: str, node, bus, stop: StopFlag, run_dir: Path, telemetry=None
             close()
         if telemetry is not None:
             telemetry.close()
+    if math.isnan(stats.achieved_speedup) and stats.wall_time_s > 0:
+        stats.achieved_speedup = stats.sim_time_s / stats.wall_time_s
+    if stats.requested_speedup is None and not node.lockstep:
+        stats.requested_speedup = node.speedup
     write_json(run_dir / f"{role}_stats.json", stats.__dict__)
-    log.info("%s stopped at t=%.2f s after %d steps", role, stats.sim_time_s, stats.steps)
+    log.info("%s stopped at t=%.2f s after %d steps (achieved speedup %.2fx)", role, stats.sim_time_s,
+             stats.steps, stats.achieved_speedup)
     return 0

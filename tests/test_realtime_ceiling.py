@@ -7,6 +7,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
+from pathlib import Path
 
 import pytest
 
@@ -19,8 +20,16 @@ from link.can_contract import (
 )
 from link.vehicle import VehicleState
 from plant.disturbance import SineProfile
+from plant.environment import environment_from_options
 from plant.node import PlantNode, invalid_state, published_values
 from plant.plant import Plant
+from plant.process import environment_from_args
+from plant.process import parser as plant_parser
+from tools import demo
+from tools.demo import main as demo_main
+from tools.launch import environment_args, node_args, speedup_lines
+from tools.launch import main as launch_main
+from tools.launch import parser as launch_parser
 
 PERIOD = 0.02
 HELIX_DISTURBANCE = SineProfile(1.0, 0.1, 0.2)  # the paper's helix case (tools/cases.py)
@@ -226,3 +235,66 @@ def test_above_x1_commands_resuming_after_a_timeout_are_waited_for_again() -> No
     late = [sent for frame, sent in bus.states if frame.counter > 120]
     assert late[-1] - late[0] == pytest.approx((len(late) - 1) * 0.005, rel=0.05)  # the autopilot's pace
     assert stats.extra["command_stalls"] >= 1
+
+
+# ------------------------------------------------------------------------ launchers
+
+
+def plant_options(argv: list[str]) -> list[str]:
+    """The auv-plant arguments auv-run builds from its own command line `argv`."""
+    args = launch_parser().parse_args(["helix", *argv])
+    args.run_dir, args.recording_id = Path("runs/x"), "r"
+    return node_args("plant.process", Path("scenario.json"), args, None)
+
+
+def test_auv_run_forwards_exactly_the_water_options_given_to_the_plant_only() -> None:
+    given = ["--environment", "current", "--current=-0.5,0.2,0", "--current-tau", "30", "--current-seed", "7"]
+    forwarded = plant_options(given)
+    water = [a for a in forwarded if a.startswith(("--environment", "--current"))]
+    assert water == ["--environment=current", "--current=-0.5,0.2,0", "--current-tau=30.0", "--current-seed=7"]
+    plant_args = plant_parser().parse_args(forwarded[2:])  # what auv-plant makes of them
+    expected = environment_from_options("current", "-0.5,0.2,0", None, 30.0, 7)
+    assert environment_from_args(plant_args) == expected
+    assert not [a for a in plant_options([]) if a.startswith(("--environment", "--current"))]
+    args = launch_parser().parse_args(["helix", *given])
+    args.run_dir, args.recording_id = Path("runs/x"), "r"
+    autopilot = node_args("autopilot.process", Path("scenario.json"), args, None)
+    assert not [a for a in autopilot if a.startswith(("--environment", "--current"))]
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["--environment", "current", "--current", "1,2"], "--current"),
+    (["--current-sigma", "0.1"], "--current-sigma"),
+    (["--environment", "current", "--current-tau", "0"], "--current-tau"),
+])
+def test_launchers_refuse_bad_water_options_in_one_line_before_starting_anything(tmp_path, capsys, argv,
+                                                                                   option) -> None:
+    run_dir = tmp_path / "run"
+    assert launch_main(["helix", "--run-dir", str(run_dir), "--no-rerun", *argv]) == 2
+    assert demo_main(["--run-dir", str(run_dir), "--no-rerun", *argv]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 2 and lines[0].startswith("auv-run: ") and lines[1].startswith("auv-demo: ")
+    assert all(option in line for line in lines)
+    assert not run_dir.exists()  # no process was started, no run folder written
+
+
+def test_auv_demo_starts_the_plant_with_the_water_options(tmp_path, monkeypatch) -> None:
+    started: dict[str, list[str]] = {}
+    monkeypatch.setattr(demo, "start_hub", lambda fleet: "tcp://127.0.0.1:1")
+    monkeypatch.setattr(demo.Fleet, "start",
+                        lambda self, name, args, capture_stdout=False: started.update({name: args}))
+    args = demo.parser().parse_args(["--environment", "calm"])
+    demo.MissionRun(tmp_path, rerun=False, plant_extra=environment_args(args)).start()
+    assert started["plant"][-1] == "--environment=calm"
+    assert "--environment=calm" not in started["autopilot"]
+
+
+def test_the_run_report_says_when_the_speedup_was_not_achieved() -> None:
+    slow = {"achieved_speedup": 4.1, "achieved_speedup_recent": 3.9, "requested_speedup": 10.0,
+            "extra": {"command_waits": 900, "command_wait_s": 1.5, "command_stalls": 2}}
+    text = "\n".join(speedup_lines(slow))
+    assert "achieved speedup 4.10x of x10 requested (last seconds: 3.90x)" in text
+    assert "below 90 %" in text and "ceiling" in text and "900 late commands" in text and "2 stalls" in text
+    kept = "\n".join(speedup_lines({**slow, "achieved_speedup": 9.5, "extra": {}}))
+    assert "9.50x of x10" in kept and "below" not in kept
+    assert "lockstep" in "\n".join(speedup_lines({"achieved_speedup": 40.0, "requested_speedup": None}))

@@ -20,9 +20,18 @@ import numpy as np
 
 from autopilot.record import COLUMNS
 from link.rerun_telemetry import new_recording_id
+from plant.process import add_environment_arguments
 from tools.cases import case_to_scenario, helix_case
 from tools.gcs import GcsError, GroundStation, fly, read_mission
-from tools.launch import Fleet, merge_recordings, rerun_args, start_hub
+from tools.launch import (
+    Fleet,
+    check_environment,
+    environment_args,
+    merge_recordings,
+    rerun_args,
+    speedup_lines,
+    start_hub,
+)
 from tools.metrics import format_steady, steady_figures
 from tools.simulate import Run
 
@@ -52,6 +61,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--no-rerun", action="store_true", help="no Rerun recording")
     p.add_argument("--rerun-connect", default=None, metavar="URL",
                    help="also stream live to a viewer you started (rerun+http://127.0.0.1:9876/proxy)")
+    add_environment_arguments(p)
     return p
 
 
@@ -80,7 +90,8 @@ class MissionRun:
 
     def __init__(self, run_dir: Path, lockstep: bool = True, speedup: float = 1.0, identity: str = "ardusub",
                  home: str = "43.0,5.0,0.0", can_fd: bool = True, extra: list[str] | None = None,
-                 state_dir: Path | None = None, rerun: bool = True, rerun_connect: str | None = None) -> None:
+                 state_dir: Path | None = None, rerun: bool = True, rerun_connect: str | None = None,
+                 plant_extra: list[str] | None = None) -> None:
         self.run_dir = run_dir
         run_dir.mkdir(parents=True, exist_ok=True)
         scenario = case_to_scenario(helix_case())  # the paper's start state and disturbance
@@ -93,6 +104,7 @@ class MissionRun:
         self.can = [] if can_fd else ["--no-can-fd"]
         self.identity, self.home = identity, home
         self.extra = extra or []
+        self.plant_extra = plant_extra or []  # e.g. the water options (tools.launch.environment_args)
         self.state_dir = state_dir or run_dir / "state"
         self.fleet = Fleet(run_dir)
         self.rerun = rerun_args(argparse.Namespace(no_rerun=not rerun, rerun_connect=rerun_connect,
@@ -107,7 +119,7 @@ class MissionRun:
         url = start_hub(self.fleet)
         self.common = ["--scenario", str(self.scenario_path), "--run-dir", str(self.run_dir),
                        "--can-interface", "remote", "--can-channel", url, *self.clock, *self.can, *self.rerun]
-        self.fleet.start("plant", ["-m", "plant.process", *self.common])
+        self.fleet.start("plant", ["-m", "plant.process", *self.common, *self.plant_extra])
         self.start_autopilot()
         return self
 
@@ -131,9 +143,15 @@ class MissionRun:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    try:
+        check_environment(args)
+    except ValueError as exc:
+        print(f"auv-demo: {exc}", file=sys.stderr)
+        return 2
     run_dir = args.run_dir or Path("runs") / f"mission-{time.strftime('%Y%m%d-%H%M%S')}"
     mission = MissionRun(run_dir, args.lockstep, args.speedup, args.identity, args.home, args.can_fd,
-                         rerun=not args.no_rerun, rerun_connect=args.rerun_connect)
+                         rerun=not args.no_rerun, rerun_connect=args.rerun_connect,
+                         plant_extra=environment_args(args))
     gcs = None
     result = 1
     started = time.monotonic()
@@ -154,6 +172,9 @@ def main(argv: list[str] | None = None) -> int:
             gcs.close()
         mission.stop()
     print(f"wall time {time.monotonic() - started:.1f} s; run folder {run_dir}")
+    stats_path = run_dir / "plant_stats.json"
+    if stats_path.exists():
+        print("\n".join(["plant clock:", *speedup_lines(json.loads(stats_path.read_text()))]))
     csv_path = run_dir / "autopilot.csv"
     if csv_path.exists():
         print("\n".join(mission_figures(csv_path)))

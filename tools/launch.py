@@ -21,9 +21,16 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from plant.environment import environment_from_options
+from plant.process import add_environment_arguments
 from tools.cases import load_scenario
 
 _PR_SET_PDEATHSIG = 1
+
+#: the plant's water options (plant/process.py, docs/environment.md): (argparse dest, flag)
+ENVIRONMENT_OPTIONS = (("environment", "--environment"), ("current", "--current"),
+                       ("current_sigma", "--current-sigma"), ("current_tau", "--current-tau"),
+                       ("current_seed", "--current-seed"))
 
 
 def _die_with_parent() -> None:
@@ -120,6 +127,21 @@ def merge_recordings(run_dir: Path) -> Path | None:
         return None
 
 
+def environment_args(args: argparse.Namespace) -> list[str]:
+    """The water options given to a launcher, for auv-plant: only those given, as --flag=value
+    (a current of -0.5,0,0 is not taken for an option)."""
+    return [f"{flag}={getattr(args, dest)}" for dest, flag in ENVIRONMENT_OPTIONS
+            if getattr(args, dest, None) is not None]
+
+
+def check_environment(args: argparse.Namespace) -> None:
+    """ValueError naming the option when the water options given cannot make an environment
+    (checked before any process starts, with the plant's own parser of them)."""
+    values = [getattr(args, dest, None) for dest, _ in ENVIRONMENT_OPTIONS]
+    if any(v is not None for v in values):
+        environment_from_options(*values)
+
+
 def node_args(module: str, scenario: Path, args: argparse.Namespace, url: str | None) -> list[str]:
     out = ["-m", module, "--scenario", str(scenario), "--run-dir", str(args.run_dir),
            "--log-level", args.log_level, *rerun_args(args)]
@@ -132,6 +154,8 @@ def node_args(module: str, scenario: Path, args: argparse.Namespace, url: str | 
         out += ["--can-interface", "remote", "--can-channel", url]
     if not args.can_fd:
         out += ["--no-can-fd"]
+    if module == "plant.process":
+        out += environment_args(args)
     return out
 
 
@@ -154,10 +178,12 @@ def parser() -> argparse.ArgumentParser:
                    help="real time only: run hub, plant and autopilot under SCHED_FIFO priority N "
                         "(needs root or CAP_SYS_NICE; 0: normal scheduling)")
     p.add_argument("--rerun-connect", default=None, metavar="URL", help="also stream live to this viewer")
+    add_environment_arguments(p)
     return p
 
 
 def run(args: argparse.Namespace) -> dict:
+    check_environment(args)
     scenario = load_scenario(Path(args.scenario))
     if args.run_dir is None:
         args.run_dir = Path("runs") / f"{scenario.get('name', 'run')}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -201,6 +227,30 @@ def run(args: argparse.Namespace) -> dict:
             "pids": {c.name: c.pid for c in fleet.children}, "recording": recording}
 
 
+def speedup_lines(stats: dict) -> list[str]:
+    """What a process's stats say about the speedup it achieved (docs/realtime.md)."""
+    achieved = stats.get("achieved_speedup", math.nan)
+    if achieved is None or math.isnan(achieved):
+        return []
+    requested = stats.get("requested_speedup")
+    if requested is None:
+        return [f"  achieved speedup {achieved:.1f}x real time (lockstep: as fast as the machine allows)"]
+    recent = stats.get("achieved_speedup_recent", math.nan)
+    line = f"  achieved speedup {achieved:.2f}x of x{requested:g} requested"
+    if recent is not None and not math.isnan(recent):
+        line += f" (last seconds: {recent:.2f}x)"
+    lines = [line]
+    if achieved < 0.9 * requested:
+        lines.append("  below 90 % of the request: " + ("the simulated clock slowed down to what the machine "
+                     "could keep (a ceiling), control was not starved" if requested > 1 else
+                     "at x1 the wall clock rules: steps were missed"))
+    extra = stats.get("extra") or {}
+    if extra.get("command_waits"):
+        lines.append(f"  waited for {extra['command_waits']} late commands ({extra['command_wait_s']:.2f} s wall), "
+                     f"{extra['command_stalls']} stalls (held command after the wait bound)")
+    return lines
+
+
 def report(run_dir: Path) -> list[str]:
     """Human-readable figures of a finished run from its stats and CSV files."""
     import numpy as np
@@ -222,6 +272,7 @@ def report(run_dir: Path) -> list[str]:
             f"missed deadlines {s.get('missed_deadlines', 0)}, "
             f"frames sent {s['frames_sent']} ({s['frames_sent'] / wall:.0f}/s), received {s['frames_received']}, "
             f"rejected {s['frames_rejected']}")
+        lines += speedup_lines(s)
         if s["period_p50_ms"] == s["period_p50_ms"]:  # not NaN: a real-time run
             scheduling = f"SCHED_FIFO {s['rt_priority']}" if s.get("rt_priority") else "normal scheduling"
             lines.append(f"  loop period p50 {s['period_p50_ms']:.3f} ms, p99 {s['period_p99_ms']:.3f} ms, "
