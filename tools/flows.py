@@ -433,10 +433,12 @@ def fly_mavproxy(master: str, mission: Path, target: int | None, timeout: float,
 # ------------------------------------------------------------------ runs and the table
 def run_flow(flow: str, clock: Clock, run_dir: Path, mission: Path = DEFAULT_MISSION, wait: float = ARM_WAIT,
              target: int | None | str = "default", timeout: float | None = None,
-             params: Sequence[str] = ()) -> FlowRun:
+             params: Sequence[str] = (), environment: str = "paper") -> FlowRun:
     """Start hub, plant and autopilot (the identity `flow` needs, vehicle parameters `params` as
     NAME=VALUE), fly `flow`, stop, judge. `target`: the MISSION_CURRENT seq to reach ("default":
-    the whole mission in lockstep, `RT_TARGET` in real time; None: the whole mission)."""
+    the whole mission in lockstep, `RT_TARGET` in real time; None: the whole mission).
+    `environment`: the plant's water (docs/environment.md), "paper" (the helix case's section-4
+    disturbance) or "calm"."""
     if target == "default":
         target = None if clock.lockstep else RT_TARGET
     timeout = clock.timeout if timeout is None else timeout
@@ -444,6 +446,10 @@ def run_flow(flow: str, clock: Clock, run_dir: Path, mission: Path = DEFAULT_MIS
     started = time.monotonic()
     run = MissionRun(run_dir, lockstep=clock.lockstep, speedup=clock.speedup, identity=IDENTITY[flow], rerun=False,
                      extra=[arg for param in params for arg in ("--param", param)])
+    if environment != "paper":
+        scenario = json.loads(run.scenario_path.read_text())
+        scenario["plant"]["environment"] = {"kind": environment}
+        run.scenario_path.write_text(json.dumps(scenario, indent=2))
     dead: list[str] = []
     try:
         run.start()
@@ -459,7 +465,8 @@ def run_flow(flow: str, clock: Clock, run_dir: Path, mission: Path = DEFAULT_MIS
     finally:
         run.stop()
     reasons = [*progress_problems(report, target), *dead, *health_problems(run_dir)]
-    (run_dir / "flow.json").write_text(json.dumps({"flow": flow, "clock": clock.name, "reasons": reasons,
+    (run_dir / "flow.json").write_text(json.dumps({"flow": flow, "clock": clock.name, "environment": environment,
+                                                   "params": list(params), "reasons": reasons,
                                                    "report": json.loads(report.to_json())}, indent=2))
     return FlowRun(flow, clock.name, time.monotonic() - started, report, tuple(dict.fromkeys(reasons)), run_dir)
 
@@ -517,6 +524,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=None, help="wall seconds per run (default: per clock)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="vehicle parameter for every run (repeatable), as auv-autopilot --param")
+    p.add_argument("--environment", choices=("paper", "calm"), default="paper",
+                   help="the plant's water: the paper's section-4 disturbance (default) or calm")
     p.add_argument("--run-dir", type=Path, default=None, help="keep each run's files here (default: a temp dir)")
     return p
 
@@ -544,7 +553,7 @@ def main(argv: list[str] | None = None, printer: Callable[[str], None] = print) 
         for clock in clocks:
             for i in range(args.runs):
                 r = run_flow(flow, CLOCKS[clock], root / f"{flow}-{clock}-{i}", args.mission, args.wait,
-                             timeout=args.timeout, params=args.param)
+                             timeout=args.timeout, params=args.param, environment=args.environment)
                 runs.append(r)
                 status = "pass" if r.passed else "FAIL: " + "; ".join(r.reasons)
                 printer(f"{flow} {clock} run {i + 1}/{args.runs}: {r.wall_s:.1f} s, "
