@@ -169,18 +169,16 @@ class MissionBrain:
 
     def condition(self, key: str, severity: int | None, text: str) -> None:
         """A health condition found by the loop or the brain (severity MAV_SEVERITY_*, None when
-        it cleared): HEARTBEAT, SYS_STATUS and STATUSTEXT say it (MavlinkVehicle), and so does
-        Rerun."""
+        it cleared): HEARTBEAT, SYS_STATUS, STATUSTEXT and Rerun say it (MavlinkVehicle); the
+        process log does too."""
         if severity is None:
-            active = key in self.vehicle.conditions
+            changed = key in self.vehicle.conditions
             self.vehicle.clear_condition(key, text)
         else:
-            active = self.vehicle.conditions.get(key, (None,))[0] != severity
+            changed = self.vehicle.conditions.get(key, (None,))[0] != severity
             self.vehicle.set_condition(key, severity, text)
-        if active:
-            log.warning("%s", text) if severity is not None else log.info("%s", text)
-            if self.telemetry is not None:
-                self.telemetry.event(self.t, text, "INFO" if severity is None else "WARN")
+        if changed:
+            log.log(logging.INFO if severity is None else logging.WARNING, "%s", text)
 
     def _trigger(self, text: str, action: str) -> None:
         self.failsafe = text

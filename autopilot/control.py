@@ -29,7 +29,7 @@ from autopilot.fuzzy import (
 from autopilot.geometry import wrap_angle
 from autopilot.guidance import Guidance, guidance
 from autopilot.params import Gains
-from autopilot.path import PathSequence
+from autopilot.path import PathSequence, clamp_to_domain_start
 from link.vehicle import TABLE7, ZERO_WRENCH, VehicleParams, VehicleState, Wrench
 
 SINGLE_INPUT = "single"
@@ -273,7 +273,7 @@ class Controller:
         if xp is math:
             cs.path_index, cs.w = self.path.advance(index, w + gd.w_dot * dt)      # eq (10)
         else:
-            cs.w = w + gd.w_dot * dt
+            cs.w = clamp_to_domain_start(w + gd.w_dot * dt, xp)
         cs.started = True
         return ControlOutput(gd, index, w, e_theta, e_psi, q_d, r_d, e_u, e_q, e_r,
                              d_u, d_q, d_r, f_u, f_q, f_r, wrench)

@@ -159,8 +159,9 @@ VEHICLE_PARAM_TABLE: tuple[ParamSpec, ...] = (
     ParamSpec("SEABED_DEPTH", "seabed_depth", 0.0, 0.0, 11000.0, "m", "seabed depth for FS_MIN_ALT (0: unknown)"),
     ParamSpec("MIS_END_ACTION", "end_action", 0.0, 0.0, 2.0, "-",
               "after the last item: 0 loiter on the last helix, 1 hold depth, 2 surface"),
-    ParamSpec("MIS_MAX_ELEV", "max_elevation", math.radians(30.0), 0.01, 1.4, "rad",
-              "steepest mission leg (path elevation, eq 4; 0.52 = 30 deg): steeper legs between items "
+    ParamSpec("MIS_MAX_ELEV", "max_elevation", math.radians(20.0), 0.01, 1.4, "rad",
+              "steepest mission leg (path elevation, eq 4; 0.35 = 20 deg, LIM_PITCH less the attack angle the "
+              "section-4 water drives): steeper legs between items "
               "are refused at upload, a steeper first leg is flown as a spiral"),
     ParamSpec("MIS_SPIRAL_RAD", "spiral_radius", 60.0, 5.0, 1000.0, "m",
               "radius of the spiral that flies a first leg steeper than MIS_MAX_ELEV "

@@ -72,7 +72,7 @@ PARAM_TABLE: tuple[ParamSpec, ...] = (
     ParamSpec("NAV_SPEED", "speed", 4.5, 0.1, 10.0, "m/s", "desired resultant speed U_d"),
     ParamSpec("LIM_FLOW", "flow_max", 0.6, 0.1, 1.4, "rad",
               "limit on the attack and sideslip angles fed to eqs (16), (18): beyond 90 deg they command reverse"),
-    ParamSpec("LIM_PITCH", "pitch_max", 0.523599, 0.1, 1.4, "rad",
+    ParamSpec("LIM_PITCH", "pitch_max", 0.698132, 0.1, 1.4, "rad",
               "desired pitch limit (not in the paper): eq (18) is singular as the sideslip nears 90 deg, and "
               "steeper, the Munk moment of eq (2) outgrows LIM_TAU_Q under the section-4 water"),
     ParamSpec("LIM_RATE", "rate_max", 0.6, 0.05, 3.0, "rad/s",
