@@ -6,9 +6,12 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import json
 import math
+from argparse import Namespace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from link.can_contract import (
@@ -26,10 +29,13 @@ from plant.plant import Plant
 from plant.process import environment_from_args
 from plant.process import parser as plant_parser
 from tools import demo
+from tools.cases import helix_case
 from tools.demo import main as demo_main
 from tools.launch import environment_args, node_args, speedup_lines
 from tools.launch import main as launch_main
 from tools.launch import parser as launch_parser
+from tools.launch import run as launch_run
+from tools.simulate import simulate
 
 PERIOD = 0.02
 HELIX_DISTURBANCE = SineProfile(1.0, 0.1, 0.2)  # the paper's helix case (tools/cases.py)
@@ -298,3 +304,26 @@ def test_the_run_report_says_when_the_speedup_was_not_achieved() -> None:
     kept = "\n".join(speedup_lines({**slow, "achieved_speedup": 9.5, "extra": {}}))
     assert "9.50x of x10" in kept and "below" not in kept
     assert "lockstep" in "\n".join(speedup_lines({"achieved_speedup": 40.0, "requested_speedup": None}))
+
+
+# ------------------------------------------------------------------------ processes
+
+
+def test_a_realtime_run_beyond_what_the_machine_keeps_applies_every_command_to_its_own_step(tmp_path) -> None:
+    """x50 (a 0.4 ms interval) is more than this machine keeps: the simulated clock slows down
+    instead of the plant stepping on with held commands, so each step applies the command
+    computed on its state, except the stalls it counts; with none the run is the lockstep run."""
+    args = Namespace(scenario="helix", run_dir=tmp_path, lockstep=False, speedup=50.0, duration=10.0,
+                     can_fd=True, can_channel=None, log_level="WARNING", timeout=120.0, autopilot_arg=[],
+                     no_rerun=True)
+    assert launch_run(args)["outcome"] == "completed"
+    stats = json.loads((tmp_path / "plant_stats.json").read_text())
+    assert stats["requested_speedup"] == 50.0 and stats["achieved_speedup"] > 0.0
+    plant = np.genfromtxt(tmp_path / "plant.csv", delimiter=",", names=True)
+    own = plant["command_counter"] == np.arange(len(plant))
+    assert int(np.sum(~own)) <= stats["extra"]["command_stalls"]
+    if stats["extra"]["command_stalls"] == 0:
+        flown = np.genfromtxt(tmp_path / "autopilot.csv", delimiter=",", names=True)
+        reference = simulate(helix_case(), duration=10.0, wire_float32=True)
+        for column in ("x", "y", "z", "theta", "psi", "tau_u", "tau_q", "tau_r"):
+            np.testing.assert_array_equal(flown[column], reference[column], err_msg=column)
