@@ -169,10 +169,18 @@ def as_int_item(wp: Any) -> Any:
         wp.param3, wp.param4, x, y, wp.z, 0)
 
 
-def wpl_items(name: str) -> list[Any]:
+def wpl_items(name: str, home_item: bool = True) -> list[Any]:
+    """The items of an example file. `home_item=False` drops its item 0 (ArduPilot's home, at
+    the surface) and renumbers, as a PX4-style (generic) mission has none: flown, that surface
+    point would start a dive steeper than MIS_MAX_ELEV, which the vehicle refuses."""
     loader = mavwp.MAVWPLoader()
     loader.load(str(EXAMPLES / name))
-    return [as_int_item(loader.wp(i)) for i in range(loader.count())]
+    items = [as_int_item(loader.wp(i)) for i in range(loader.count())]
+    if not home_item:
+        items = items[1:]
+        for seq, item in enumerate(items):
+            item.seq = seq
+    return items
 
 
 def upload(conn: Any, items: list[Any], timeout: float = 5.0) -> Any:
@@ -504,12 +512,12 @@ def test_modes_under_ardusub_identity(ardusub: Running) -> None:
 def test_modes_under_generic_identity_use_the_px4_layout(generic: Running) -> None:
     conn = generic.client(245, 190)
     assert command(conn, 176, 1.0, 4.0, 4.0).result == DENIED  # no mission yet
-    assert upload(conn, wpl_items("helix.waypoints")).type == mavlink.MAV_MISSION_ACCEPTED
+    assert upload(conn, wpl_items("helix.waypoints", home_item=False)).type == mavlink.MAV_MISSION_ACCEPTED
     # MAVSDK start_mission while disarmed: DO_SET_MODE(1, 4, 4)
     assert command(conn, 176, 1.0, 4.0, 4.0).result == ACCEPTED
     hb = heartbeat_after(conn, lambda m: m.custom_mode == PX4_AUTO_MISSION)
     assert not hb.base_mode & 128
-    assert MissionStart(0, 3) in generic.recorded()  # generic: item 0 is a normal item
+    assert MissionStart(1, 2) in generic.recorded()  # generic: no home item; 0 is DO_CHANGE_SPEED
     # MAVSDK hold before arming: DO_SET_MODE(1, 4, 3) while disarmed (R2.4)
     assert command(conn, 176, 1.0, 4.0, 3.0).result == ACCEPTED
     assert heartbeat_after(conn, lambda m: m.custom_mode == PX4_AUTO_LOITER) is not None
@@ -529,13 +537,14 @@ def test_mission_start_works_under_both_identities(tmp_path: Path, identity: str
     running = Running(tmp_path, identity)
     try:
         conn = running.client()
-        upload(conn, wpl_items("line.waypoints"))
+        generic = identity == "generic"
+        assert upload(conn, wpl_items("line.waypoints", home_item=not generic)).type == mavlink.MAV_MISSION_ACCEPTED
         assert command(conn, 400, 1.0).result == ACCEPTED
         assert command(conn, 300, 0.0, 0.0).result == ACCEPTED  # pymavlink set_mode_auto()
         auto = 3 if identity == "ardusub" else PX4_AUTO_MISSION
         assert heartbeat_after(conn, lambda m: m.custom_mode == auto) is not None
-        first = 2 if identity == "ardusub" else 0
-        assert MissionStart(first, 3) in running.recorded()
+        first, last = (1, 2) if generic else (2, 3)  # the first flown item (0 is DO_CHANGE_SPEED)
+        assert MissionStart(first, last) in running.recorded()
         current = wait_for(conn, "MISSION_CURRENT", lambda m: m.mission_state == 3)
         assert current.seq == first
         assert command(conn, 300, 3.0, 2.0).result == DENIED  # first > last
