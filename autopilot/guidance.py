@@ -1,8 +1,9 @@
 """Improved 3D line-of-sight guidance, eqs (4)-(18) of Yu et al. (2017).
 
 Everything is a pure function of the sampled state and the path parameter. Sign conventions
-follow shared/paper/NOTES.md: NED, elevation > 0 climbs, beta = asin(v/U) is the sideslip,
-alpha = atan2(w, u) the angle of attack (the paper names them the wrong way round once).
+follow the checked algebra of the paper (its text is garbled there): NED, elevation > 0
+climbs, beta = asin(v/U) is the sideslip, alpha = atan2(w, u) the angle of attack (the paper
+names them the wrong way round once).
 """
 
 from __future__ import annotations

@@ -3,8 +3,8 @@
 Every tunable of guidance (eqs 4-18), the fuzzy controllers (eqs 24-32) and the control law
 (eqs 20-26) is declared once here with its default, range, unit and meaning. The same table
 feeds MAVLink PARAM_* messages, the command line, persistence and the README's parameter
-list (`python -m tools.paramdoc`). The paper gives no gains; the defaults are the set in
-`shared/paper/NOTES.md` that converges on both of the paper's cases.
+list (`python -m tools.paramdoc`). The paper gives no gains; the defaults are
+a set known to converge on both of the paper's cases (an independent implementation).
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ PARAM_TABLE: tuple[ParamSpec, ...] = (
     ParamSpec("LIM_RATE", "rate_max", 0.6, 0.05, 3.0, "rad/s",
               "limit on the desired pitch and yaw rates q_d, r_d of eq (21) (not in the paper)"),
     ParamSpec("RCV_PITCH", "recovery_pitch", 1.047198, 0.2, 1.5, "rad",
-              "|pitch| beyond which any controlled mode recovers attitude first (autopilot/recovery.py)"),
+              "pitch (either sign) beyond which any controlled mode recovers attitude first (autopilot/recovery.py)"),
     ParamSpec("LIM_TAU_U", "tau_u_max", 4000.0, 1.0, 1e5, "N", "surge force saturation, +- limit on tau_u"),
     ParamSpec("LIM_TAU_Q", "tau_q_max", 20000.0, 1.0, 1e6, "N m", "pitch moment saturation, +- limit on tau_q"),
     ParamSpec("LIM_TAU_R", "tau_r_max", 20000.0, 1.0, 1e6, "N m", "yaw moment saturation, +- limit on tau_r"),
