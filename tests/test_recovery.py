@@ -170,3 +170,46 @@ def test_a_second_flight_of_the_mission_from_where_the_vehicle_is(bench):
     assert bench.start_mission() == mavlink.MAV_RESULT_ACCEPTED
     assert 3 in fly_mission(bench, 900.0)
     assert all(finite(s) for _, s, _ in bench.samples)
+
+
+def behind_then_helix():
+    """What was seen: a waypoint 20 m behind the start, then the paper's helix (tau_u at its limit,
+    u negative, pitch past 85 deg at t = 35 s). The start heads 135 deg: behind is north-west...
+    south-east of (90, -5)."""
+    back = (90.0 - 20.0 * math.cos(3 * math.pi / 4), -5.0 - 20.0 * math.sin(3 * math.pi / 4), 55.0)
+    items = helix_items()
+    home, speed, _, loiter = items
+    return [home, speed, (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_CMD_NAV_WAYPOINT, (0.0, 0.0, 0.0, math.nan),
+                          back), loiter]
+
+
+def test_a_waypoint_behind_the_start_then_the_helix_is_flown_in_the_paper_disturbance(bench):
+    assert bench.upload(behind_then_helix()) == mavlink.MAV_MISSION_ACCEPTED
+    bench.arm()
+    bench.set_mode(Mode.AUTO)
+    bench.start_mission()
+    reached = fly_mission(bench, 900.0)
+    assert reached[:2] == [2, 3] or (2 in reached and 3 in reached), reached
+    assert all(finite(s) for _, s, _ in bench.samples)
+    assert max(abs(wrap_angle(s.theta)) for _, s, _ in bench.samples) < Gains().recovery_pitch
+
+
+@pytest.mark.parametrize("how", ["clear", "upload"])
+def test_hold_after_a_clear_or_an_upload_in_auto_holds_under_the_disturbance(bench, how):
+    """What was seen: POSHOLD entered after an upload or a clear in AUTO diverged (t = 79 s)."""
+    bench.upload(helix_items())
+    bench.arm()
+    bench.set_mode(Mode.AUTO)
+    bench.start_mission()
+    bench.run(40.0)
+    if how == "clear":
+        bench.send(bench.mav.mission_clear_all_encode(1, 1, 0))
+        bench.poll()
+    else:
+        assert bench.upload(behind_then_helix()) == mavlink.MAV_MISSION_ACCEPTED
+    bench.run(1.0)
+    mode = bench.brain.mode
+    bench.run(300.0)
+    last = [s for _, s, _ in bench.samples[-10000:]]
+    assert max(abs(wrap_angle(s.theta)) for s in last) < math.radians(35.0), mode
+    assert bench.brain.armed and bench.brain.mode is mode
