@@ -196,9 +196,11 @@ class AutopilotNode:
         self.profile = profile
         self.lockstep = lockstep
         self.speedup = speedup
-        # a floor of 50 ms wall keeps scheduling and hub hiccups of a loaded machine at high
-        # speedups from reading as a lost plant; at speedup 1 the 2.5 periods (50 ms) apply as such
-        self.stale_wall = max(stale_periods * period / speedup, 0.05)
+        # at speedup 1 the 2.5 periods (50 ms) apply as such. Above it the plant waits for our
+        # command up to 100 ms of wall time before it steps on (the speedup is a ceiling,
+        # docs/realtime.md), so a state can be that late without anything being lost: a floor of
+        # 250 ms keeps a loaded machine's scheduling from reading as a lost plant
+        self.stale_wall = max(stale_periods * period / speedup, 0.05 if speedup <= 1.0 else 0.25)
         self.lockstep_timeout = lockstep_timeout
         self.clock = clock
         self.telemetry = telemetry
