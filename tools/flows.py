@@ -40,7 +40,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -486,27 +486,23 @@ def reason_kind(reason: str) -> str:
     return reason if len(reason) <= 50 else reason[:47] + "..."
 
 
-@dataclass
-class Tally:
-    runs: list[FlowRun] = field(default_factory=list)
-
-    def row(self) -> tuple[str, str, str, str, str]:
-        first = self.runs[0]
-        passed = sum(r.passed for r in self.runs)
-        walls = [r.wall_s for r in self.runs]
-        kinds = Counter(reason_kind(reason) for r in self.runs for reason in r.reasons)
-        why = ", ".join(f"{k} x{n}" for k, n in kinds.most_common()) or "-"
-        return (first.flow, first.clock, f"{passed}/{len(self.runs)}",
-                f"{np.median(walls):.1f} (max {max(walls):.1f})", why)
+def table_row(runs: Sequence[FlowRun]) -> tuple[str, str, str, str, str]:
+    """One row of the pass table for the runs of one flow on one clock."""
+    passed = sum(r.passed for r in runs)
+    walls = [r.wall_s for r in runs]
+    kinds = Counter(reason_kind(reason) for r in runs for reason in r.reasons)
+    why = ", ".join(f"{k} x{n}" for k, n in kinds.most_common()) or "-"
+    return (runs[0].flow, runs[0].clock, f"{passed}/{len(runs)}", f"{np.median(walls):.1f} (max {max(walls):.1f})",
+            why)
 
 
 def table(runs: Sequence[FlowRun]) -> str:
     """The pass table: flow, clock, passed/runs, wall seconds per run, failure reasons."""
-    groups: dict[tuple[str, str], Tally] = {}
+    groups: dict[tuple[str, str], list[FlowRun]] = {}
     for r in runs:
-        groups.setdefault((r.flow, r.clock), Tally()).runs.append(r)
+        groups.setdefault((r.flow, r.clock), []).append(r)
     rows = [("flow", "clock", "passed/runs", "wall s (median)", "failure reasons"),
-            *(t.row() for t in groups.values())]
+            *(table_row(group) for group in groups.values())]
     widths = [max(len(row[i]) for row in rows) for i in range(5)]
     lines = ["| " + " | ".join(cell.ljust(w) for cell, w in zip(row, widths)) + " |" for row in rows]
     lines.insert(1, "| " + " | ".join("-" * w for w in widths) + " |")
