@@ -267,6 +267,7 @@ def fly_mavsdk(port: int, mission: Path, target: int | None, timeout: float, wai
             texts.append(f"(client) disarm failed: {exc}")
         return ClientReport(tuple(currents), complete, None, tuple(texts))
     except Exception as exc:  # noqa: BLE001 - MavsdkError subclasses: the run failed, say where
+        time.sleep(0.5)  # the vehicle's STATUSTEXT saying why may follow its refusal
         return ClientReport(tuple(currents), complete, mavsdk_error(exc, texts), tuple(texts))
     finally:
         sdk.destroy()
