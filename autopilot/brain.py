@@ -52,6 +52,9 @@ from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
 log = logging.getLogger("autopilot")
 
 MANUAL_TIMEOUT = 1.0  # s of wall clock after which MANUAL_CONTROL input is stale
+MISS_DISTANCE = 10.0  # m: an item passed farther than this (or WP_RADIUS) is reported (_say_how_far)
+PROGRESS_WINDOW = 20.0  # s of flight over which mission progress is judged (_watch_progress)
+PROGRESS_FRACTION = 0.25  # of U_d: slower progress along the path is reported
 
 
 @dataclass
@@ -113,6 +116,7 @@ class MissionBrain:
         self._gcs_lost = False
         self._end_loiter: Helix | None = None
         self.guard = AttitudeGuard()
+        self._progress: tuple[float, float, Leg] | None = None  # (t, w, leg) at the window's start
 
     # ---------------------------------------------------------------- Brain protocol
     @property
@@ -247,9 +251,12 @@ class MissionBrain:
         self.t, self.state = t, state
         out: ControlOutput | None = None
         controlled = self.vehicle.armed and self.mode is not Mode.MANUAL
+        if self.plan is None or self.mode is not Mode.AUTO or not self.vehicle.armed:
+            self._mission_moves(None)
         if self.vehicle.armed:
             self._check_depth(state)
         if self._watch_attitude(state, controlled):
+            self._progress = None  # recovery time is not the mission's progress
             wrench = recovery_wrench(state, self.controller.model, self.controller.gains, self.speed_d())
             cs = self.controller.state
             out = ControlOutput(NAN_GUIDANCE, cs.path_index, cs.w, *(math.nan,) * 13, wrench)
@@ -356,9 +363,52 @@ class MissionBrain:
 
     def _leg_done(self, leg: Leg) -> None:
         if leg.reached:
+            self._say_how_far(leg)
             self.vehicle.item_reached(leg.seq)
         self.hold = None
         self._next_leg()
+
+    def _watch_progress(self, t: float, leg: Leg) -> None:
+        """Eq (10) holds the virtual target back for a vehicle that falls behind, so a vehicle that
+        cannot make headway (a current stronger than it, no thrust left) would stall a mission
+        without a word. Every PROGRESS_WINDOW of flight the target's speed along the path is
+        compared with U_d: under PROGRESS_FRACTION of it, the "mission" condition (WARNING) says so;
+        it clears when the mission moves again."""
+        cs = self.controller.state
+        if self._progress is None or self._progress[2] is not leg:
+            self._progress = (t, cs.w, leg)
+            return
+        t0, w0, _ = self._progress
+        if t - t0 < PROGRESS_WINDOW:
+            return
+        self._progress = (t, cs.w, leg)
+        tangent = self.controller.path.segments[cs.path_index].derivative(cs.w)
+        rate = (cs.w - w0) * math.hypot(*tangent) / (t - t0)
+        if rate < PROGRESS_FRACTION * self.speed_d():
+            self.condition("mission", mavlink.MAV_SEVERITY_WARNING,
+                           f"mission item {leg.seq}: advancing {rate:.2f} m/s along the path, less than "
+                           f"{PROGRESS_FRACTION:.0%} of {self.speed_d():g} m/s: the vehicle cannot make headway")
+        else:
+            self._mission_moves(leg.seq)
+
+    def _mission_moves(self, seq: int | None) -> None:
+        if "mission" in self.vehicle.conditions:
+            self.condition("mission", None, "mission progressing again" if seq is not None else "mission ended")
+
+    def _say_how_far(self, leg: Leg) -> None:
+        """The virtual target reaches an item's end whatever the vehicle does (eq 10 slows it, it
+        does not stop it): when the vehicle is not within MISS_DISTANCE (or WP_RADIUS, if larger)
+        of the item's end, the item is still passed, as ArduPilot passes a waypoint, but the
+        ground station is told by how much."""
+        segment, s = leg.segment, self.state
+        if segment is None or s is None or not math.isfinite(segment.w_end):
+            return
+        miss = math.dist((s.x, s.y, s.z), segment.position(segment.w_end))
+        limit = max(MISS_DISTANCE, self.vehicle.params.config().wp_radius)
+        if miss > limit:
+            self.vehicle.statustext(mavlink.MAV_SEVERITY_WARNING,
+                                    f"mission item {leg.seq} passed {miss:.0f} m from its end "
+                                    f"(more than {limit:g} m): the vehicle could not follow its path")
 
     def _fly_mission(self, t: float, state: VehicleState, periods: int = 1) -> ControlOutput | None:
         leg = self._leg()
@@ -368,7 +418,9 @@ class MissionBrain:
         if self.hold is not None:
             if t >= self.hold.until:
                 self._leg_done(leg)
-        elif self.controller.finished:
+            return out
+        self._watch_progress(t, leg)
+        if self.controller.finished:
             if leg.hold > 0.0:
                 self._begin_hold(leg)
             else:

@@ -213,3 +213,49 @@ def test_hold_after_a_clear_or_an_upload_in_auto_holds_under_the_disturbance(ben
     last = [s for _, s, _ in bench.samples[-10000:]]
     assert max(abs(wrap_angle(s.theta)) for s in last) < math.radians(35.0), mode
     assert bench.brain.armed and bench.brain.mode is mode
+
+
+def test_an_item_passed_far_from_its_end_is_reported(tmp_path):
+    """A vehicle that cannot follow its path (here: a 15 deg dive with LIM_PITCH at 6 deg) still
+    passes the item when the virtual target does, and the ground station is told by how much."""
+    from plant.disturbance import NoProfile
+
+    bench = Bench(tmp_path / "state", profile=NoProfile(), params={"LIM_PITCH": 0.1})
+    try:
+        def waypoint(x, z):
+            return (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_CMD_NAV_WAYPOINT, (0.0, 0.0, 0.0, math.nan),
+                    (x, -5.0, z))
+        home = helix_items()[0]
+        assert bench.upload([home, waypoint(0.0, 55.0), waypoint(-150.0, 95.0)]) == mavlink.MAV_MISSION_ACCEPTED
+        bench.arm()
+        bench.set_mode(Mode.AUTO)
+        bench.start_mission()
+        assert 2 in fly_mission(bench, 300.0)
+        warnings = [text for sev, text in bench.texts() if sev == mavlink.MAV_SEVERITY_WARNING]
+        assert any("mission item 2 passed" in text for text in warnings), warnings
+    finally:
+        bench.close()
+
+
+def test_a_vehicle_that_cannot_make_headway_says_so(tmp_path):
+    """Eq (10) holds the target back for a vehicle that falls behind: without thrust the mission
+    would stall without a word. Now the "mission" condition says so (WARNING)."""
+    from plant.disturbance import NoProfile
+
+    bench = Bench(tmp_path / "state", profile=NoProfile(), params={"LIM_TAU_U": 1.0})
+    try:
+        far = (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_CMD_NAV_WAYPOINT, (0.0, 0.0, 0.0, math.nan),
+               (-400.0, -5.0, 55.0))
+        assert bench.upload([helix_items()[0], far]) == mavlink.MAV_MISSION_ACCEPTED
+        bench.arm()
+        bench.set_mode(Mode.AUTO)
+        bench.start_mission()
+        bench.run(200.0)
+        assert "mission" in bench.vehicle.conditions
+        assert any(sev == mavlink.MAV_SEVERITY_WARNING and "cannot make headway" in text
+                   for sev, text in bench.texts())
+        bench.set_mode(Mode.POSHOLD)
+        bench.run(1.0)
+        assert "mission" not in bench.vehicle.conditions
+    finally:
+        bench.close()

@@ -165,7 +165,13 @@ class Bench:
         raise AssertionError("no MISSION_ACK for the upload")
 
     def texts(self) -> list[tuple[int, str]]:
-        return [(m.severity, m.text) for m in self.take("STATUSTEXT")]
+        """(severity, text) of the STATUSTEXTs received, long texts joined from their chunks."""
+        joined: dict[tuple[int, int], tuple[int, str]] = {}
+        for n, m in enumerate(self.take("STATUSTEXT")):
+            key = (m.id, 0) if m.id else (0, n)
+            severity, text = joined.get(key, (m.severity, ""))
+            joined[key] = (severity, text + m.text)
+        return list(joined.values())
 
     def heartbeats(self) -> list[Any]:
         return [m for m in self.take("HEARTBEAT") if m.get_srcSystem() == 1]
