@@ -132,7 +132,7 @@ class VehicleConfig:
     fs_min_altitude: float = 5.0
     seabed_depth: float = 0.0
     end_action: float = 0.0
-    max_elevation: float = math.radians(30.0)
+    max_elevation: float = math.radians(20.0)
     spiral_radius: float = 60.0
 
 

@@ -117,10 +117,10 @@ def fingerprints(items: list[Item]) -> list[tuple]:
 
 def variant(index: int) -> list[Item]:
     """A mission unlike the example and unlike every other variant: 0..2 extra waypoints before
-    the helix, whose turns and radius depend on `index`."""
+    the helix, whose turns and radius depend on `index` (every leg inside MIS_MAX_ELEV)."""
     base = read_mission(DEFAULT_MISSION)
     helix = replace(base[-1], param1=1.0 + index, param3=60.0 + index)
-    extra = [Item(0, 0, 3, 16, 0.0, 5.0, 0.0, math.nan, 43.0003 + 1e-4 * j, 5.0001 * (1 + index * 1e-5), -20.0 - j)
+    extra = [Item(0, 0, 3, 16, 0.0, 5.0, 0.0, math.nan, 43.0003 + 1e-4 * j, 5.0001 * (1 + index * 1e-5), -52.0 - j)
              for j in range(index % 3)]
     items = [*base[:-1], *extra, helix]
     return [replace(item, seq=seq) for seq, item in enumerate(items)]

@@ -31,7 +31,8 @@ from autopilot.path import Helix, Line, path_elevation
 HOME = Home(43.0, 5.0, 0.0)
 GCS = Peer(255, 190, "gcs")
 R = mavlink
-LIMIT = math.radians(30.0)
+LIMIT = math.radians(30.0)  # the limit these cases are written for (the default is 20 deg)
+CONFIG = VehicleConfig(max_elevation=LIMIT)
 
 
 def local(seq: int, command: int, n: float = 0.0, e: float = 0.0, depth: float = 0.0,
@@ -58,7 +59,7 @@ def upload(proto: MissionProtocol, items: list[MissionItem]) -> tuple[int, list[
 
 
 def generic(tmp_path: Path) -> MissionProtocol:
-    return MissionProtocol(MissionStore(tmp_path), home=HOME, home_is_item0=False)
+    return MissionProtocol(MissionStore(tmp_path), home=HOME, home_is_item0=False, config=lambda: CONFIG)
 
 
 def segments_within(plan, limit: float = LIMIT) -> bool:
@@ -73,11 +74,11 @@ def continuous(plan) -> bool:
 
 # --------------------------------------------------------------------------- the parameter
 
-def test_mis_max_elev_is_a_vehicle_parameter_of_30_deg_by_default() -> None:
+def test_mis_max_elev_is_a_vehicle_parameter_of_20_deg_by_default() -> None:
     specs = {p.name: p for p in VEHICLE_PARAM_TABLE}
     spec = specs["MIS_MAX_ELEV"]
     assert spec.field == "max_elevation" and spec.unit == "rad"
-    assert math.isclose(math.degrees(spec.default), 30.0)
+    assert math.isclose(math.degrees(spec.default), 20.0)
     assert math.isclose(VehicleConfig().max_elevation, spec.default)
     assert specs["MIS_SPIRAL_RAD"].default == VehicleConfig().spiral_radius == 60.0
 
@@ -144,7 +145,7 @@ def test_a_lower_limit_refuses_what_the_default_accepts(tmp_path: Path) -> None:
 
 
 def test_check_leg_tracks_depth_but_not_position_after_a_helix_from_the_vehicle() -> None:
-    config = VehicleConfig()
+    config = CONFIG
     track = check_leg(local(0, 18, 0, 0, 50, p1=2.0, p3=30.0), TrackEnd(), home=HOME, config=config)
     assert track.point is None and track.depth == 50.0
     # a second helix from that known depth is checked
@@ -193,7 +194,7 @@ UNUSED_NAN = [
 
 @pytest.mark.parametrize(("label", "ok"), UNUSED_NAN, ids=[c[0] for c in UNUSED_NAN])
 def test_unused_parameters_may_be_nan(label: str, ok: MissionItem) -> None:
-    check_item(ok, mission_type=0, home=HOME, config=VehicleConfig())
+    check_item(ok, mission_type=0, home=HOME, config=CONFIG)
 
 
 # --------------------------------------------------------------------------- at mission start
@@ -202,10 +203,10 @@ def test_steep_first_waypoint_leg_is_flown_as_a_spiral_then_a_level_leg() -> Non
     """A 60 deg dive from the vehicle to a waypoint 50 m away and 86.6 m deeper."""
     start, target = (0.0, 0.0, 10.0), (50.0, 0.0, 96.6)
     plan = build_plan(Mission((local(0, 16, *target),)), start=start, home=HOME, default_speed=2.0,
-                      home_is_item0=False)
+                      home_is_item0=False, config=CONFIG)
     spiral, line = plan.segments
     assert isinstance(spiral, Helix) and isinstance(line, Line)
-    assert spiral.radius == VehicleConfig().spiral_radius and spiral.turns == int(spiral.turns) >= 1
+    assert spiral.radius == CONFIG.spiral_radius and spiral.turns == int(spiral.turns) >= 1
     assert math.dist(spiral.position(0.0), start) < 1e-9
     assert spiral.derivative(0.0)[0] > 0.0 and abs(spiral.derivative(0.0)[1]) < 1e-9  # towards the target
     assert math.dist(line.start, (0.0, 0.0, 96.6)) < 1e-9  # below the start, at the target's depth
@@ -231,7 +232,7 @@ def test_legs_within_the_limit_stay_straight() -> None:
 def test_steep_first_helix_is_preceded_by_more_of_itself_at_the_limit() -> None:
     """The report's helix from a vehicle at 5 m: 0.01 turns of 20 m to 200 m."""
     plan = build_plan(Mission((local(0, 18, 0, 0, 200, p1=0.01, p3=20.0),)), start=(0.0, -20.0, 5.0),
-                      home=HOME, default_speed=2.0, home_is_item0=False)
+                      home=HOME, default_speed=2.0, home_is_item0=False, config=CONFIG)
     extra, own = plan.segments
     assert isinstance(extra, Helix) and isinstance(own, Helix)
     assert (own.radius, own.turns, own.clockwise) == (20.0, 0.01, True)
@@ -252,7 +253,7 @@ def test_limited_helix_climbs_too_and_keeps_its_direction() -> None:
 def test_paper_cases_and_gentle_missions_get_no_extra_segments() -> None:
     items = (local(0, 16, 100, 0, 10), local(1, 18, 200, 0, 40, p1=3.0, p3=80.0))
     plan = build_plan(Mission(items), start=(0.0, 0.0, 10.0), home=HOME, default_speed=2.0,
-                      home_is_item0=False)
+                      home_is_item0=False, config=CONFIG)
     assert len(plan.segments) == 3  # the line, the radial line, the helix
 
 

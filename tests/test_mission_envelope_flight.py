@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import math
 
-import pytest
-
 from autopilot.control import Controller
 from autopilot.mission import Home, Mission, MissionItem, VehicleConfig, build_plan
 from autopilot.path import Line, PathSequence
@@ -87,10 +85,10 @@ def test_steep_first_helix_at_25_deg_is_flown_to_its_final_depth() -> None:
     assert closest[0] < REACHED, closest
 
 
-@pytest.mark.xfail(reason="control layer: with LIM_PITCH 30 deg the vehicle cannot hold a 30 deg "
-                          "descent (pitch = path elevation + angle of attack); ends ~20 m off")
-def test_steep_first_helix_at_the_default_30_deg_is_flown_to_its_final_depth() -> None:
-    closest = fly([local(0, 18, 0.0, 80.0, 200.0, p1=0.01, p3=80.0)], heading_north(20.0))
+def test_steep_first_helix_at_30_deg_is_flown_to_its_final_depth() -> None:
+    """A 30 deg spiral needs 30 deg of pitch plus the angle of attack: inside LIM_PITCH (40 deg)."""
+    closest = fly([local(0, 18, 0.0, 80.0, 200.0, p1=0.01, p3=80.0)], heading_north(20.0),
+                  config=VehicleConfig(max_elevation=math.radians(30.0)))
     assert closest[0] < REACHED, closest
 
 

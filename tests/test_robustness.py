@@ -302,7 +302,7 @@ def test_a_short_flood_changes_nothing_under_signing_and_under_the_generic_ident
                             signing_key=key_from_text(key_text) if key_text else None)
         gcs.wait_heartbeat(30.0)
         watcher = VehicleWatcher(gcs.conn)
-        items = read_mission(DEFAULT_MISSION)
+        items = gcs.for_vehicle(read_mission(DEFAULT_MISSION))
         gcs.upload(items)
         params_before = read_params(watcher)
         gcs.arm(True)

@@ -20,7 +20,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 from pymavlink import mavutil
@@ -171,6 +171,7 @@ class GroundStation:
         self.target_component = target_component
         self.say = printer
         self.last_heartbeat: float | None = None
+        self.autopilot: int | None = None  # HEARTBEAT.autopilot of the vehicle, once heard
         self.current_seq = -1
         #: (time_boot_ms, x, y, z [m NED], current mission seq) of every LOCAL_POSITION_NED seen
         self.track: list[tuple[float, float, float, float, int]] = []
@@ -194,6 +195,8 @@ class GroundStation:
                 self.say(f"vehicle: {msg.text}")
             elif kind == "MISSION_CURRENT":
                 self.current_seq = msg.seq
+            elif kind == "HEARTBEAT":
+                self.autopilot = msg.autopilot
             elif kind == "LOCAL_POSITION_NED":
                 self.track.append((msg.time_boot_ms, msg.x, msg.y, msg.z, self.current_seq))
             if types is None or msg.get_type() in types:
@@ -203,6 +206,18 @@ class GroundStation:
         if self.recv(["HEARTBEAT"], timeout) is None:
             raise GcsError(f"no HEARTBEAT from system {self.target_system} within {timeout:.0f} s")
         self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    def for_vehicle(self, items: list[Item]) -> list[Item]:
+        """The items to upload to this vehicle. A QGC WPL file's item 0 is the planned home
+        position (ArduPilot's item 0); QGroundControl does not upload it to a PX4-style vehicle,
+        which would fly it, and neither does this station (a vehicle not announcing
+        MAV_AUTOPILOT_ARDUPILOTMEGA)."""
+        if self.autopilot in (None, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA) or not items or items[0].seq != 0:
+            return items
+        if items[0].command != mavlink.MAV_CMD_NAV_WAYPOINT:
+            return items
+        self.say("item 0 of the file is the planned home: not uploaded to a PX4-style vehicle")
+        return [replace(item, seq=seq) for seq, item in enumerate(items[1:])]
 
     def command(self, command: int, *params: float, timeout: float = 3.0) -> int:
         """COMMAND_LONG with up to 7 params; returns the MAV_RESULT of its COMMAND_ACK."""
@@ -329,6 +344,7 @@ def parser() -> argparse.ArgumentParser:
 
 def fly(gcs: GroundStation, items: list[Item], timeout: float) -> dict:
     """Upload, verify by download, arm, start and follow; returns figures of the operation."""
+    items = gcs.for_vehicle(items)
     upload_s = gcs.upload(items)
     gcs.say(f"uploaded {len(items)} items in {upload_s * 1e3:.0f} ms")
     back = gcs.download()
