@@ -149,13 +149,13 @@ def assert_passed(run: FlowRun) -> None:
 
 
 #: MAVSDK flies the generic identity, where item 0 of examples/helix.waypoints is a normal item at
-#: the surface: its leg to the entry waypoint descends 32 deg, over MIS_MAX_ELEV's 30 deg, so the
+#: the surface: its leg to the entry waypoint descends 32 deg, steeper than MIS_MAX_ELEV, so the
 #: vehicle refuses the upload. The calm-water runs lift the limit to see the flow itself work.
 STEEP_ENTRY = ("MIS_MAX_ELEV=0.6",)
 #: known on main at the time of writing (issue 11): the upload above, and the section-4
 #: disturbance tumbling the vehicle (pitch beyond 85 deg at t = 5.3 s) before the mission starts
 PAPER_XFAIL = pytest.mark.xfail(reason="issue 11: the paper's disturbance tumbles the vehicle before the mission "
-                                       "starts; MAVSDK: the example's entry leg is refused (32 deg > MIS_MAX_ELEV)",
+                                       "starts; MAVSDK: the example's entry leg is refused (32 deg, over MIS_MAX_ELEV)",
                                 strict=False)
 
 
