@@ -29,6 +29,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.geometry import wrap_angle
 from autopilot.modes import Mode, custom_mode
+from link.vehicle import VehicleState
 from plant.disturbance import NoProfile
 from tests.vehicle_bench import Bench, finite
 
@@ -167,5 +168,38 @@ def test_random_ground_station_sessions_keep_the_vehicle_flyable_and_honest(tmp_
             texts = [text for _, text in bench.texts()]
             completed = any("mission complete" in t for t in texts) or bench.brain.plan is None
             assert not flying or completed or checker.worries, "an accepted mission neither flew nor said why"
+    finally:
+        bench.close()
+
+
+@st.composite
+def any_state(draw):
+    """A state the vehicle can be put in: any pitch on the circle, any heading, reversed or fast
+    surge, sideways and vertical drift, spinning, far from the path, at any depth."""
+    angle = st.floats(-math.pi, math.pi)
+    return VehicleState(START[0] + draw(st.floats(-300.0, 300.0)), START[1] + draw(st.floats(-300.0, 300.0)),
+                        draw(st.floats(5.0, 150.0)), draw(angle), draw(angle), draw(st.floats(-5.0, 6.0)),
+                        draw(st.floats(-2.0, 2.0)), draw(st.floats(-2.0, 2.0)), draw(st.floats(-1.0, 1.0)),
+                        draw(st.floats(-1.0, 1.0)))
+
+
+@settings(settings.get_profile("sessions"), max_examples=max(4, EXAMPLES // 2))
+@given(start=any_state(), mode=st.sampled_from([Mode.AUTO, Mode.POSHOLD, Mode.ALT_HOLD, Mode.SURFACE]),
+       calm=st.booleans())
+def test_from_any_state_the_vehicle_returns_to_controlled_flight(tmp_path_factory, start, mode, calm):
+    bench = Bench(tmp_path_factory.mktemp("state"), initial=start, profile=NoProfile() if calm else None)
+    try:
+        if mode is Mode.AUTO:
+            assert bench.upload([HOME_ITEM, (LOCAL, mavlink.MAV_CMD_NAV_LOITER_TURNS, (3.0, 0.0, 80.0, 0.0),
+                                             (START[0], START[1] + 80.0, 50.0))]) == mavlink.MAV_MISSION_ACCEPTED
+        bench.arm()
+        assert bench.set_mode(mode) == mavlink.MAV_RESULT_ACCEPTED
+        if mode is Mode.AUTO:
+            assert bench.start_mission() == mavlink.MAV_RESULT_ACCEPTED
+        bench.run(240.0)
+        last = [s for _, s, _ in bench.samples[-2500:]]  # the last 50 s
+        assert all(finite(s) for _, s, _ in bench.samples)
+        assert not bench.brain.guard.recovering
+        assert max(abs(wrap_angle(s.theta)) for s in last) < math.radians(45.0)
     finally:
         bench.close()
