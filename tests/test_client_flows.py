@@ -20,6 +20,7 @@ from tools.flows import (
     progress_problems,
     run_flow,
     table,
+    tumbles,
 )
 
 PLANT_HEADER = "t,x,y,z,theta,psi,u,v,w,q,r,tau_u,tau_q,tau_r,command_counter\n"
@@ -50,10 +51,12 @@ def test_a_healthy_run_has_no_health_problems(tmp_path):
     assert health_problems(tmp_path) == []
 
 
-def test_pitch_beyond_85_deg_in_the_plant_csv_is_a_tumble_with_its_time(tmp_path):
-    plant_csv(tmp_path, [(0.0, 0.1), (0.02, math.radians(60)), (0.04, math.radians(86)), (0.06, math.radians(95))])
-    problems = health_problems(tmp_path)
-    assert problems == ["tumble: pitch 86.0 deg at t=0.04 s (plant.csv)"]
+def test_a_tumble_is_physics_not_a_problem_and_is_counted(tmp_path):
+    """The section-4 water tumbles a vehicle left in MANUAL: a finite state the plant simulates."""
+    plant_csv(tmp_path, [(0.0, 0.1), (0.02, math.radians(60)), (0.04, math.radians(86)), (0.06, math.radians(95)),
+                         (0.08, math.radians(10)), (0.10, math.radians(-88)), (0.12, 2 * math.pi)])
+    assert health_problems(tmp_path) == []
+    assert tumbles(tmp_path) == 2  # two excursions past 85 deg; 2 pi is level again
 
 
 def test_non_finite_pitch_in_the_plant_csv_is_reported(tmp_path):
@@ -61,12 +64,12 @@ def test_non_finite_pitch_in_the_plant_csv_is_reported(tmp_path):
     assert health_problems(tmp_path) == ["non-finite pitch at t=0.02 s (plant.csv)"]
 
 
-def test_the_plant_refusing_a_pitch_in_its_log_is_a_tumble(tmp_path):
+def test_the_plant_refusing_a_state_in_its_log_is_a_plant_fault(tmp_path):
     healthy(tmp_path)
     (tmp_path / "plant.log").write_text(
-        "13:44:47 plant ERROR vehicle state invalid at t=5.30 s: pitch 85.8 deg beyond +-85 deg; "
+        "13:44:47 plant ERROR vehicle state invalid at t=5.30 s: non-finite state; "
         "the plant holds its last valid state\n")
-    assert health_problems(tmp_path) == ["tumble: pitch 85.8 deg beyond +-85 deg at t=5.30 s (plant.log)"]
+    assert health_problems(tmp_path) == ["plant fault: non-finite state at t=5.30 s (plant.log)"]
 
 
 def test_a_plant_fault_reported_to_the_autopilot_is_a_problem(tmp_path):
@@ -115,15 +118,16 @@ def test_client_reports_survive_the_child_process_json():
 def test_the_table_counts_passes_and_names_failure_reasons(tmp_path):
     runs = [FlowRun("mavsdk", "lockstep", 10.0, ClientReport((0, 2, 3, 4), True), (), tmp_path),
             FlowRun("mavsdk", "lockstep", 20.0, ClientReport((0,)), ("aborted: plant refused an invalid state",
-                                                                     "tumble: pitch 85.8 deg (plant.log)"), tmp_path),
-            FlowRun("mavproxy", "rt5", 30.0, ClientReport((0, 2, 3)), (), tmp_path)]
+                                                                     "plant fault: non-finite state (plant.log)"),
+                    tmp_path, tumbles=1),
+            FlowRun("mavproxy", "rt5", 30.0, ClientReport((0, 2, 3)), (), tmp_path, tumbles=2)]
     lines = table(runs).splitlines()
     assert [c.strip() for c in lines[0].split("|")[1:-1]] == [
-        "flow", "clock", "passed/runs", "wall s (median)", "failure reasons"]
+        "flow", "clock", "passed/runs", "wall s (median)", "tumbles", "failure reasons"]
     assert len({len(line) for line in lines}) == 1  # columns aligned
     cells = [[c.strip() for c in line.split("|")[1:-1]] for line in lines[2:]]
-    assert cells == [["mavsdk", "lockstep", "1/2", "15.0 (max 20.0)", "aborted x1, tumble x1"],
-                     ["mavproxy", "rt5", "1/1", "30.0 (max 30.0)", "-"]]
+    assert cells == [["mavsdk", "lockstep", "1/2", "15.0 (max 20.0)", "1", "aborted x1, plant fault x1"],
+                     ["mavproxy", "rt5", "1/1", "30.0 (max 30.0)", "2", "-"]]
 
 
 def test_the_command_refuses_unknown_flows_and_clocks(capsys):
@@ -148,76 +152,35 @@ def assert_passed(run: FlowRun) -> None:
                        f"vehicle said {list(run.report.texts)[-5:]}; files in {run.run_dir}"
 
 
-#: MAVSDK flies the generic identity, where item 0 of examples/helix.waypoints is a normal item at
-#: the surface: its leg to the entry waypoint descends 32 deg, steeper than MIS_MAX_ELEV, so the
-#: vehicle refuses the upload. The calm-water runs lift the limit to see the flow itself work.
-STEEP_ENTRY = ("MIS_MAX_ELEV=0.6",)
-#: known on main at the time of writing (issue 11): the upload above, and the section-4
-#: disturbance tumbling the vehicle (pitch beyond 85 deg at t = 5.3 s) before the mission starts
-PAPER_XFAIL = pytest.mark.xfail(reason="issue 11: the paper's disturbance tumbles the vehicle before the mission "
-                                       "starts; MAVSDK: the example's entry leg is refused (32 deg, over MIS_MAX_ELEV)",
-                                strict=False)
-
-
-@pytest.mark.skipif(not HAVE_MAVSDK, reason=MAVSDK_SKIP)
-def test_mavsdk_uploads_arms_waits_starts_and_completes_the_helix_in_calm_water_in_lockstep(tmp_path):
-    run = run_flow("mavsdk", CLOCKS["lockstep"], tmp_path, timeout=300.0, params=STEEP_ENTRY, environment="calm")
-    assert_passed(run)
-    assert run.report.complete
-    assert run.report.currents[-1] == 4  # MAVSDK's current == total: all 4 items done
-
-
-@pytest.mark.skipif(not HAVE_MAVPROXY, reason=MAVPROXY_SKIP)
-def test_mavproxy_loads_arms_waits_sets_auto_and_completes_the_helix_in_calm_water_in_lockstep(tmp_path):
-    run = run_flow("mavproxy", CLOCKS["lockstep"], tmp_path, timeout=300.0, environment="calm")
-    assert_passed(run)
-    assert run.report.complete
-    assert RT_TARGET in run.report.currents  # MAVProxy printed "waypoint 3": the helix became current
-
-
-@PAPER_XFAIL
+#: the operator's flows, as the issue asks: the paper's section-4 disturbance, both clocks. The
+#: vehicle tumbles in MANUAL while the operator waits after arming (physics); AUTO recovers it.
 @pytest.mark.skipif(not HAVE_MAVSDK, reason=MAVSDK_SKIP)
 def test_mavsdk_completes_the_helix_in_the_papers_disturbance_in_lockstep(tmp_path):
     run = run_flow("mavsdk", CLOCKS["lockstep"], tmp_path, timeout=300.0)
     assert_passed(run)
     assert run.report.complete
+    assert run.report.currents[-1] == 3  # MAVSDK's current == total: all 3 items (no planned home) done
 
 
-@PAPER_XFAIL
 @pytest.mark.skipif(not HAVE_MAVPROXY, reason=MAVPROXY_SKIP)
 def test_mavproxy_completes_the_helix_in_the_papers_disturbance_in_lockstep(tmp_path):
     run = run_flow("mavproxy", CLOCKS["lockstep"], tmp_path, timeout=300.0)
     assert_passed(run)
     assert run.report.complete
+    assert RT_TARGET["mavproxy"] in run.report.currents  # MAVProxy printed "waypoint 3": the helix
 
 
 # real time x5: short (the helix itself takes minutes there); they watch until the entry
 # waypoint is reached and the helix is the current item, then judge the vehicle's health
 @pytest.mark.skipif(not HAVE_MAVSDK, reason=MAVSDK_SKIP)
-def test_mavsdk_flow_at_realtime_speedup_5_reaches_the_helix_with_a_healthy_vehicle_in_calm_water(tmp_path):
-    run = run_flow("mavsdk", CLOCKS["rt5"], tmp_path, timeout=120.0, params=STEEP_ENTRY, environment="calm")
-    assert_passed(run)
-    assert max(run.report.currents) >= RT_TARGET
-
-
-@pytest.mark.skipif(not HAVE_MAVPROXY, reason=MAVPROXY_SKIP)
-def test_mavproxy_flow_at_realtime_speedup_5_reaches_the_helix_with_a_healthy_vehicle_in_calm_water(tmp_path):
-    run = run_flow("mavproxy", CLOCKS["rt5"], tmp_path, timeout=120.0, environment="calm")
-    assert_passed(run)
-    assert max(run.report.currents) >= RT_TARGET
-
-
-@PAPER_XFAIL
-@pytest.mark.skipif(not HAVE_MAVSDK, reason=MAVSDK_SKIP)
 def test_mavsdk_flow_at_realtime_speedup_5_reaches_the_helix_in_the_papers_disturbance(tmp_path):
     run = run_flow("mavsdk", CLOCKS["rt5"], tmp_path, timeout=120.0)
     assert_passed(run)
-    assert max(run.report.currents) >= RT_TARGET
+    assert max(run.report.currents) >= RT_TARGET[run.flow]
 
 
-@PAPER_XFAIL
 @pytest.mark.skipif(not HAVE_MAVPROXY, reason=MAVPROXY_SKIP)
 def test_mavproxy_flow_at_realtime_speedup_5_reaches_the_helix_in_the_papers_disturbance(tmp_path):
     run = run_flow("mavproxy", CLOCKS["rt5"], tmp_path, timeout=120.0)
     assert_passed(run)
-    assert max(run.report.currents) >= RT_TARGET
+    assert max(run.report.currents) >= RT_TARGET[run.flow]

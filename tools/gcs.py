@@ -155,6 +155,22 @@ def same_item(a: Item, b: Item, xy_tolerance: float | None = None) -> bool:
     return True
 
 
+def for_autopilot(items: list[Item], autopilot: int) -> list[Item]:
+    """The items of a mission file to upload to a vehicle announcing `autopilot`. A QGC WPL
+    file's item 0 is the planned home position (ArduPilot's item 0, never flown there);
+    QGroundControl does not upload it to a PX4-style vehicle, which would fly it, and neither
+    does this station: for any autopilot but MAV_AUTOPILOT_ARDUPILOTMEGA it is left out and the
+    rest renumbered."""
+    if autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA or not items or items[0].seq != 0:
+        return items
+    if items[0].command != mavlink.MAV_CMD_NAV_WAYPOINT or len(items) < 2:
+        return items
+    rest = [replace(item, seq=seq) for seq, item in enumerate(items[1:])]
+    if items[0].current:  # the file's current item was home: the first one left takes its place
+        rest[0] = replace(rest[0], current=1)
+    return rest
+
+
 class GroundStation:
     """A pymavlink connection acting as a GCS (sysid 255, compid 190) towards vehicle `target`."""
 
@@ -208,16 +224,13 @@ class GroundStation:
         self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
 
     def for_vehicle(self, items: list[Item]) -> list[Item]:
-        """The items to upload to this vehicle. A QGC WPL file's item 0 is the planned home
-        position (ArduPilot's item 0); QGroundControl does not upload it to a PX4-style vehicle,
-        which would fly it, and neither does this station (a vehicle not announcing
-        MAV_AUTOPILOT_ARDUPILOTMEGA)."""
-        if self.autopilot in (None, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA) or not items or items[0].seq != 0:
+        """The items to upload to this vehicle (`for_autopilot` with its HEARTBEAT.autopilot)."""
+        if self.autopilot is None:
             return items
-        if items[0].command != mavlink.MAV_CMD_NAV_WAYPOINT:
-            return items
-        self.say("item 0 of the file is the planned home: not uploaded to a PX4-style vehicle")
-        return [replace(item, seq=seq) for seq, item in enumerate(items[1:])]
+        chosen = for_autopilot(items, self.autopilot)
+        if len(chosen) != len(items):
+            self.say("item 0 of the file is the planned home: not uploaded to a PX4-style vehicle")
+        return chosen
 
     def command(self, command: int, *params: float, timeout: float = 3.0) -> int:
         """COMMAND_LONG with up to 7 params; returns the MAV_RESULT of its COMMAND_ACK."""
