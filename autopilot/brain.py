@@ -11,10 +11,16 @@
 - POSHOLD, GUIDED: keep position as an AUV can: a circle of `hold_radius` through the vehicle,
   turning towards its heading, at the current depth.
 - SURFACE: climb along the heading at no more than `surface_climb` to depth 0, then stay there.
-- MANUAL: zero forces unless MANUAL_CONTROL is fresh: x -> tau_u, z (500 neutral) -> tau_q,
-  r -> tau_r, each scaled to its saturation limit.
-Failsafes (parameters in the one table, announced by STATUSTEXT, shown in HEARTBEAT as
-MAV_STATE_CRITICAL): ground-station heartbeat lost for FS_GCS_TIMEOUT after one was seen ->
+- MANUAL (pilot input only, as ArduSub): zero forces unless MANUAL_CONTROL is fresh: x -> tau_u, z (500 neutral) -> tau_q,
+  r -> tau_r, each scaled to its saturation limit and saturated there.
+Flight envelope (autopilot/recovery.py): in every mode a pitch beyond RCV_PITCH is the
+"attitude" condition; armed and not in MANUAL, the vehicle flies the recovery law until it is
+level, calm and at speed, then the mode resumes from where the vehicle is. A mission that cannot
+be flown says so: an item passed far from its end (WARNING), a vehicle that cannot make headway
+(the "mission" condition). Conditions (`condition`) are what HEARTBEAT, SYS_STATUS and STATUSTEXT
+report (MavlinkVehicle.set_condition, docs/health.md); arming starts the law afresh.
+Failsafes (parameters in the one table, announced as the "failsafe" condition, shown in HEARTBEAT
+as MAV_STATE_CRITICAL): ground-station heartbeat lost for FS_GCS_TIMEOUT after one was seen ->
 FS_GCS_ACTION (warn, hold depth, surface, disarm); deeper than FS_MAX_DEPTH or closer than
 FS_MIN_ALT to the seabed -> SURFACE; navigation state lost -> zero forces (autopilot.node). At
 the end of a mission MIS_END_ACTION says: loiter on the last helix at its final depth, hold depth
@@ -206,8 +212,8 @@ class MissionBrain:
             self.plan = None
 
     def plant_lost(self, t: float) -> None:
-        """The node announces the loss as the "navigation" condition; the law's memories are
-        of a vehicle it no longer sees."""
+        """Nothing to do here: the node commands zero forces and announces the loss (the
+        "navigation" condition); `plant_back` restarts the law when the state returns."""
 
     def plant_back(self, t: float, restarted: bool) -> None:
         if restarted:
