@@ -11,8 +11,9 @@
 - POSHOLD, GUIDED: keep position as an AUV can: a circle of `hold_radius` through the vehicle,
   turning towards its heading, at the current depth.
 - SURFACE: climb along the heading at no more than `surface_climb` to depth 0, then stay there.
-- MANUAL (pilot input only, as ArduSub): zero forces unless MANUAL_CONTROL is fresh: x -> tau_u, z (500 neutral) -> tau_q,
-  r -> tau_r, each scaled to its saturation limit and saturated there.
+- MANUAL (pilot input only, as ArduSub): zero forces unless MANUAL_CONTROL is fresh:
+  x -> tau_u, z (500 neutral) -> tau_q, r -> tau_r, each scaled to its saturation limit and
+  saturated there.
 Flight envelope (autopilot/recovery.py): in every mode a pitch beyond RCV_PITCH is the
 "attitude" condition; armed and not in MANUAL, the vehicle flies the recovery law until it is
 level, calm and at speed, then the mode resumes from where the vehicle is. A mission that cannot
