@@ -155,18 +155,18 @@ def assert_passed(run: FlowRun) -> None:
 #: the operator's flows, as the issue asks: the paper's section-4 disturbance, both clocks. The
 #: vehicle tumbles in MANUAL while the operator waits after arming (physics); AUTO recovers it.
 @pytest.mark.skipif(not HAVE_MAVSDK, reason=MAVSDK_SKIP)
-def test_mavsdk_completes_the_helix_in_the_papers_disturbance_in_lockstep(tmp_path):
-    run = run_flow("mavsdk", CLOCKS["lockstep"], tmp_path, timeout=300.0)
+def test_mavsdk_flow_in_lockstep_reaches_the_helix_in_the_papers_disturbance(tmp_path):
+    """CI watches until the helix is current (the tumble while waiting and its recovery are
+    behind); `python -m tools.flows` flies the whole mission, ten times."""
+    run = run_flow("mavsdk", CLOCKS["lockstep"], tmp_path, target=RT_TARGET["mavsdk"], timeout=300.0)
     assert_passed(run)
-    assert run.report.complete
-    assert run.report.currents[-1] == 3  # MAVSDK's current == total: all 3 items (no planned home) done
+    assert max(run.report.currents) >= RT_TARGET["mavsdk"]
 
 
 @pytest.mark.skipif(not HAVE_MAVPROXY, reason=MAVPROXY_SKIP)
-def test_mavproxy_completes_the_helix_in_the_papers_disturbance_in_lockstep(tmp_path):
-    run = run_flow("mavproxy", CLOCKS["lockstep"], tmp_path, timeout=300.0)
+def test_mavproxy_flow_in_lockstep_reaches_the_helix_in_the_papers_disturbance(tmp_path):
+    run = run_flow("mavproxy", CLOCKS["lockstep"], tmp_path, target=RT_TARGET["mavproxy"], timeout=300.0)
     assert_passed(run)
-    assert run.report.complete
     assert RT_TARGET["mavproxy"] in run.report.currents  # MAVProxy printed "waypoint 3": the helix
 
 
