@@ -15,7 +15,10 @@ socket accepts connections, then serves until SIGINT/SIGTERM. In-process::
 
     hub = start_hub(port=0); ...; hub.stop()
 
-A plain HTTP GET on the URL serves python-can-remote's web trace page.
+The hub answers the websocket upgrade and nothing else: python-can-remote's own handler serves
+its web trace page, and with it any file the hub's user can read (it appends the raw request path
+to its web folder). Here a plain GET gets 403, and so does an upgrade whose ``Origin`` header (sent
+by web browsers, never by python-can) is not a loopback origin: a web page cannot drive the bus.
 
 CAN FD through the hub (checked against python-can-remote 0.3.0 sources and by the tests):
 the client negotiates the ``can.binary+json.v1`` websocket subprotocol, whose binary message
@@ -44,6 +47,7 @@ per-client threads (woken by one frame on the hub's channel), which then shut th
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import logging
 import signal
 import socket
@@ -54,6 +58,7 @@ import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from types import FrameType
+from urllib.parse import urlsplit
 
 import can
 from can_remote import RemoteServer
@@ -106,9 +111,32 @@ class _HubProtocol(RemoteServerProtocol):
         self.running = False  # the sender thread leaves its loop and shuts the bus down
 
 
+def loopback_origin(origin: str) -> bool:
+    """True when a websocket ``Origin`` names this machine (127.0.0.0/8, ::1 or localhost)."""
+    host = urlsplit(origin).hostname or ""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 class _HubHandler(ClientRequestHandler):
     """The websocket upgrade of ``ClientRequestHandler.start_websocket`` (python-can-remote
-    0.3.0), serving each client with :class:`_HubProtocol` and always unlisting it."""
+    0.3.0), serving each client with :class:`_HubProtocol` and always unlisting it; every
+    other request is refused (module docstring)."""
+
+    def do_GET(self) -> None:  # noqa: N802 - BaseHTTPRequestHandler's name
+        if self.headers.get("Upgrade", "").lower() != "websocket":
+            self.send_error(403, "this hub answers CAN websocket upgrades only")
+            return
+        origin = self.headers.get("Origin")
+        if origin is not None and not loopback_origin(origin):
+            _log.warning("refused a websocket upgrade from origin %r", origin)
+            self.send_error(403, "websocket origin not allowed")
+            return
+        self.start_websocket()
 
     def start_websocket(self) -> None:
         self.send_response(101)
