@@ -109,6 +109,10 @@ class Loaded(Generic[T]):
     moved_to: Path | None = None
 
 
+#: larger state files are corrupt: a full mission (VehicleConfig.capacity items) is far smaller
+MAX_DOCUMENT_BYTES = 16 * 1024 * 1024
+
+
 def _move_aside(path: Path, wall_clock: Callable[[], float]) -> Path:
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(wall_clock()))
     target = path.with_name(f"{path.name}.corrupt-{stamp}")
@@ -133,8 +137,11 @@ def read_document(path: Path, schema: str, parse: Callable[[Any], T], version: i
     """Load a file written by `write_document` and `parse` its payload; never half-load.
 
     Returns Loaded(None) if the file does not exist. If the file is unreadable as a sound
-    document of `schema`/`version`, or `parse` raises ValueError/KeyError/TypeError, the
-    file is moved aside and Loaded(None, problem, moved_to) is returned.
+    document of `schema`/`version` (nested deeper than Python's parser goes, or larger than
+    MAX_DOCUMENT_BYTES, included), or `parse` raises ValueError/KeyError/TypeError, the
+    file is moved aside and Loaded(None, problem, moved_to) is returned. A path that cannot be
+    read (a directory in its place, no permission) or a corrupt file that cannot be moved aside
+    gives Loaded(None, problem): the caller starts with defaults and says why, never fails.
     Temporary files left by a write that was interrupted are removed.
     """
     path = Path(path)
@@ -144,8 +151,15 @@ def read_document(path: Path, schema: str, parse: Callable[[Any], T], version: i
         raw = path.read_bytes()
     except FileNotFoundError:
         return Loaded(None)
+    except OSError as exc:
+        return Loaded(None, f"{path.name} cannot be read ({exc.strerror or exc}); starting from defaults")
     try:
-        envelope = json.loads(raw)
+        if len(raw) > MAX_DOCUMENT_BYTES:
+            raise ValueError(f"{len(raw)} bytes, more than {MAX_DOCUMENT_BYTES}")
+        try:
+            envelope = json.loads(raw)
+        except RecursionError:
+            raise ValueError("nested too deeply to parse") from None
         if not isinstance(envelope, dict):
             raise ValueError("not a JSON object")
         if envelope.get("schema") != schema:
@@ -158,7 +172,11 @@ def read_document(path: Path, schema: str, parse: Callable[[Any], T], version: i
             raise ValueError("checksum mismatch (file modified or partly written)")
         value = parse(payload)
     except (ValueError, KeyError, TypeError) as exc:
-        moved = _move_aside(path, wall_clock)
+        try:
+            moved = _move_aside(path, wall_clock)
+        except OSError as move_error:
+            return Loaded(None, f"{path.name} is corrupt ({exc}) and could not be moved aside "
+                                f"({move_error.strerror or move_error}); starting from defaults")
         return Loaded(None, f"{path.name} is corrupt ({exc}); moved aside to {moved.name}",
                       moved)
     return Loaded(value)

@@ -173,3 +173,34 @@ def test_corrupt_params_file_falls_back_to_defaults(tmp_path: Path) -> None:
     assert store.gains() == Gains()  # nothing half-loaded: GUI_KX stays at its default too
     assert store.load_problem is not None and "GUI_KY" in store.load_problem
     assert list(tmp_path.glob("params.json.corrupt-*"))
+
+
+def test_a_deeply_nested_state_file_is_corrupt_not_a_crash(tmp_path: Path) -> None:
+    """What was seen (issue 12): '[' * 200000 in mission.json gave RecursionError at every start."""
+    (tmp_path / MissionStore.FILENAME).write_text("[" * 200_000)
+    store = MissionStore(tmp_path)
+    assert len(store.mission) == 0
+    assert store.load_problem is not None and "nested too deeply" in store.load_problem
+    assert list(tmp_path.glob("mission.json.corrupt-*"))
+
+
+def test_a_directory_in_place_of_the_state_file_starts_from_defaults_and_says_why(tmp_path: Path) -> None:
+    (tmp_path / MissionStore.FILENAME).mkdir()
+    store = MissionStore(tmp_path)
+    assert len(store.mission) == 0
+    assert store.load_problem is not None and "cannot be read" in store.load_problem
+
+
+def test_a_corrupt_file_that_cannot_be_moved_aside_still_loads_defaults(tmp_path: Path, monkeypatch) -> None:
+    import autopilot.persist as persist
+
+    path = tmp_path / "doc.json"
+    path.write_text("{not json")
+
+    def refuse(*_args, **_kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(persist.os, "replace", refuse)
+    loaded = read_document(path, "s", lambda payload: payload)
+    assert loaded.value is None and loaded.moved_to is None
+    assert "could not be moved aside" in loaded.problem and path.exists()
