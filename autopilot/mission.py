@@ -152,13 +152,13 @@ VEHICLE_PARAM_TABLE: tuple[ParamSpec, ...] = (
     ParamSpec("FS_GCS_TIMEOUT", "gcs_timeout", 5.0, 0.5, 600.0, "s",
               "ground-station heartbeat lost after this long (once one was seen)"),
     ParamSpec("FS_GCS_ACTION", "gcs_action", 1.0, 0.0, 3.0, "-",
-              "on ground-station loss: 0 warn, 1 hold depth, 2 surface, 3 disarm"),
+              "on ground-station loss: 0 warn, 1 hold depth, 2 surface, 3 disarm", integer=True),
     ParamSpec("FS_MAX_DEPTH", "fs_max_depth", 250.0, 1.0, 11000.0, "m", "deeper than this: surface"),
     ParamSpec("FS_MIN_ALT", "fs_min_altitude", 5.0, 0.0, 1000.0, "m",
               "closer than this to the seabed (SEABED_DEPTH): surface"),
     ParamSpec("SEABED_DEPTH", "seabed_depth", 0.0, 0.0, 11000.0, "m", "seabed depth for FS_MIN_ALT (0: unknown)"),
     ParamSpec("MIS_END_ACTION", "end_action", 0.0, 0.0, 2.0, "-",
-              "after the last item: 0 loiter on the last helix, 1 hold depth, 2 surface"),
+              "after the last item: 0 loiter on the last helix, 1 hold depth, 2 surface", integer=True),
     ParamSpec("MIS_MAX_ELEV", "max_elevation", math.radians(20.0), 0.01, 1.4, "rad",
               "steepest mission leg (path elevation, eq 4; 0.35 = 20 deg, LIM_PITCH less the attack angle the "
               "section-4 water drives): steeper legs between items "

@@ -18,7 +18,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One parameter: MAVLink id (<= 16 chars), Gains field, default, range, unit, meaning."""
+    """One parameter: MAVLink id (<= 16 chars), Gains field, default, range, unit, meaning;
+    `integer`: only whole numbers (an enumeration or a count)."""
 
     name: str
     field: str
@@ -27,6 +28,7 @@ class ParamSpec:
     maximum: float
     unit: str
     meaning: str
+    integer: bool = False
 
     def check(self, value: float) -> None:
         """Raise ValueError naming the parameter if `value` is not finite or out of range
@@ -42,6 +44,8 @@ class ParamSpec:
             raise ValueError(
                 f"{self.name}: {value:g} outside [{self.minimum:g}, {self.maximum:g}] {self.unit}"
             )
+        if self.integer and value != int(value):
+            raise ValueError(f"{self.name}: {value!r} is not a whole number ({self.meaning})")
 
 
 _Q = math.pi / 4

@@ -147,6 +147,8 @@ def test_param_set_is_persisted_and_reloaded(tmp_path: Path) -> None:
     ("GUI_KX", 11.0, "outside"),
     ("FUZ_SIGMA", 0.3, "Table 2"),  # |sigma| < c/6 = 0.2236 for lambda = 0.5
     ("NO_SUCH_PARAM", 1.0, "unknown"),
+    ("FS_GCS_ACTION", 2.9999, "whole number"),  # issue 12: it acted as 2
+    ("MIS_END_ACTION", 0.5, "whole number"),
 ])
 def test_refused_param_set_changes_nothing(tmp_path: Path, name: str, value: float,
                                            reason: str) -> None:
