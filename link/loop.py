@@ -235,9 +235,12 @@ class CsvLog:
 class CanEndpoint:
     """One node's side of the CAN bus: sends frame lists and decodes what arrives, counting
     frames, bus time at 1 Mbit/s, send failures and rejected frames into `stats`; `faults`
-    holds the TX_FAILED / RX_REJECTED bits of the node's status frame."""
+    holds the TX_FAILED / RX_REJECTED bits of the node's status frame. Rejected frames are
+    logged at most once per `log_interval` wall seconds: the first one in full, then how many
+    were rejected since (a flood of garbage must not become a flood of log)."""
 
-    def __init__(self, bus, profile: str, stats: LoopStats, log: logging.Logger) -> None:
+    def __init__(self, bus, profile: str, stats: LoopStats, log: logging.Logger, log_interval: float = 1.0,
+                 clock=time.monotonic) -> None:
         from link.can_contract import Decoder
 
         self.bus = bus
@@ -246,6 +249,10 @@ class CanEndpoint:
         self.log = log
         self.decoder = Decoder(profile)
         self.faults = 0
+        self.log_interval = log_interval
+        self.clock = clock
+        self._logged_at = -math.inf
+        self._unlogged = 0  # rejected since the last log line
 
     def send(self, messages) -> bool:
         from link.can_contract import Fault, message_bits
@@ -290,9 +297,14 @@ class CanEndpoint:
         self.stats.frames_received += 1
         frame = self.decoder.feed(msg)
         if self.decoder.rejected_total != self.stats.frames_rejected:
+            self._unlogged += self.decoder.rejected_total - self.stats.frames_rejected
             self.stats.frames_rejected = self.decoder.rejected_total
             self.faults |= Fault.RX_REJECTED
-            self.log.warning("rejected CAN frame: %s", self.decoder.last_rejection_detail)
+            now = self.clock()
+            if now - self._logged_at >= self.log_interval:
+                more = f" (and {self._unlogged - 1} more since the last report)" if self._unlogged > 1 else ""
+                self.log.warning("rejected CAN frame: %s%s", self.decoder.last_rejection_detail, more)
+                self._logged_at, self._unlogged = now, 0
         return frame
 
     def rejected_by_reason(self) -> dict[str, int]:

@@ -155,3 +155,38 @@ def test_speedup_meter_warns_every_ten_wall_seconds_while_below_90_percent_of_th
     assert "x10" in warnings[0] and "5.0x" in warnings[-1]
     lockstep = SpeedupMeter(requested=None, wall0=0.0)  # nothing requested: nothing to fall short of
     assert not any(lockstep.record(float(k), 0.1 * k) for k in range(1, 100))
+
+
+def test_a_flood_of_rejected_can_frames_is_logged_once_a_second_with_a_count():
+    """Issue 12: one WARNING per rejected frame made 4.4 MB of log a minute under a flood."""
+    import logging
+
+    import can
+
+    from link.loop import CanEndpoint, LoopStats
+
+    class Clock:
+        t = 0.0
+
+        def __call__(self) -> float:
+            return self.t
+
+    records: list[str] = []
+
+    class Keep(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            records.append(record.getMessage())
+
+    log = logging.getLogger("test.flood")
+    log.addHandler(Keep())
+    log.propagate = False
+    clock = Clock()
+    endpoint = CanEndpoint(None, "fd", LoopStats("test", "lockstep"), log, clock=clock)
+    garbage = can.Message(arbitration_id=0x7FF, data=b"\x00", is_extended_id=False)
+    for i in range(500):
+        clock.t = i * 0.01  # 500 frames in 5 s
+        endpoint.decode(garbage)
+    assert endpoint.stats.frames_rejected == 500
+    assert 4 <= len(records) <= 6
+    assert all(r.startswith("rejected CAN frame") for r in records)
+    assert "(and 99 more since the last report)" in records[1]

@@ -253,7 +253,9 @@ def test_corrupt_can_frames_are_rejected_by_both_nodes_and_counted(flight):
 
 def test_autopilot_log_shows_the_refusals_and_no_handler_error(flight):
     assert "error handling" not in flight.log and "Traceback" not in flight.log
-    assert flight.log.count("param set refused") > 0 and flight.log.count("rejected CAN frame") >= CAN_FRAMES
+    assert flight.log.count("param set refused") > 0 and flight.log.count("rejected CAN frame") > 0
+    # rejected frames are summarised (one line a second with a count), not logged one by one
+    assert flight.log.count("rejected CAN frame") < CAN_FRAMES
 
 
 def test_refusals_under_a_flood_do_not_flood_the_ground_station_with_statustext(flight):
