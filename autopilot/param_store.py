@@ -177,6 +177,30 @@ def _param_id(msg: Any) -> str:
     return raw.split("\x00", 1)[0]
 
 
+#: whole-number MAV_PARAM_TYPEs and their ranges, for the C-cast encoding
+_INTEGER_TYPES = {mavlink.MAV_PARAM_TYPE_UINT8: (0, 2**8 - 1), mavlink.MAV_PARAM_TYPE_INT8: (-2**7, 2**7 - 1),
+                  mavlink.MAV_PARAM_TYPE_UINT16: (0, 2**16 - 1), mavlink.MAV_PARAM_TYPE_INT16: (-2**15, 2**15 - 1),
+                  mavlink.MAV_PARAM_TYPE_UINT32: (0, 2**32 - 1), mavlink.MAV_PARAM_TYPE_INT32: (-2**31, 2**31 - 1)}
+
+
+def check_encoding(name: str, value: float, param_type: int) -> None:
+    """PARAM_SET's value under this vehicle's encoding, C-cast (ArduPilot's, announced as
+    MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST): an integer param_type carries the number itself
+    as a float, so it must be whole and within its type. A bytewise-encoded integer (PX4's: the
+    integer's bits in the float) reads as a tiny or odd float and is refused with that reason,
+    never stored (issue 12: a bytewise 2 became GUI_KX = 2.8e-45)."""
+    if param_type in (mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_REAL64):
+        return
+    if param_type not in _INTEGER_TYPES:
+        raise ParamRejected(f"{name}: param_type {param_type} is not supported "
+                            "(REAL32 or an integer type up to 32 bits)")
+    low, high = _INTEGER_TYPES[param_type]
+    kind = mavlink.enums["MAV_PARAM_TYPE"][param_type].name
+    if not math.isfinite(value) or value != int(value) or not low <= value <= high:
+        raise ParamRejected(f"{name}: {value!r} is not a {kind} value; this vehicle uses the C-cast encoding "
+                            "(the number itself as a float, PARAM_ENCODE_C_CAST), not the bytewise one")
+
+
 def handle_param_message(store: ParamStore, msg: Any) -> ParamReply:
     """Serve one decoded PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET (R8).
 
@@ -199,6 +223,7 @@ def handle_param_message(store: ParamStore, msg: Any) -> ParamReply:
         name = _param_id(msg)
         index = store.index(name)
         try:
+            check_encoding(name, msg.param_value, msg.param_type)
             store.set(name, msg.param_value)
             reply.changed = name
         except ParamRejected as exc:
