@@ -48,6 +48,7 @@ from link.can_contract import (
 )
 from link.loop import CanEndpoint, CsvLog, LoopStats, Pacer, SpeedupMeter, percentile
 from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
+from plant.actuators import VEHICLE_ACTUATORS, ActuatorLimits
 from plant.plant import Plant
 
 log = logging.getLogger("plant")
@@ -91,7 +92,8 @@ class PlantNode:
                  speedup: float = 1.0, command_timeout: float = 0.1, announce_interval: float = 0.25,
                  duration: float | None = None, log_path: Path | None = None,
                  clock: Callable[[], float] = time.monotonic, telemetry=None,
-                 command_wait: float | None = None, sleep: Callable[[float], None] = time.sleep) -> None:
+                 command_wait: float | None = None, sleep: Callable[[float], None] = time.sleep,
+                 actuators: ActuatorLimits = VEHICLE_ACTUATORS) -> None:
         """`command_wait`: above x1, the wall seconds the plant waits for the command on its
         state before it applies the held one (default max(command_timeout / speedup, 0.1): a hub
         or scheduler hiccup is not a lost autopilot). `clock` and `sleep` are the wall clock's
@@ -115,6 +117,9 @@ class PlantNode:
         self.link = CanEndpoint(bus, profile, self.stats, log)
         self.faults = 0  # RX_TIMEOUT and NON_FINITE; the link adds TX_FAILED and RX_REJECTED
         self.stale_commands = 0
+        self.actuators = actuators  # what the vehicle's actuators can give (plant/actuators.py)
+        self.saturated_commands = 0
+        self._saturation_logged = -math.inf
         self.command_waits = 0  # above x1: steps that waited for their command ...
         self.command_wait_time = 0.0  # ... for this many wall seconds in all
         self.command_stalls = 0  # ... and steps whose command did not come within command_wait
@@ -147,6 +152,16 @@ class PlantNode:
     def _advance(self, wrench: Wrench, counter: int) -> None:
         if self.diverged is not None:
             return  # the model left its domain: hold the last valid state, keep answering
+        applied = self.actuators.apply(wrench)
+        if applied != wrench:
+            self.saturated_commands += 1
+            now = self.clock()
+            if now - self._saturation_logged >= 1.0:
+                self._saturation_logged = now
+                log.warning("command %s beyond what the actuators give: applied %s (%d so far)",
+                            tuple(round(v, 1) for v in wrench), tuple(round(v, 1) for v in applied),
+                            self.saturated_commands)
+            wrench = applied
         self._log_row(wrench, counter)
         before = (self.plant.state, self.plant.t, self.plant.steps)
         self.plant.advance(wrench, self.period)
@@ -196,6 +211,7 @@ class PlantNode:
                 self.stats.take_speedup(self.meter)
             self.stats.extra = {
                 "stale_commands": self.stale_commands,
+                "saturated_commands": self.saturated_commands,
                 "command_waits": self.command_waits,
                 "command_wait_s": self.command_wait_time,
                 "command_stalls": self.command_stalls,

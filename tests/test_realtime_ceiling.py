@@ -327,3 +327,21 @@ def test_a_realtime_run_beyond_what_the_machine_keeps_applies_every_command_to_i
         reference = simulate(helix_case(), duration=10.0, wire_float32=True)
         for column in ("x", "y", "z", "theta", "psi", "tau_u", "tau_q", "tau_r"):
             np.testing.assert_array_equal(flown[column], reference[column], err_msg=column)
+
+
+def test_the_plant_applies_only_what_its_actuators_give():
+    """Issue 12: a second sender made the plant apply tau_u = 1e6 N (500 x LIM_TAU_U)."""
+    from link.vehicle import Wrench
+    from plant.actuators import VEHICLE_ACTUATORS
+
+    limits = VEHICLE_ACTUATORS
+    assert limits.apply(Wrench(1e6, -1e7, float("nan"))) == Wrench(limits.tau_u, -limits.tau_q, 0.0)
+    assert limits.apply(Wrench(100.0, -200.0, 300.0)) == Wrench(100.0, -200.0, 300.0)
+    initial = helix_case().initial
+    clock = FakeClock()
+    node = PlantNode(ScriptedBus(clock), Plant(initial), PERIOD, lockstep=True, clock=clock)
+    node._advance(Wrench(1e6, 0.0, 0.0), 0)
+    reference = Plant(initial)
+    reference.advance(Wrench(limits.tau_u, 0.0, 0.0), PERIOD)
+    assert node.plant.state == reference.state
+    assert node.saturated_commands == 1
