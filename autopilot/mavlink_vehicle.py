@@ -115,6 +115,7 @@ from autopilot.modes import (
 from autopilot.param_store import ParamStore, handle_param_message
 from autopilot.params import PARAMS_BY_NAME
 from autopilot.path import Vec3
+from autopilot.persist import read_document, write_document
 from link.mavlink_signing import SignatureChecker, carries_signature, enable_outgoing
 from link.vehicle import VehicleState, kinematics
 
@@ -137,6 +138,8 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)  # R1.5
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV
+SIGNING_FILE = "signing.json"  # in state_dir: the signing timestamp kept across restarts
+SIGNING_SAVE_INTERVAL = 1.0  # s between saves of it (while signed frames arrive)
 TEXT_RATE = 10.0  # STATUSTEXT per second below CRITICAL, on average
 TEXT_BURST = 20  # and at most this many at once
 MISSION_END_MODE = Mode.POSHOLD  # R3.4: a non-mission mode once the mission is over
@@ -492,7 +495,9 @@ class MavlinkVehicle:
         self._text_time: float | None = None
         self._texts_suppressed = 0
         # R10: with a key, everything sent is signed and only verified frames are obeyed
-        self.signing: SignatureChecker | None = None if signing_key is None else SignatureChecker(signing_key)
+        self._signing_path = None if state_dir is None else Path(state_dir) / SIGNING_FILE
+        self._signing_saved = -math.inf
+        self.signing: SignatureChecker | None = None
         self.trusted_links = frozenset(trusted_links)
         self.last_gcs_heartbeat: float | None = None
         self._events: list[VehicleEvent] = []
@@ -501,6 +506,8 @@ class MavlinkVehicle:
         for problem in (self.missions.store.load_problem, self.params.load_problem):
             if problem:  # a corrupt state file, moved aside: logged now, announced at the first poll
                 self._queue_text(mavlink.MAV_SEVERITY_WARNING, problem)
+        if signing_key is not None:
+            self.signing = SignatureChecker(signing_key, floor=self._signing_floor())
         self._statustext_id = 0
         self._encoders: dict[tuple[int, Any], mavlink.MAVLink] = {}
         self._peers: list[dict[Any, float]] = []
@@ -791,6 +798,7 @@ class MavlinkVehicle:
                 self.stats["signature_rejected"] += 1
                 log.debug("%s from %s refused: %s", kind, address, refused)
                 return
+            self._save_signing(now)
         self.stats["messages"] += 1
         self._remember(link, address, now)
         if not self._for_me(msg):
@@ -1382,6 +1390,29 @@ class MavlinkVehicle:
         if msg.type == mavlink.MAV_TYPE_GCS and (self.signing is None or carries_signature(msg)):
             self.last_gcs_heartbeat = now
 
+    def _signing_floor(self) -> int:
+        """The signing timestamp persisted before a restart (0: none), `SIGNING_FILE`."""
+        if self._signing_path is None:
+            return 0
+        loaded = read_document(self._signing_path, "auv-autopilot/signing", lambda p: int(p["timestamp"]))
+        if loaded.problem:
+            self._queue_text(mavlink.MAV_SEVERITY_WARNING, loaded.problem)
+        return loaded.value or 0
+
+    def _save_signing(self, now: float) -> None:
+        """Persist the signing high-water mark (at most every SIGNING_SAVE_INTERVAL s), plus
+        that interval's worth of timestamps: after a restart nothing accepted before it, even
+        after the last save, can be replayed (ArduPilot stores its signing timestamp too). A
+        station whose clock is behind is refused for at most that long after a restart."""
+        if self._signing_path is None or self.signing is None or now - self._signing_saved < SIGNING_SAVE_INTERVAL:
+            return
+        self._signing_saved = now
+        margin = int(2 * SIGNING_SAVE_INTERVAL * 100_000)  # 10 us units
+        try:
+            write_document(self._signing_path, "auv-autopilot/signing", {"timestamp": self.signing.high_water + margin})
+        except OSError as exc:
+            log.warning("signing timestamp not saved: %s", exc)
+
     def _on_setup_signing(self, msg: Any, peer: Peer, now: float) -> None:
         """SETUP_SIGNING (R10): honoured only when signed with the current key (it passed the
         check in _dispatch) or received on a trusted link; an all-zero key turns signing off."""
@@ -1395,7 +1426,8 @@ class MavlinkVehicle:
             self._encoders.clear()
             self.statustext(mavlink.MAV_SEVERITY_WARNING, "signing disabled")
             return
-        self.signing = SignatureChecker(key)
+        self.signing = SignatureChecker(key, floor=self.signing.high_water if self.signing is not None
+                                        else self._signing_floor())
         self._encoders.clear()
         self.statustext(mavlink.MAV_SEVERITY_NOTICE, "signing key installed")
 

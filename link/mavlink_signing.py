@@ -64,16 +64,22 @@ def signing_timestamp(now: float | None = None) -> int:
 
 class SignatureChecker:
     """Accepts signed frames with a valid signature and a fresh timestamp, and unsigned ones
-    only for `unsigned_ok` message ids. `check(msg)` returns None (accept) or the reason."""
+    only for `unsigned_ok` message ids. `check(msg)` returns None (accept) or the reason.
+
+    `floor`: a timestamp every frame must be later than, the vehicle's memory across a restart
+    (the stream timestamps live in memory; without it a frame captured before a restart could be
+    replayed after it). `high_water` is the latest timestamp accepted so far, what to persist."""
 
     def __init__(self, key: bytes, unsigned_ok: Iterable[int] = DEFAULT_UNSIGNED_OK,
-                 wall_clock: Callable[[], float] = time.time) -> None:
+                 wall_clock: Callable[[], float] = time.time, floor: int = 0) -> None:
         if len(key) != 32:
             raise ValueError(f"a MAVLink signing key has 32 bytes, got {len(key)}")
         self.key = key
         self.unsigned_ok = frozenset(unsigned_ok)
         self.wall_clock = wall_clock
-        self.timestamp = signing_timestamp(wall_clock())  # the vehicle's own clock
+        self.floor = floor
+        self.timestamp = max(signing_timestamp(wall_clock()), floor)  # the vehicle's own clock
+        self.high_water = floor
         self.streams: dict[tuple[int, int, int], int] = {}
         self.rejected: dict[str, int] = {"unsigned": 0, "bad_signature": 0, "replay": 0, "stale_stream": 0}
         self.accepted = 0
@@ -94,7 +100,7 @@ class SignatureChecker:
         timestamp = int.from_bytes(raw[-12:-6], "little")
         stream = (link_id, msg.get_srcSystem(), msg.get_srcComponent())
         last = self.streams.get(stream)
-        if last is not None and timestamp <= last:
+        if (last is not None and timestamp <= last) or timestamp <= self.floor:
             return self._reject("replay")
         self.timestamp = max(self.timestamp, signing_timestamp(self.wall_clock()))
         if last is None and timestamp + NEW_STREAM_WINDOW < self.timestamp:
@@ -102,6 +108,7 @@ class SignatureChecker:
         # only a verified frame moves the stream's clock (the fix to pymavlink's order)
         self.streams[stream] = timestamp
         self.timestamp = max(self.timestamp, timestamp)
+        self.high_water = max(self.high_water, timestamp)
         self.accepted += 1
         return None
 

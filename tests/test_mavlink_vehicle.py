@@ -952,3 +952,33 @@ def test_real_mavproxy_loads_lists_arms_and_starts_the_helix(tmp_path: Path) -> 
             proc.wait()
         if running is not None:
             running.close()
+
+
+def test_a_signed_command_captured_before_a_restart_is_refused_after_it(tmp_path: Path) -> None:
+    """Issue 12: a signed MISSION_CLEAR_ALL captured before a kill -9 was obeyed after the restart
+    (stream timestamps lived only in memory). The signing timestamp is kept in the state dir."""
+    key = hashlib.sha256(b"sesame").digest()
+    vehicle, station, _ = clocked_vehicle(tmp_path, signing_key=key)
+    enable_outgoing(station.encoder, key)
+    clear = mavlink.MAVLink_mission_clear_all_message(1, 1, 0)
+    captured = clear.pack(station.encoder)  # what an eavesdropper records
+    try:
+        station.sock.sendto(captured, ("127.0.0.1", station.port))
+        time.sleep(0.05)
+        vehicle.poll()
+        assert any(m.get_type() == "MISSION_ACK" for m in station.received())  # obeyed once
+    finally:
+        vehicle.close()  # the process dies; only the state dir is left
+    restarted = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=FakeClock(),
+                               signing_key=key)
+    replay = RawStation(restarted.local_addresses[0][1])
+    try:
+        replay.sock.sendto(captured, ("127.0.0.1", replay.port))
+        time.sleep(0.05)
+        restarted.poll()
+        assert not any(m.get_type() == "MISSION_ACK" for m in replay.received())
+        assert restarted.stats["signature_rejected"] == 1 and restarted.signing.rejected["replay"] == 1
+    finally:
+        replay.close()
+        restarted.close()
+        station.close()
