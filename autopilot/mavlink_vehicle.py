@@ -511,6 +511,7 @@ class MavlinkVehicle:
         self._statustext_id = 0
         self._encoders: dict[tuple[int, Any], mavlink.MAVLink] = {}
         self._peers: list[dict[Any, float]] = []
+        self._verified_peers: list[set[Any]] = []  # per link: peers whose signed frames were verified
         self._streams = self._make_streams()
         self._links: list[_UdpLink | _StreamLink] = []
         specs = [connections] if isinstance(connections, str) else list(connections)
@@ -521,6 +522,7 @@ class MavlinkVehicle:
                 else:
                     self._links.append(_StreamLink(spec, sysid))
                 self._peers.append({})
+                self._verified_peers.append(set())
         except BaseException:
             self.close()
             raise
@@ -800,7 +802,7 @@ class MavlinkVehicle:
                 return
             self._save_signing(now)
         self.stats["messages"] += 1
-        self._remember(link, address, now)
+        self._remember(link, address, now, signed=self.signing is not None and carries_signature(msg))
         if not self._for_me(msg):
             self.stats["ignored"] += 1
             return
@@ -825,11 +827,19 @@ class MavlinkVehicle:
         target_component = getattr(msg, "target_component", None)
         return target_component is None or target_component in (0, COMPID)
 
-    def _remember(self, link: int, address: Any, now: float) -> None:
-        peers = self._peers[link]
+    def _remember(self, link: int, address: Any, now: float, signed: bool = False) -> None:
+        """Stream telemetry to `address` from now on. Over MAX_PEERS, the stalest unsigned peer
+        goes first: with signing on, unsigned senders (allowed HEARTBEATs) never take a slot from
+        a station whose frames were verified (issue 12: 20 such sockets blinded a signed GCS)."""
+        peers, verified = self._peers[link], self._verified_peers[link]
+        if signed:
+            verified.add(address)
         peers[address] = now
         if len(peers) > MAX_PEERS:
-            del peers[min(peers, key=peers.__getitem__)]
+            unsigned = [a for a in peers if a not in verified]
+            stalest = min(unsigned or peers, key=peers.__getitem__)
+            del peers[stalest]
+            verified.discard(stalest)
 
     # ----------------------------------------------------------------- send
 

@@ -982,3 +982,33 @@ def test_a_signed_command_captured_before_a_restart_is_refused_after_it(tmp_path
         replay.close()
         restarted.close()
         station.close()
+
+
+def test_unsigned_heartbeats_cannot_evict_a_signed_station_from_the_peers(tmp_path: Path) -> None:
+    """Issue 12: with signing on, 20 sockets sending unsigned HEARTBEATs (allowed, for telemetry)
+    evicted the signed station from the 16 peers, which then received no telemetry."""
+    key = hashlib.sha256(b"sesame").digest()
+    vehicle, signed, clock = clocked_vehicle(tmp_path, signing_key=key)
+    enable_outgoing(signed.encoder, key)
+    crowd = [RawStation(signed.port) for _ in range(20)]
+    try:
+        clock.t = 1000.0
+        signed.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+        time.sleep(0.05)
+        vehicle.poll()
+        for _ in range(3):  # the crowd keeps talking, newer than the signed station
+            clock.t += 0.5
+            for station in crowd:
+                station.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+            time.sleep(0.05)
+            vehicle.poll()
+        signed.received()  # drop what came before
+        for _ in range(30):  # 3 s of polls
+            clock.t += 0.1
+            vehicle.poll()
+        assert any(m.get_type() == "HEARTBEAT" for m in signed.received())
+    finally:
+        for station in crowd:
+            station.close()
+        signed.close()
+        vehicle.close()
