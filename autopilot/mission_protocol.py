@@ -18,8 +18,9 @@ the pitch envelope MIS_MAX_ELEV), and a bad one ends the upload with its MAV_MIS
 ACCEPTED is sent only after the last item, and only once the new mission has been
 persisted (R4.4); a rejected, abandoned or wrong-type upload
 leaves the old mission intact. An upload from another ground station is refused (DENIED)
-while the current one progresses; once it has stalled for `retry_timeout` the new upload
-takes over, and the stalled sender gets OPERATION_CANCELLED. count = 0 clears (R4.7);
+while the current one progresses; once it has made no progress for `retry_timeout` (the
+vehicle's own re-requests are not progress) the new upload takes over, and the stalled sender
+gets OPERATION_CANCELLED. count = 0 clears (R4.7);
 fence and rally (mission_type 1, 2) are UNSUPPORTED (R4.6). If the final ACK is lost and
 the sender repeats the last item, the ACK is repeated.
 
@@ -116,6 +117,7 @@ class _Upload:
     count: int
     mission_type: int
     requested_at: float
+    progressed_at: float  # the last item accepted (or the count): what a takeover waits on
     items: list[MissionItem] = field(default_factory=list)
     retries: int = 0
     track: TrackEnd = TrackEnd()  # where the items so far leave the vehicle (check_leg)
@@ -294,7 +296,7 @@ class MissionProtocol:
             return [self._ack(sender, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)]
         upload = self._upload
         if (upload is not None and upload.peer.ids != sender.ids
-                and now - upload.requested_at < self.retry_timeout):
+                and now - upload.progressed_at < self.retry_timeout):
             self._notice(mavlink.MAV_SEVERITY_WARNING,
                          f"mission upload from {sender.sysid}/{sender.compid} refused: "
                          f"{upload.peer.sysid}/{upload.peer.compid} is uploading")
@@ -307,7 +309,7 @@ class MissionProtocol:
             return out + [self._ack(sender, mavlink.MAV_MISSION_NO_SPACE, mission_type)]
         if count == 0:
             return out + self._replace(Mission(), sender, mission_type)
-        self._upload = _Upload(sender, count, mission_type, now)
+        self._upload = _Upload(sender, count, mission_type, now, now)
         return out + [self._request(sender, 0, mission_type)]
 
     def _on_item(self, msg: Any, sender: Peer, now: float) -> list[Outgoing]:
@@ -335,7 +337,7 @@ class MissionProtocol:
         upload.items.append(item)
         upload.track = track
         upload.retries = 0
-        upload.requested_at = now
+        upload.requested_at = upload.progressed_at = now
         if upload.expected < upload.count:
             return [self._request(sender, upload.expected, upload.mission_type)]
         self._upload = None

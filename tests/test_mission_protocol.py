@@ -381,3 +381,15 @@ def test_mission_current_reports_state_and_mode(tmp_path: Path) -> None:
     assert (current.total, current.mission_state, current.mission_mode) == (4, ACTIVE, 1)
     reached = proto.item_reached(2)
     assert reached.to is None and reached.msg.seq == 2
+
+
+def test_the_vehicles_own_retries_do_not_keep_a_stalled_upload_from_being_taken_over(tmp_path: Path) -> None:
+    """Issue 12: each re-request reset the stall timer, so a second station could never take over
+    an upload whose sender went silent (the vehicle retries every 1.5 s for 7.5 s)."""
+    proto = make(tmp_path)
+    proto.handle(mavlink.MAVLink_mission_count_message(1, 1, 4, 0), GCS, 0.0)
+    retried = [o.msg for o in proto.tick(1.6)]
+    assert [m.get_type() for m in retried] == ["MISSION_REQUEST_INT"]  # the vehicle asks again at 1.6 s
+    out = proto.handle(mavlink.MAVLink_mission_count_message(1, 1, 2, 0), OTHER, 2.0)  # 0.4 s after the retry
+    assert [(o.msg.get_type(), o.to) for o in out] == [("MISSION_ACK", GCS), ("MISSION_REQUEST_INT", OTHER)]
+    assert out[0].msg.type == R.MAV_MISSION_OPERATION_CANCELLED
