@@ -503,9 +503,11 @@ class MavlinkVehicle:
         self._events: list[VehicleEvent] = []
         self._urgent: dict[int, None] = {}  # message ids to send at the next _flush, in order
         self._texts: list[tuple[int, str]] = []
-        for problem in (self.missions.store.load_problem, self.params.load_problem):
-            if problem:  # a corrupt state file, moved aside: logged now, announced at the first poll
-                self._queue_text(mavlink.MAV_SEVERITY_WARNING, problem)
+        self._greeted: set[tuple[tuple[int, int], Any]] = set()  # GCS (ids, address) already told
+        self._greeted_at = -math.inf
+        self._storage_problems = [p for p in (self.missions.store.load_problem, self.params.load_problem) if p]
+        for problem in self._storage_problems:  # logged now, announced at the first poll
+            self._queue_text(mavlink.MAV_SEVERITY_WARNING, problem)
         if signing_key is not None:
             self.signing = SignatureChecker(signing_key, floor=self._signing_floor())
         self._statustext_id = 0
@@ -617,6 +619,15 @@ class MavlinkVehicle:
         the same way; nothing happens if it was not active."""
         if self._conditions.pop(key, None) is not None:
             self._announce_condition(mavlink.MAV_SEVERITY_NOTICE, text)
+
+    def _greet(self) -> None:
+        """A ground station not heard before (its first HEARTBEAT, at most one greeting a
+        second): tell it what is wrong now (the active conditions, a state file that could not
+        be loaded), as it missed the first announcement."""
+        for problem in self._storage_problems:
+            self._queue_text(mavlink.MAV_SEVERITY_WARNING, problem)
+        for severity, text in self._conditions.values():
+            self._queue_text(severity, text)
 
     def _announce_condition(self, severity: int, text: str) -> None:
         self._heartbeat_now()
@@ -1399,6 +1410,13 @@ class MavlinkVehicle:
         it, and it would keep the failsafe quiet while the real ground station is gone."""
         if msg.type == mavlink.MAV_TYPE_GCS and (self.signing is None or carries_signature(msg)):
             self.last_gcs_heartbeat = now
+        station = (peer.ids, peer.address)
+        if msg.type == mavlink.MAV_TYPE_GCS and station not in self._greeted and now - self._greeted_at >= 1.0:
+            if len(self._greeted) >= 4 * MAX_PEERS:
+                self._greeted.clear()
+            self._greeted.add(station)
+            self._greeted_at = now
+            self._greet()
 
     def _signing_floor(self) -> int:
         """The signing timestamp persisted before a restart (0: none), `SIGNING_FILE`."""

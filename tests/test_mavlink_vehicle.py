@@ -1012,3 +1012,26 @@ def test_unsigned_heartbeats_cannot_evict_a_signed_station_from_the_peers(tmp_pa
             station.close()
         signed.close()
         vehicle.close()
+
+
+def test_every_new_station_is_told_of_a_corrupt_state_file_and_the_active_conditions(tmp_path: Path) -> None:
+    """Issue 12: a corrupt state file was announced once; a station that connected later never
+    knew the vehicle had started from defaults."""
+    (tmp_path / "mission.json").write_text("{corrupt")
+    vehicle, first, clock = clocked_vehicle(tmp_path)
+    gcs = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+    try:
+        clock.t += 10.0
+        assert any("mission.json is corrupt" in t for t in _texts(_deliver(vehicle, first, gcs)))
+        vehicle.set_condition("navigation", mavlink.MAV_SEVERITY_CRITICAL, "navigation state lost")
+        clock.t += 60.0  # long after: the rate limit has refilled
+        later = RawStation(first.port)
+        try:
+            texts = _texts(_deliver(vehicle, later, gcs))
+        finally:
+            later.close()
+        assert any("mission.json is corrupt" in t for t in texts), texts
+        assert any("navigation state lost" in t for t in texts), texts
+    finally:
+        first.close()
+        vehicle.close()
