@@ -51,6 +51,7 @@ import ipaddress
 import logging
 import signal
 import socket
+import struct
 import sys
 import threading
 import time
@@ -81,11 +82,20 @@ def hub_url(port: int, host: str = HUB_HOST) -> str:
     return f"ws://{host}:{port}/"
 
 
+#: a client that has not read for this long (its socket's send buffer stays full) is dropped:
+#: its frames would otherwise pile up in the hub without bound (issue 12: 32 -> 47 MB in 60 s)
+CLIENT_SEND_TIMEOUT_S = 2.0
+MIN_PERIODIC_S = 0.005  # the shortest periodic task a client may start on the hub
+MAX_PERIODIC_TASKS = 16  # per client
+
+
 class _HubProtocol(RemoteServerProtocol):
     """Server side of one client. python-can-remote 0.3.0 lets a send to a vanished client
     (killed process, reset connection) kill the sender thread with a traceback and never shut
     that client's ``virtual`` bus down, so the dead client's queue would collect every later
-    frame for ever. Here a failed send or close ends the client cleanly instead."""
+    frame for ever. Here a failed send or close ends the client cleanly instead, and so does a
+    send that cannot go out for CLIENT_SEND_TIMEOUT_S (a client that does not read); periodic
+    tasks are bounded."""
 
     def send_msg(self, msg: can.Message) -> None:
         try:
@@ -105,10 +115,29 @@ class _HubProtocol(RemoteServerProtocol):
         except OSError as error:
             self._gone(error)
 
+    def __init__(self, config: dict, websocket: WebSocket) -> None:
+        super().__init__(config, websocket)
+        send_periodic = self.bus.send_periodic
+
+        def bounded_periodic(msg: can.Message, period: float, duration: float | None = None, **kwargs):
+            """A client may make the hub send for it, within bounds (issue 12: a 0.5 ms task made
+            the hub itself send 2000 frames a second): refused, and the client dropped, beyond."""
+            if not period >= MIN_PERIODIC_S or len(self._send_tasks) >= MAX_PERIODIC_TASKS:
+                raise ValueError(f"periodic task refused: period {period!r} s (at least {MIN_PERIODIC_S} s), "
+                                 f"{len(self._send_tasks)} tasks (at most {MAX_PERIODIC_TASKS})")
+            return send_periodic(msg, period, duration, **kwargs)
+
+        self.bus.send_periodic = bounded_periodic
+
     def _gone(self, exc: OSError) -> None:
         if self.running:
             _log.info("CAN hub: client gone (%s)", exc)
         self.running = False  # the sender thread leaves its loop and shuts the bus down
+        if isinstance(exc, (BlockingIOError, TimeoutError)):  # alive but not reading: hang up on it
+            try:
+                self._ws.socket.shutdown(socket.SHUT_RDWR)  # wakes the receiving thread too
+            except OSError:
+                pass
 
 
 def loopback_origin(origin: str) -> bool:
@@ -147,6 +176,11 @@ class _HubHandler(ClientRequestHandler):
         subprotocol = "can.binary+json.v1" if "can.binary+json.v1" in offered else "can.json.v1"
         self.send_header("Sec-WebSocket-Protocol", subprotocol)
         self.end_headers()
+        # sends only (SO_SNDTIMEO): a listener that never sends must not be dropped, one that
+        # never reads must
+        seconds = int(CLIENT_SEND_TIMEOUT_S)
+        micros = int((CLIENT_SEND_TIMEOUT_S - seconds) * 1e6)
+        self.request.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO, struct.pack("ll", seconds, micros))
         client = _HubProtocol(self.server.config, WebSocket(None, subprotocol, sock=self.request))
         self.server.clients.append(client)
         try:

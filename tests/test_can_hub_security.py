@@ -73,3 +73,48 @@ def test_python_can_clients_still_connect_and_exchange_frames(hub):
                                              ("null", False), ("http://localhost.evil.com", False)])
 def test_loopback_origins(origin, allowed):
     assert loopback_origin(origin) is allowed
+
+
+def test_a_client_that_does_not_read_is_dropped_and_the_others_go_on(hub):
+    """Issue 12: a client that does not read grew the hub without bound (32 -> 47 MB in 60 s)."""
+    import time
+
+    deaf = can.Bus(interface="remote", channel=hub.url)  # never calls recv
+    with can.Bus(interface="remote", channel=hub.url) as sender, \
+            can.Bus(interface="remote", channel=hub.url) as listener:
+        deadline = time.monotonic() + 60.0
+        frame = can.Message(arbitration_id=0x100, data=bytes(64), is_fd=True, is_extended_id=False)
+        while hub.client_count > 2 and time.monotonic() < deadline:
+            for _ in range(200):
+                sender.send(frame)
+            while listener.recv(0.001) is not None:
+                pass
+        assert hub.client_count == 2, "the client that does not read was not dropped"
+        sender.send(can.Message(arbitration_id=0x101, data=b"\x05", is_extended_id=False))
+        got = listener.recv(5.0)
+        while got is not None and got.arbitration_id != 0x101:
+            got = listener.recv(5.0)
+        assert got is not None  # the reading client got the frame after the flood
+    hung_up(deaf)
+
+
+def test_a_periodic_task_faster_than_the_hub_allows_drops_that_client(hub):
+    import time
+
+    greedy = can.Bus(interface="remote", channel=hub.url)
+    try:
+        greedy.send_periodic(can.Message(arbitration_id=0x200, data=b"\x01", is_extended_id=False), 0.0005)
+        deadline = time.monotonic() + 10.0
+        while hub.client_count and time.monotonic() < deadline:
+            time.sleep(0.05)  # polling the hub's state, not timing it
+        assert hub.client_count == 0
+    finally:
+        hung_up(greedy)
+
+
+def hung_up(bus: can.BusABC) -> None:
+    """Shut a client down whose connection the hub closed (its own close then fails)."""
+    try:
+        bus.shutdown()
+    except OSError:
+        pass
