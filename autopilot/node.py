@@ -48,6 +48,7 @@ from autopilot.control import Controller, ControlOutput
 from autopilot.record import COLUMNS, record_row
 from link.can_contract import (
     ActuatorFlags,
+    ActuatorFrame,
     Fault,
     LockstepCommand,
     LockstepFrame,
@@ -66,7 +67,8 @@ log = logging.getLogger("autopilot")
 
 CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
 EMERGENCY = mavlink.MAV_SEVERITY_EMERGENCY
-PLANT_CRITICAL_FAULTS = Fault.NON_FINITE | Fault.RX_TIMEOUT  # of the plant's status frame
+PLANT_CRITICAL_FAULTS = Fault.NON_FINITE | Fault.RX_TIMEOUT | Fault.SECOND_SENDER  # of the plant's status frame
+FOREIGN_HOLD = 5.0  # s without a foreign actuator command before the "bus" condition clears
 ERROR_HOLD = 1.0  # s without an error before "control" / "software" clear; also the log interval
 
 
@@ -220,6 +222,8 @@ class AutopilotNode:
         self._last_frames: list = []
         self._waiting: StateFrame | None = None
         self.plant_faults = 0
+        self.foreign_commands = 0  # ActuatorCommand frames from another sender (_foreign_command)
+        self._foreign_at = -math.inf
         self._plant_mode: int | None = None
         self._last_status = -math.inf
         self.conditions: dict[str, int] = {}  # what the node told the brain: key -> severity
@@ -298,6 +302,7 @@ class AutopilotNode:
             self._brain_error("software", CRITICAL, "brain.idle", exc)
 
     def _status(self, now: float) -> None:
+        self._watch_foreign(now)
         if now - self._last_status >= 1.0:
             self._last_status = now
             mode = NodeMode.FAULT if self.lost else NodeMode.RUNNING
@@ -403,6 +408,21 @@ class AutopilotNode:
         else:
             self._condition("plant", None, "plant status clean again")
 
+    def _foreign_command(self, now: float) -> None:
+        """An ActuatorCommand on the bus that is not ours (a node never receives its own): a
+        second sender is commanding the plant. Reported (the "bus" condition, CRITICAL, the
+        SECOND_SENDER fault bit) until none has been seen for FOREIGN_HOLD seconds."""
+        self.foreign_commands += 1
+        self._foreign_at = now
+        self.faults |= Fault.SECOND_SENDER
+        self._condition("bus", CRITICAL, f"another sender of actuator commands on the bus "
+                                         f"({self.foreign_commands} frames so far)")
+
+    def _watch_foreign(self, now: float) -> None:
+        if self.faults & Fault.SECOND_SENDER and now - self._foreign_at > FOREIGN_HOLD:
+            self.faults &= ~Fault.SECOND_SENDER
+            self._condition("bus", None, f"no other actuator commands for {FOREIGN_HOLD:g} s")
+
     def _declare_lost(self, since: float, now: float) -> None:
         if self.last_counter is None:
             return  # no plant seen yet: nothing to answer, nothing lost
@@ -432,6 +452,7 @@ class AutopilotNode:
                 "plant_lost_events": self.lost_events,
                 "zero_force_commands": self.zero_commands,
                 "plant_restarts": self.restarts,
+                "foreign_commands": self.foreign_commands,
                 "plant_lost_detect_ms": [d * 1e3 for d in self.detect_delays],
                 "compute_p50_ms": percentile(self.compute_times, 0.5) * 1e3,
                 "compute_p99_ms": percentile(self.compute_times, 0.99) * 1e3,
@@ -469,6 +490,8 @@ class AutopilotNode:
                     return
             elif isinstance(frame, StatusFrame):
                 self._plant_status(frame)
+            elif isinstance(frame, ActuatorFrame):
+                self._foreign_command(now)
             elif now - last_state > self.lockstep_timeout and self.brain.armed:
                 self._declare_lost(last_state, now)
                 last_state = now
@@ -495,6 +518,8 @@ class AutopilotNode:
                     ended = self.brain.plant_ended(self.last_t)
                 elif isinstance(frame, StatusFrame):
                     self._plant_status(frame)
+                elif isinstance(frame, ActuatorFrame):
+                    self._foreign_command(now)
             if len(self.sample_waits) < 200_000:
                 self.sample_waits.append(pacer.begin_work() - now)
             self._poll(now)

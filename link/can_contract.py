@@ -105,6 +105,7 @@ class Fault(enum.IntFlag):
     STEP_GAP = 0x08
     NON_FINITE = 0x10
     OVERRUN = 0x20
+    SECOND_SENDER = 0x40  # frames of the peer's kind from another sender on the bus
 
 
 class LockstepCommand(enum.IntEnum):

@@ -30,12 +30,14 @@ import functools
 import logging
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
 from link.can_contract import (
     STATE_FIELDS,
     STATE_MESSAGE,
+    ActuatorFlags,
     ActuatorFrame,
     Fault,
     LockstepCommand,
@@ -52,6 +54,9 @@ from plant.actuators import VEHICLE_ACTUATORS, ActuatorLimits
 from plant.plant import Plant
 
 log = logging.getLogger("plant")
+
+SECOND_SENDER_HOLD = 5.0  # s without conflicting commands before SECOND_SENDER clears
+SECOND_SENDER_CONFLICTS = 3  # conflicts within SECOND_SENDER_HOLD that make a second sender
 
 PLANT_COLUMNS = ("t", "x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r",
                  "tau_u", "tau_q", "tau_r", "command_counter")
@@ -119,6 +124,10 @@ class PlantNode:
         self.stale_commands = 0
         self.actuators = actuators  # what the vehicle's actuators can give (plant/actuators.py)
         self.saturated_commands = 0
+        self.conflicting_commands = 0
+        self._commands_seen: dict[int, tuple[float, float, float]] = {}  # counter -> the first wrench
+        self._conflict_at = self._conflict_logged = -math.inf
+        self._conflicts: deque[float] = deque()  # times of the recent conflicts
         self._saturation_logged = -math.inf
         self.command_waits = 0  # above x1: steps that waited for their command ...
         self.command_wait_time = 0.0  # ... for this many wall seconds in all
@@ -139,6 +148,8 @@ class PlantNode:
         self._send(encode_state(self.profile, self.k, self.plant.t, published_values(self.plant.state)))
 
     def _status(self, now: float, mode: NodeMode) -> None:
+        if self.faults & Fault.SECOND_SENDER and now - self._conflict_at > SECOND_SENDER_HOLD:
+            self.faults &= ~Fault.SECOND_SENDER
         if now - self._last_status >= 1.0:
             self._last_status = now
             self._send(encode_status(self.profile, NodeId.PLANT, mode, self.faults | self.link.faults,
@@ -146,7 +157,40 @@ class PlantNode:
 
     def _receive(self, timeout: float) -> ActuatorFrame | None:
         frame = self.link.receive(timeout)
-        return frame if isinstance(frame, ActuatorFrame) else None
+        if not isinstance(frame, ActuatorFrame):
+            return None
+        self._note_command(frame)
+        return frame
+
+    def _note_command(self, frame: ActuatorFrame) -> None:
+        """Two different commands for the same counter: a second sender on the bus (issue 12: a
+        second "autopilot" drove the plant). Counted, logged at most once a second, and reported
+        as SECOND_SENDER in the status frame once SECOND_SENDER_CONFLICTS of them came within
+        SECOND_SENDER_HOLD seconds (a restarted autopilot re-answering one step is not a second
+        sender), until none for SECOND_SENDER_HOLD seconds."""
+        if frame.flags & ActuatorFlags.FAILSAFE:
+            return  # the autopilot zeroing its last command while it has no state: its own
+        wrench = (frame.tau_u, frame.tau_q, frame.tau_r)
+        seen = self._commands_seen.get(frame.counter)
+        if seen is None:
+            self._commands_seen[frame.counter] = wrench
+            if len(self._commands_seen) > 256:
+                self._commands_seen.pop(next(iter(self._commands_seen)))
+            return
+        if seen == wrench:
+            return  # the autopilot repeating its frame (lockstep re-announce)
+        self.conflicting_commands += 1
+        now = self.clock()
+        self._conflict_at = now
+        self._conflicts.append(now)
+        while self._conflicts and now - self._conflicts[0] > SECOND_SENDER_HOLD:
+            self._conflicts.popleft()
+        if len(self._conflicts) >= SECOND_SENDER_CONFLICTS:  # one alone is a restarted autopilot
+            self.faults |= Fault.SECOND_SENDER
+        if now - self._conflict_logged >= 1.0:
+            self._conflict_logged = now
+            log.warning("conflicting actuator commands for step %d: %s and %s (%d so far): a second sender",
+                        frame.counter, seen, wrench, self.conflicting_commands)
 
     # --------------------------------------------------------------- physics
     def _advance(self, wrench: Wrench, counter: int) -> None:
@@ -212,6 +256,7 @@ class PlantNode:
             self.stats.extra = {
                 "stale_commands": self.stale_commands,
                 "saturated_commands": self.saturated_commands,
+                "conflicting_commands": self.conflicting_commands,
                 "command_waits": self.command_waits,
                 "command_wait_s": self.command_wait_time,
                 "command_stalls": self.command_stalls,
@@ -311,6 +356,7 @@ class PlantNode:
             for frame in self.link.drain():
                 if not isinstance(frame, ActuatorFrame):
                     continue
+                self._note_command(frame)
                 if self._newer(frame, command):
                     self._accept_round_trip(frame)
                     command, command_time, command_sim = frame, now, self.plant.t

@@ -37,6 +37,7 @@ from link.can_contract import (  # noqa: E402
     Fault,
     NodeId,
     NodeMode,
+    encode_actuator,
     encode_state,
     encode_status,
 )
@@ -568,3 +569,52 @@ def test_mission_brain_tells_a_ground_station_a_lost_plant_by_heartbeat_and_stat
     finally:
         station.close()
         vehicle.close()
+
+
+def test_actuator_commands_from_another_sender_raise_the_bus_condition_until_they_stop() -> None:
+    """Issue 12: valid frames from a second "autopilot" were obeyed and nobody said so. A node
+    never receives its own frames, so any ActuatorCommand the autopilot sees is someone else's."""
+    node, bus, brain, clock = lockstep_node()
+
+    def intrude() -> None:
+        bus.queue.extend(encode_actuator("fd", 99, 1.98, 1e6, 0.0, 0.0))
+
+    run_node(node, clock, {1.0: intrude, 1.5: intrude}, until=9.0)
+    assert brain.changes("bus") == [CRITICAL, None]  # cleared FOREIGN_HOLD s after the last one
+    assert node.foreign_commands == 2
+    assert node.conditions == {}
+
+
+def test_the_plant_reports_conflicting_commands_for_one_step_as_a_second_sender() -> None:
+    from plant.node import SECOND_SENDER_CONFLICTS, PlantNode
+    from plant.plant import Plant
+    from tools.cases import helix_case
+
+    clock = FakeClock()
+    plant = PlantNode(PlantBus(clock, lockstep=True), Plant(helix_case().initial), PERIOD, clock=clock)
+    ours = ActuatorFrame(5, 0.1, 10.0, 0.0, 0.0, 0)
+    plant._note_command(ours)
+    plant._note_command(ours)  # the autopilot repeating itself is fine
+    assert plant.conflicting_commands == 0
+    for n in range(SECOND_SENDER_CONFLICTS):
+        assert not plant.faults & Fault.SECOND_SENDER
+        plant._note_command(ActuatorFrame(5, 0.1, 1e6 + n, 0.0, 0.0, 0))
+    assert plant.faults & Fault.SECOND_SENDER and plant.conflicting_commands == SECOND_SENDER_CONFLICTS
+    clock.t += 10.0
+    plant._status(clock.t, NodeMode.RUNNING)
+    assert not plant.faults & Fault.SECOND_SENDER
+
+
+def test_the_autopilots_own_failsafe_zeroing_is_not_a_second_sender() -> None:
+    from link.can_contract import ActuatorFlags
+    from plant.node import PlantNode
+    from plant.plant import Plant
+    from tools.cases import helix_case
+
+    clock = FakeClock()
+    plant = PlantNode(PlantBus(clock, lockstep=False), Plant(helix_case().initial), PERIOD, lockstep=False,
+                      clock=clock)
+    plant._note_command(ActuatorFrame(7, 0.14, 500.0, 10.0, -3.0, int(ActuatorFlags.ARMED)))
+    for _ in range(10):  # navigation lost: zero forces on the last counter, flagged FAILSAFE
+        plant._note_command(ActuatorFrame(7, 0.14, 0.0, 0.0, 0.0, int(ActuatorFlags.ARMED | ActuatorFlags.FAILSAFE)))
+    assert plant.conflicting_commands == 0 and not plant.faults & Fault.SECOND_SENDER
