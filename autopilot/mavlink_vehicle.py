@@ -77,7 +77,7 @@ import select
 import socket
 import struct
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -129,6 +129,7 @@ MAX_FRAMES = 32  # per datagram
 MAX_READ = 4096  # bytes per datagram / stream read (a MAVLink frame is at most 280)
 PEER_TIMEOUT = 15.0  # s: stream telemetry to an address heard from this recently
 MAX_PEERS = 16  # per link
+RECEIVE_BUDGET_S = 0.004  # wall seconds of MAVLink input handling per poll (_receive)
 MIN_INTERVAL = 0.01  # s: fastest rate a ground station can ask for
 STATUSTEXT_LEN = 50
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
@@ -337,17 +338,17 @@ class _UdpLink:
     def fileno(self) -> int:
         return self.sock.fileno()
 
-    def receive(self) -> list[tuple[bytes, Any]]:
-        out: list[tuple[bytes, Any]] = []
+    def receive(self) -> Iterator[tuple[bytes, Any]]:
+        """The waiting datagrams, read one at a time as they are asked for (what is not asked
+        for stays in the socket for the next poll)."""
         for _ in range(MAX_DATAGRAMS):
             try:
                 data, address = self.sock.recvfrom(MAX_READ)
             except (BlockingIOError, InterruptedError):
-                break
+                return
             except OSError:  # e.g. ECONNREFUSED reported for an earlier send
-                break
-            out.append((data, address))
-        return out
+                return
+            yield data, address
 
     def send(self, data: bytes, address: Any) -> None:
         self.sock.sendto(data, address)
@@ -378,17 +379,15 @@ class _StreamLink:
         fd = getattr(self.conn, "fd", None)
         return fd if isinstance(fd, int) and fd >= 0 else None
 
-    def receive(self) -> list[tuple[bytes, Any]]:
-        out: list[tuple[bytes, Any]] = []
+    def receive(self) -> Iterator[tuple[bytes, Any]]:
         for _ in range(MAX_DATAGRAMS):
             try:
                 data = self.conn.recv(MAX_READ)
             except OSError:
-                break
+                return
             if not data:
-                break
-            out.append((data if isinstance(data, bytes) else bytes(data, "latin-1"), None))
-        return out
+                return
+            yield (data if isinstance(data, bytes) else bytes(data, "latin-1"), None)
 
     def send(self, data: bytes, address: Any) -> None:
         self.conn.write(data)
@@ -487,7 +486,7 @@ class MavlinkVehicle:
         self.stats: dict[str, int] = dict.fromkeys(
             ("datagrams", "messages", "bad_frames", "unknown_messages", "ignored",
              "handler_errors", "send_errors", "telemetry_errors", "dropped_frames", "signature_rejected",
-             "statustext_suppressed"), 0)
+             "statustext_suppressed", "budget_exhausted"), 0)
         self._conditions: dict[str, tuple[int, str]] = {}
         self.loop_load: float | None = None  # the control loop's own figure (set_loop_load)
         self.telemetry = None  # a RerunTelemetry: conditions also go there as events
@@ -770,11 +769,20 @@ class MavlinkVehicle:
         return bool(readable)
 
     def _receive(self, now: float) -> None:
+        """Handle waiting input for at most RECEIVE_BUDGET_S of work (each link gets a turn), as
+        ArduPilot's scheduler gives each task a budget: a flood (600 PARAM_SETs, each saved to
+        disk before it is answered) waits in the sockets for the next polls instead of holding
+        the control loop (issue 12: a 2.6 s HEARTBEAT gap and a lost plant)."""
+        share = RECEIVE_BUDGET_S / max(1, len(self._links))
         for index, link in enumerate(self._links):
+            started = time.perf_counter()
             for data, address in link.receive():
                 self.stats["datagrams"] += 1
                 parser = link.parser if link.stream else _new_parser()  # R11.2
                 self._parse(parser, data, index, address, now)
+                if time.perf_counter() - started > share:
+                    self.stats["budget_exhausted"] += 1
+                    break
 
     def _parse(self, parser: mavlink.MAVLink, data: bytes, link: int, address: Any,
                now: float) -> None:
