@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import os
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -145,7 +145,16 @@ def play(bench: Bench, checker: Checker, steps) -> int | None:
     return accepted
 
 
+#: found by hypothesis (2000 examples): a dive under the start, two helices round it and a third
+#: elsewhere, about 4 km of path: the check must give a mission the time its path takes
+LONG_MISSION = [("upload", [(LOCAL, mavlink.MAV_CMD_NAV_WAYPOINT, (0.0, 0.0, 0.0, math.nan), (90.0, -5.0, 89.67)),
+                            (LOCAL, mavlink.MAV_CMD_NAV_LOITER_TURNS, (1.70, 0.0, -111.89, 0.0), (90.0, -5.0, 87.97)),
+                            (LOCAL, mavlink.MAV_CMD_NAV_LOITER_TURNS, (1.70, 0.0, -111.89, 0.0), (90.0, -5.0, 87.97)),
+                            (LOCAL, mavlink.MAV_CMD_NAV_LOITER_TURNS, (1.77, 0.0, 87.97, 0.0), (281.18, -5.0, 16.61))])]
+
+
 @settings(settings.get_profile("sessions"))
+@example(steps=LONG_MISSION, calm=False)
 @given(steps=session, calm=st.booleans())
 def test_random_ground_station_sessions_keep_the_vehicle_flyable_and_honest(tmp_path_factory, steps, calm):
     bench = Bench(tmp_path_factory.mktemp("state"), profile=NoProfile() if calm else None)
@@ -159,8 +168,10 @@ def test_random_ground_station_sessions_keep_the_vehicle_flyable_and_honest(tmp_
             bench.start_mission()
             checker.check()
             flying = bench.brain.mode is Mode.AUTO and bench.brain.plan is not None
-            completed = False
-            for _ in range(180):  # up to 900 simulated s
+            # time enough for the plan's path at the slowest speed a session sets, and more
+            length = sum(leg.segment.w_end * math.hypot(*leg.segment.derivative(0.0))
+                         for leg in (bench.brain.plan.legs if flying else ()) if leg.segment is not None)
+            for _ in range(round((1.5 * length / 2.0 + 120.0) / 5.0)):
                 if not (bench.brain.mode is Mode.AUTO and bench.brain.plan is not None):
                     break
                 bench.run(5.0)
