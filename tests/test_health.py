@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -42,6 +41,7 @@ from link.can_contract import (  # noqa: E402
     encode_status,
 )
 from link.vehicle import Wrench  # noqa: E402
+from tests.stations import FakeClock, RawStation  # noqa: E402
 
 HOME = Home(43.0, 5.0, 0.0)
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -57,45 +57,10 @@ FORCES = Wrench(100.0, 10.0, 20.0)
 
 # --------------------------------------------------------------------------- helpers
 
-class FakeClock:
-    def __init__(self, t: float = 1000.0) -> None:
-        self.t = t
-
-    def __call__(self) -> float:
-        return self.t
-
-
-class Station:
-    """A bare UDP ground station: it says hello, then collects what the vehicle sends."""
-
-    def __init__(self, port: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.port = port
-        self.encoder = mavlink.MAVLink(None, 255, 190)
-
-    def send(self, msg: Any) -> None:
-        self.sock.sendto(msg.pack(self.encoder), ("127.0.0.1", self.port))
-        self.encoder.seq = (self.encoder.seq + 1) % 256
-
-    def received(self) -> list[Any]:
-        self.sock.settimeout(0.2)
-        out: list[Any] = []
-        try:
-            while True:
-                out += mavlink.MAVLink(None).parse_buffer(self.sock.recv(4096)) or []
-                self.sock.settimeout(0.05)
-        except TimeoutError:
-            return out
-
-    def close(self) -> None:
-        self.sock.close()
-
-
-def clocked_vehicle(tmp_path: Path) -> tuple[MavlinkVehicle, Station, FakeClock]:
+def clocked_vehicle(tmp_path: Path) -> tuple[MavlinkVehicle, RawStation, FakeClock]:
     clock = FakeClock()
     vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=clock)
-    station = Station(vehicle.local_addresses[0][1])
+    station = RawStation(vehicle.local_addresses[0][1])
     station.send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
     time.sleep(0.05)  # let the datagram land: the vehicle then knows the station
     vehicle.update_telemetry(SNAPSHOT)
@@ -205,7 +170,7 @@ def test_sys_status_health_bits_follow_the_conditions(tmp_path: Path, key: str, 
         vehicle.close()
 
 
-def _next_second(vehicle: MavlinkVehicle, station: Station, clock: FakeClock) -> list[Any]:
+def _next_second(vehicle: MavlinkVehicle, station: RawStation, clock: FakeClock) -> list[Any]:
     clock.t += 1.0
     vehicle.poll()
     return station.received()
@@ -544,7 +509,7 @@ def test_mission_brain_tells_a_ground_station_a_lost_plant_by_heartbeat_and_stat
     brain = MissionBrain(vehicle, controller)
     bus = PlantBus(clock, lockstep=True)
     node = AutopilotNode(bus, brain, PERIOD, lockstep=True, lockstep_timeout=1.0, clock=clock)
-    station = Station(vehicle.local_addresses[0][1])
+    station = RawStation(vehicle.local_addresses[0][1])
     try:
         station.send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 0, 3))
         station.send(mavlink.MAVLink_command_long_message(1, 1, 400, 0, 1.0, 21196.0, 0, 0, 0, 0, 0))  # force arm

@@ -46,6 +46,7 @@ from autopilot.mission import Home, ned_to_geodetic  # noqa: E402
 from autopilot.modes import Mode  # noqa: E402
 from autopilot.params import Gains  # noqa: E402
 from link.mavlink_signing import enable_outgoing  # noqa: E402
+from tests.stations import FakeClock, RawStation  # noqa: E402
 
 HOME = Home(43.0, 5.0, 0.0)
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -228,42 +229,6 @@ def bits(msg: Any) -> tuple:
 
 
 # --------------------------------------------------------------------------- injected clock
-
-class FakeClock:
-    def __init__(self, t: float = 1000.0) -> None:
-        self.t = t
-
-    def __call__(self) -> float:
-        return self.t
-
-
-class RawStation:
-    """A bare UDP socket that talks to a vehicle polled by the test itself (no thread)."""
-
-    def __init__(self, port: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.port = port
-        self.encoder = mavlink.MAVLink(None, 255, 190)
-
-    def send(self, msg: Any) -> None:
-        self.sock.sendto(msg.pack(self.encoder), ("127.0.0.1", self.port))
-        self.encoder.seq = (self.encoder.seq + 1) % 256
-
-    def received(self) -> list[Any]:
-        self.sock.settimeout(0.2)
-        out = []
-        try:
-            while True:
-                data = self.sock.recv(4096)
-                out += mavlink.MAVLink(None).parse_buffer(data) or []
-                self.sock.settimeout(0.05)
-        except TimeoutError:
-            return out
-
-    def close(self) -> None:
-        self.sock.close()
-
 
 def clocked_vehicle(tmp_path: Path, **options: Any) -> tuple[MavlinkVehicle, RawStation, FakeClock]:
     """A vehicle on the injected clock, polled by the test itself, and a station talking to it."""
