@@ -117,4 +117,4 @@ def hung_up(bus: can.BusABC) -> None:
     try:
         bus.shutdown()
     except OSError:
-        pass
+        bus._is_shutdown = True  # python-can would try again, and warn, when it collects the bus
