@@ -7,13 +7,6 @@ it and follow it to its end; the helix geometry is checked from telemetry alone.
 from __future__ import annotations
 
 import math
-import os
-import queue
-import re
-import shutil
-import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
@@ -23,6 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.record import COLUMNS
 from tools.demo import DEFAULT_MISSION, MissionRun
+from tools.flows import MAVPROXY, MavproxyConsole
 from tools.gcs import GroundStation, fly, read_mission, same_item
 from tools.metrics import steady_figures
 from tools.simulate import Run
@@ -76,75 +70,11 @@ def test_example_helix_mission_over_mavlink_and_can_converges_and_telemetry_show
     assert climb_per_turn == pytest.approx(12.0, abs=0.2)  # constant pitch: 12 m per turn
 
 
-MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("mavproxy.py"))
-
-
-class Console:
-    """MAVProxy run non-interactively, commands on stdin, output read line by line."""
-
-    def __init__(self, master: str, workdir: Path) -> None:
-        env = {**os.environ, "HOME": str(workdir)}
-        self.proc = subprocess.Popen(
-            [sys.executable, MAVPROXY, f"--master={master}", "--nowait",
-             f"--state-basedir={workdir}", "--default-modules=link,signing,log,wp,rally,fence,param,relay,"
-             "tuneopt,arm,mode,calibration,rc,auxopt,misc,cmdlong,battery,terrain,output,adsb,layout",
-             "--target-system=1", "--target-component=1"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=workdir,
-            env=env)
-        self.lines: queue.Queue[str] = queue.Queue()
-        self.log: list[str] = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.put(line.rstrip())
-
-    def send(self, command: str) -> None:
-        assert self.proc.stdin is not None
-        self.proc.stdin.write(command + "\n")
-        self.proc.stdin.flush()
-
-    def expect(self, pattern: str, timeout: float = 30.0) -> re.Match:
-        deadline = time.monotonic() + timeout
-        regex = re.compile(pattern)
-        while time.monotonic() < deadline:
-            try:
-                line = self.lines.get(timeout=0.2)
-            except queue.Empty:
-                continue
-            self.log.append(line)
-            if match := regex.search(line):
-                return match
-        raise AssertionError(f"MAVProxy never printed {pattern!r}; last lines:\n" + "\n".join(self.log[-30:]))
-
-    def absent(self, pattern: str, seconds: float) -> None:
-        """Assert that MAVProxy prints nothing matching `pattern` for `seconds`."""
-        deadline = time.monotonic() + seconds
-        regex = re.compile(pattern)
-        while (remaining := deadline - time.monotonic()) > 0:
-            try:
-                line = self.lines.get(timeout=min(0.2, remaining))
-            except queue.Empty:
-                continue
-            self.log.append(line)
-            assert not regex.search(line), f"MAVProxy printed {line!r}"
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-
-
 @pytest.mark.skipif(not Path(MAVPROXY).exists(), reason="MAVProxy is installed by dev.py set-up")
 def test_mavproxy_loads_lists_saves_arms_flies_the_helix_and_disarms(tmp_path):
     saved = tmp_path / "saved.waypoints"
     with MissionRun(tmp_path / "run") as mission:
-        console = Console(mission.gcs_connection, tmp_path)
+        console = MavproxyConsole(mission.gcs_connection, tmp_path)
         try:
             console.expect(r"Detected vehicle|online system 1", 30)
             console.send(f"wp load {DEFAULT_MISSION}")
@@ -182,7 +112,7 @@ ARM_ACK = r"COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED"
 @pytest.mark.skipif(not Path(MAVPROXY).exists(), reason="MAVProxy is installed by dev.py set-up")
 def test_mavproxy_signing_key_disable_and_remove_against_a_signing_vehicle(tmp_path):
     with MissionRun(tmp_path / "run", extra=["--signing-key", "sesame"]) as mission:
-        console = Console(mission.gcs_connection, tmp_path)
+        console = MavproxyConsole(mission.gcs_connection, tmp_path)
         try:
             console.expect(r"Detected vehicle|online system 1", 30)  # its heartbeats are signed
             console.send("arm throttle")

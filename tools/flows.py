@@ -374,7 +374,17 @@ class MavproxyConsole:
             line = self.next_line(0.2)
             if line is not None and (match := regex.search(line)):
                 return match
-        raise TimeoutError(f"MAVProxy never printed {pattern!r} within {timeout:.0f} s")
+        raise TimeoutError(f"MAVProxy never printed {pattern!r} within {timeout:.0f} s; last lines:\n"
+                           + "\n".join(self.log[-30:]))
+
+    def absent(self, pattern: str, seconds: float) -> None:
+        """AssertionError if MAVProxy prints a line matching `pattern` within `seconds`."""
+        deadline = time.monotonic() + seconds
+        regex = re.compile(pattern)
+        while (remaining := deadline - time.monotonic()) > 0:
+            line = self.next_line(min(0.2, remaining))
+            if line is not None and regex.search(line):
+                raise AssertionError(f"MAVProxy printed {line!r}")
 
     def close(self) -> None:
         if self.proc.poll() is None:
