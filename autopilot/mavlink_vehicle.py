@@ -496,6 +496,7 @@ class MavlinkVehicle:
         # R10: with a key, everything sent is signed and only verified frames are obeyed
         self._signing_path = None if state_dir is None else Path(state_dir) / SIGNING_FILE
         self._signing_saved = -math.inf
+        self._signing_mark = 0  # the high-water mark last persisted
         self.signing: SignatureChecker | None = None
         self.trusted_links = frozenset(trusted_links)
         self.last_gcs_heartbeat: float | None = None
@@ -1432,6 +1433,7 @@ class MavlinkVehicle:
             return 0
         loaded = read_document(self._signing_path, "auv-autopilot/signing", lambda p: int(p["timestamp"]))
         if loaded.problem:
+            self._storage_problems.append(loaded.problem)  # told to every station, as the others
             self._queue_text(mavlink.MAV_SEVERITY_WARNING, loaded.problem)
         return loaded.value or 0
 
@@ -1442,7 +1444,9 @@ class MavlinkVehicle:
         station whose clock is behind is refused for at most that long after a restart."""
         if self._signing_path is None or self.signing is None or now - self._signing_saved < SIGNING_SAVE_INTERVAL:
             return
-        self._signing_saved = now
+        if self.signing.high_water <= max(self.signing.floor, self._signing_mark):
+            return  # nothing newer accepted (unsigned telemetry requests, say): nothing to write
+        self._signing_saved, self._signing_mark = now, self.signing.high_water
         margin = int(2 * SIGNING_SAVE_INTERVAL * 100_000)  # 10 us units
         try:
             write_document(self._signing_path, "auv-autopilot/signing", {"timestamp": self.signing.high_water + margin})

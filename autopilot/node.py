@@ -17,9 +17,11 @@ Health (docs/health.md): what the node sees goes to `Brain.condition(key, severi
 STATUSTEXT:
 - "navigation" CRITICAL: no navigation state (real time: stale; lockstep: none while armed for
   `lockstep_timeout`); forces are zero meanwhile. Cleared when state is back.
-- "plant" CRITICAL: the plant's status frame reports NON_FINITE or RX_TIMEOUT, or mode FAULT;
-  cleared when its status is clean of those (RX_REJECTED and TX_FAILED, which a node keeps once
-  a bad frame was seen, are only logged).
+- "plant" CRITICAL: the plant's status frame reports NON_FINITE, RX_TIMEOUT or SECOND_SENDER,
+  or mode FAULT; cleared when its status is clean of those (RX_REJECTED and TX_FAILED, which a
+  node keeps once a bad frame was seen, are only logged).
+- "bus" CRITICAL: an ActuatorCommand that is not ours is on the bus (a second sender); cleared
+  FOREIGN_HOLD seconds after the last one.
 - "plant_stalled" CRITICAL (lockstep): the plant re-announces a counter our command already
   answered for longer than `lockstep_timeout`: it stopped advancing. Cleared when it advances.
 - "timing" CRITICAL (real time): more than `TimingWatch.trip` of the last `TimingWatch.window`
