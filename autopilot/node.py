@@ -62,7 +62,7 @@ from link.can_contract import (
     encode_actuator,
     encode_status,
 )
-from link.loop import CanEndpoint, CsvLog, LoopStats, Pacer, percentile
+from link.loop import CanEndpoint, CsvLog, Every, LoopStats, Pacer, percentile
 from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
 
 log = logging.getLogger("autopilot")
@@ -232,7 +232,7 @@ class AutopilotNode:
         self._repeat_since: float | None = None  # lockstep: the plant re-announces an answered counter
         self.timing = TimingWatch()
         self.clamped_commands = 0
-        self._last_clamp_log = -math.inf
+        self._log_clamp = Every(1.0)
         self._errors: dict[str, float] = {}  # "control" / "software": time of the last error
         self._error_logged: dict[str, float] = {}
         self.brain_errors = 0
@@ -254,9 +254,7 @@ class AutopilotNode:
         forces, changed = clamp_actuator(self.profile, *wrench)
         if changed:
             self.clamped_commands += 1
-            now = self.clock()
-            if now - self._last_clamp_log >= 1.0:
-                self._last_clamp_log = now
+            if self._log_clamp.due(self.clock()):
                 log.warning("t=%.2f s: actuator command %s clamped to the CAN contract's range (%s -> %s); "
                             "%d commands clamped so far", t, ", ".join(changed), tuple(wrench), forces,
                             self.clamped_commands)

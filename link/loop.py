@@ -21,6 +21,21 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, max(0, round(q * (len(ordered) - 1))))]
 
 
+class Every:
+    """`due(now)` is True at most once per `interval` seconds of `now`: for log lines and notices
+    that repeat (a flood must not become a flood of log)."""
+
+    def __init__(self, interval: float = 1.0) -> None:
+        self.interval = interval
+        self._last = -math.inf
+
+    def due(self, now: float) -> bool:
+        if now - self._last < self.interval:
+            return False
+        self._last = now
+        return True
+
+
 class Pacer:
     """Wall-clock pacing of a loop at `period` / `speedup` seconds per iteration.
 
@@ -249,9 +264,8 @@ class CanEndpoint:
         self.log = log
         self.decoder = Decoder(profile)
         self.faults = 0
-        self.log_interval = log_interval
         self.clock = clock
-        self._logged_at = -math.inf
+        self._log_rejection = Every(log_interval)
         self._unlogged = 0  # rejected since the last log line
 
     def send(self, messages) -> bool:
@@ -301,10 +315,10 @@ class CanEndpoint:
             self.stats.frames_rejected = self.decoder.rejected_total
             self.faults |= Fault.RX_REJECTED
             now = self.clock()
-            if now - self._logged_at >= self.log_interval:
+            if self._log_rejection.due(now):
                 more = f" (and {self._unlogged - 1} more since the last report)" if self._unlogged > 1 else ""
                 self.log.warning("rejected CAN frame: %s%s", self.decoder.last_rejection_detail, more)
-                self._logged_at, self._unlogged = now, 0
+                self._unlogged = 0
         return frame
 
     def rejected_by_reason(self) -> dict[str, int]:

@@ -48,7 +48,7 @@ from link.can_contract import (
     encode_state,
     encode_status,
 )
-from link.loop import CanEndpoint, CsvLog, LoopStats, Pacer, SpeedupMeter, percentile
+from link.loop import CanEndpoint, CsvLog, Every, LoopStats, Pacer, SpeedupMeter, percentile
 from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
 from plant.actuators import VEHICLE_ACTUATORS, ActuatorLimits
 from plant.plant import Plant
@@ -126,9 +126,10 @@ class PlantNode:
         self.saturated_commands = 0
         self.conflicting_commands = 0
         self._commands_seen: dict[int, tuple[float, float, float]] = {}  # counter -> the first wrench
-        self._conflict_at = self._conflict_logged = -math.inf
+        self._conflict_at = -math.inf
+        self._log_conflict = Every(1.0)
         self._conflicts: deque[float] = deque()  # times of the recent conflicts
-        self._saturation_logged = -math.inf
+        self._log_saturation = Every(1.0)
         self.command_waits = 0  # above x1: steps that waited for their command ...
         self.command_wait_time = 0.0  # ... for this many wall seconds in all
         self.command_stalls = 0  # ... and steps whose command did not come within command_wait
@@ -187,8 +188,7 @@ class PlantNode:
             self._conflicts.popleft()
         if len(self._conflicts) >= SECOND_SENDER_CONFLICTS:  # one alone is a restarted autopilot
             self.faults |= Fault.SECOND_SENDER
-        if now - self._conflict_logged >= 1.0:
-            self._conflict_logged = now
+        if self._log_conflict.due(now):
             log.warning("conflicting actuator commands for step %d: %s and %s (%d so far): a second sender",
                         frame.counter, seen, wrench, self.conflicting_commands)
 
@@ -199,9 +199,7 @@ class PlantNode:
         applied = self.actuators.apply(wrench)
         if applied != wrench:
             self.saturated_commands += 1
-            now = self.clock()
-            if now - self._saturation_logged >= 1.0:
-                self._saturation_logged = now
+            if self._log_saturation.due(self.clock()):
                 log.warning("command %s beyond what the actuators give: applied %s (%d so far)",
                             tuple(round(v, 1) for v in wrench), tuple(round(v, 1) for v in applied),
                             self.saturated_commands)
