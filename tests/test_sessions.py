@@ -102,9 +102,9 @@ class Checker:
         critical = any(sev <= mavlink.MAV_SEVERITY_CRITICAL for sev, _ in conditions.values())
         if abs(wrap_angle(state.theta)) > limit + math.radians(1.0):
             assert "attitude" in conditions, f"pitch {math.degrees(state.theta):.0f} deg but no attitude condition"
-        b.vehicle._send_now(mavlink.MAVLINK_MSG_ID_HEARTBEAT)
-        b.vehicle._send_now(mavlink.MAVLINK_MSG_ID_SYS_STATUS)
-        b.poll(1)
+        # as a ground station asks: REQUEST_MESSAGE for both, answered at once
+        for msg_id in (mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_SYS_STATUS):
+            assert b.command(mavlink.MAV_CMD_REQUEST_MESSAGE, msg_id) == mavlink.MAV_RESULT_ACCEPTED
         hb = b.heartbeats()[-1]
         assert bool(hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED) == b.brain.armed
         assert hb.custom_mode == custom_mode(b.identity, b.brain.mode)
