@@ -37,6 +37,33 @@ class ParamRejected(ValueError):
     """A PARAM_SET that was refused; str() says why, naming the parameter."""
 
 
+def parse_param_assignments(items: list[str], option: str = "--param") -> dict[str, float]:
+    """`NAME=VALUE` command-line settings, checked against the parameter table before anything
+    starts: raises ValueError with one line naming the option and the parameter (unknown name,
+    not a number, NaN, out of range, a fraction for an integer parameter). Cross-parameter checks
+    (FUZ_SIGMA against FUZ_LAMBDA) happen when the values are set on a `ParamStore`."""
+    specs = {spec.name: spec for table in (PARAM_TABLE, VEHICLE_PARAM_TABLE) for spec in table}
+    values: dict[str, float] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip().upper()
+        if not sep or not name:
+            raise ValueError(f"{option} expects NAME=VALUE, got {item!r}")
+        spec = specs.get(name)
+        if spec is None:
+            raise ValueError(f"{option} {name}: unknown parameter (the table is in the README)")
+        try:
+            value = float(text)
+        except ValueError:
+            raise ValueError(f"{option} {name}: {text.strip()!r} is not a number") from None
+        try:
+            spec.check(value)
+        except ValueError as exc:
+            raise ValueError(f"{option} {exc}") from None
+        values[name] = value
+    return values
+
+
 class ParamStore:
     """Current parameter values, persisted to `state_dir/params.json` (None: not persisted).
 

@@ -14,6 +14,7 @@ from autopilot.control import DOUBLE_INPUT, SINGLE_INPUT, Controller
 from autopilot.mavlink_vehicle import DEFAULT_CONNECTIONS, MavlinkVehicle
 from autopilot.modes import Identity
 from autopilot.node import AutopilotNode, PathFollower
+from autopilot.param_store import parse_param_assignments
 from autopilot.params import Gains
 from autopilot.path import Line, PathSequence
 from autopilot.scenario import path_from_dicts
@@ -62,16 +63,6 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def parse_params(items: list[str]) -> dict[str, float]:
-    values = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"--param expects NAME=VALUE, got {item!r}")
-        values[name.strip().upper()] = float(value)
-    return values
-
-
 def open_vehicle(args: argparse.Namespace, overrides: dict[str, float]) -> MavlinkVehicle:
     """The MAVLink side from the flags; `--param` values are set (and persisted) first."""
     try:
@@ -102,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         scenario = read_scenario(args.scenario) if args.scenario is not None else {}
         period = args.control_period or float(scenario.get("control_period", 0.02))
         duration = args.duration if args.duration is not None else scenario.get("duration")
-        overrides = parse_params(args.param)
+        overrides = parse_param_assignments(args.param)
         if args.follow_scenario:
             if "path" not in scenario:
                 raise ValueError("--follow-scenario needs a --scenario with a path")

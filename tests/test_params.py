@@ -32,3 +32,14 @@ def test_sigma_must_lie_in_the_open_interval_of_table2_for_lambda():
     with pytest.raises(ValueError, match="FUZ_SIGMA"):
         Gains(sigma=limit)
     Gains(sigma=0.99 * limit)
+
+
+def test_command_line_param_assignments_are_checked_against_the_table():
+    from autopilot.param_store import parse_param_assignments
+
+    assert parse_param_assignments(["fuz_sigma=0.1", "NAV_SPEED = 1.5"]) == {"FUZ_SIGMA": 0.1, "NAV_SPEED": 1.5}
+    for item, says in [("NAV_SPEED=abc", "NAV_SPEED: 'abc' is not a number"), ("NOPE=1", "NOPE: unknown"),
+                       ("NAV_SPEED", "expects NAME=VALUE"), ("FUZ_SIGMA=nan", "FUZ_SIGMA: value nan"),
+                       ("FS_GCS_ACTION=2.5", "not a whole number")]:
+        with pytest.raises(ValueError, match=says):
+            parse_param_assignments([item])
