@@ -112,10 +112,10 @@ from autopilot.modes import (
     mode_from_set_mode,
     whole_number,
 )
-from autopilot.param_store import ParamStore, handle_param_message
+from autopilot.param_store import ParamStore, handle_param_message, param_name
 from autopilot.params import PARAMS_BY_NAME
 from autopilot.path import Vec3
-from autopilot.persist import read_document, write_document
+from autopilot.persist import DurableWriter, atomic_write, encode_document, read_document
 from link.mavlink_signing import SignatureChecker, carries_signature, enable_outgoing
 from link.vehicle import VehicleState, kinematics
 
@@ -134,12 +134,14 @@ MIN_INTERVAL = 0.01  # s: fastest rate a ground station can ask for
 STATUSTEXT_LEN = 50
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST  # autopilot/param_store.check_encoding
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST  # autopilot/param_store.decode_param_value
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2)  # R1.5
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV
 SIGNING_FILE = "signing.json"  # in state_dir: the signing timestamp kept across restarts
+SIGNING_SCHEMA = "auv-autopilot/signing"
+WRITER_CLOSE_TIMEOUT = 5.0  # [s] close() waits this long for state files being written
 SIGNING_SAVE_INTERVAL = 1.0  # s between saves of it (while signed frames arrive)
 TEXT_RATE = 10.0  # STATUSTEXT per second below CRITICAL, on average
 TEXT_BURST = 20  # and at most this many at once
@@ -473,10 +475,13 @@ class MavlinkVehicle:
         self.identity = Identity(identity)
         self.sysid = sysid
         self.home = home if isinstance(home, Home) else Home(*home)
-        self.params = params if params is not None else ParamStore(state_dir)
+        # state files are written on a thread of their own; replies wait until they are durable
+        self._writer = DurableWriter() if state_dir is not None else None
+        self._held_params: dict[int, tuple[Peer, int]] = {}  # writer ticket -> who asked, param index
+        self.params = params if params is not None else ParamStore(state_dir, writer=self._writer)
         self._clock = clock
         self._boot = self._now = clock()
-        self.missions = MissionProtocol(MissionStore(state_dir), home=self.home,
+        self.missions = MissionProtocol(MissionStore(state_dir, writer=self._writer), home=self.home,
                                         config=self.params.config,
                                         home_is_item0=self.identity.home_is_item0)
         self._armed = False
@@ -489,7 +494,7 @@ class MavlinkVehicle:
              "statustext_suppressed", "budget_exhausted"), 0)
         self._conditions: dict[str, tuple[int, str]] = {}
         self.loop_load: float | None = None  # the control loop's own figure (set_loop_load)
-        self.telemetry = None  # a RerunTelemetry: conditions also go there as events
+        self._telemetry = None  # a RerunTelemetry: conditions also go there as events
         self._text_tokens = float(TEXT_BURST)
         self._text_time: float | None = None
         self._texts_suppressed = 0
@@ -585,12 +590,66 @@ class MavlinkVehicle:
                 break
             now = self._now = self._clock()
             self._receive(now)
+        self._settle_writes()
         self._send_many(self.missions.tick(now))
         self._react_to_missions()
         self._send_due(now)
         self._flush()
         events, self._events = self._events, []
         return events
+
+    @property
+    def telemetry(self) -> Any:
+        return self._telemetry
+
+    @telemetry.setter
+    def telemetry(self, sink: Any) -> None:
+        """Where conditions go as Rerun events; a state file that could not be loaded is told
+        there at once (issue 12: corrupt storage says so loudly, not only in STATUSTEXT)."""
+        self._telemetry = sink
+        for problem in self._storage_problems if sink is not None else ():
+            self._event(mavlink.MAV_SEVERITY_WARNING, problem)
+
+    def _event(self, severity: int, text: str) -> None:
+        """`text` as a Rerun event, if there is a sink."""
+        if self._telemetry is None:
+            return
+        try:
+            self._telemetry.event(self._now, text, _EVENT_LEVEL.get(severity, "INFO"))
+        except Exception:  # noqa: BLE001 - a telemetry sink must never stop the vehicle
+            log.warning("cannot log the event to Rerun", exc_info=True)
+
+    def settle_storage(self, timeout: float = WRITER_CLOSE_TIMEOUT) -> bool:
+        """Wait (up to `timeout` [s]) for the state files being written and send what waited
+        for them; True if nothing is left to write. A loop never needs this (each poll sends
+        what is durable by then); a caller that must know a reply went out does."""
+        idle = self._writer is None or self._writer.idle(timeout)
+        self._settle_writes()
+        self._flush()
+        return idle
+
+    def _settle_writes(self) -> None:
+        """Answer what waited for the state writer: PARAM_VALUE for each set, MISSION_ACK for
+        each upload or clear, now that their files are durable (or the failure, with the value
+        or mission unchanged)."""
+        if self._writer is None:
+            return
+        for ticket, error in self._writer.completed():
+            if self.params.settle(ticket, error):
+                peer, index = self._held_params.pop(ticket)
+                name = self.params.specs[index].name
+                self._reply(peer, self.params.param_value(index))
+                if error is None:
+                    self._events.append(ParamChanged(name, self.params.value(name)))
+                else:
+                    self._queue_text(mavlink.MAV_SEVERITY_ERROR, f"param {name} not saved ({error}); value unchanged")
+                continue
+            replies = self.missions.settle(ticket, error)
+            if replies is not None:
+                self._send_many(replies)
+            elif error is not None:  # the signing timestamp, saved without an answer
+                log.warning("signing timestamp not saved: %s", error)
+                self._writer.resume(self._signing_path)
 
     def update_telemetry(self, snapshot: TelemetrySnapshot) -> None:
         """Latest navigation state and control outputs (sent at the stream rates)."""
@@ -633,11 +692,7 @@ class MavlinkVehicle:
         self._heartbeat_now()
         self._send_now(mavlink.MAVLINK_MSG_ID_SYS_STATUS)
         self._queue_text(severity, text)
-        if self.telemetry is not None:
-            try:
-                self.telemetry.event(self._now, text, _EVENT_LEVEL.get(severity, "INFO"))
-            except Exception:  # noqa: BLE001 - a telemetry sink must never stop the vehicle
-                log.warning("cannot log the condition to Rerun", exc_info=True)
+        self._event(severity, text)
         self._flush()
 
     def set_loop_load(self, fraction: float) -> None:
@@ -744,6 +799,12 @@ class MavlinkVehicle:
                           config=self.params.config(), first=first, last=last)
 
     def close(self) -> None:
+        """Finish the state files being written, send what waited for them, close the links."""
+        if self._writer is not None:
+            if not self._writer.close(timeout=WRITER_CLOSE_TIMEOUT):
+                log.warning("state files still being written after %.0f s at close", WRITER_CLOSE_TIMEOUT)
+            self._settle_writes()
+            self._flush()
         for link in self._links:
             try:
                 link.close()
@@ -1376,6 +1437,10 @@ class MavlinkVehicle:
 
     def _on_param(self, msg: Any, peer: Peer, now: float) -> None:
         reply = handle_param_message(self.params, msg)
+        if reply.ticket is not None:  # answered by _settle_writes once saved
+            index = self.params.index(param_name(msg))
+            assert index is not None
+            self._held_params[reply.ticket] = (peer, index)
         for value in reply.messages:
             self._reply(peer, value)
         for severity, text in reply.notices:
@@ -1431,7 +1496,7 @@ class MavlinkVehicle:
         """The signing timestamp persisted before a restart (0: none), `SIGNING_FILE`."""
         if self._signing_path is None:
             return 0
-        loaded = read_document(self._signing_path, "auv-autopilot/signing", lambda p: int(p["timestamp"]))
+        loaded = read_document(self._signing_path, SIGNING_SCHEMA, lambda p: int(p["timestamp"]))
         if loaded.problem:
             self._storage_problems.append(loaded.problem)  # told to every station, as the others
             self._queue_text(mavlink.MAV_SEVERITY_WARNING, loaded.problem)
@@ -1448,8 +1513,12 @@ class MavlinkVehicle:
             return  # nothing newer accepted (unsigned telemetry requests, say): nothing to write
         self._signing_saved, self._signing_mark = now, self.signing.high_water
         margin = int(2 * SIGNING_SAVE_INTERVAL * 100_000)  # 10 us units
+        data = encode_document(SIGNING_SCHEMA, {"timestamp": self.signing.high_water + margin})
         try:
-            write_document(self._signing_path, "auv-autopilot/signing", {"timestamp": self.signing.high_water + margin})
+            if self._writer is not None:
+                self._writer.submit(self._signing_path, data)  # no answer waits for it
+            else:
+                atomic_write(self._signing_path, data)
         except OSError as exc:
             log.warning("signing timestamp not saved: %s", exc)
 

@@ -78,7 +78,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.params import PARAMS_BY_NAME, ParamSpec
 from autopilot.path import Helix, Line, PathSequence, Segment, Vec3, path_elevation
-from autopilot.persist import float_from_json, float_to_json, read_document, write_document
+from autopilot.persist import (
+    DurableWriter,
+    encode_document,
+    float_from_json,
+    float_to_json,
+    read_document,
+    write_document,
+)
 
 NAV_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
 NAV_LOITER_TURNS = mavlink.MAV_CMD_NAV_LOITER_TURNS
@@ -579,8 +586,10 @@ class MissionStore:
 
     FILENAME = "mission.json"
 
-    def __init__(self, state_dir: Path | None, wall_clock: Callable[[], float] = time.time):
+    def __init__(self, state_dir: Path | None, wall_clock: Callable[[], float] = time.time,
+                 writer: DurableWriter | None = None):
         self.path = None if state_dir is None else Path(state_dir) / self.FILENAME
+        self.writer = writer
         self.mission = Mission()
         self.load_problem: str | None = None
         if self.path is not None:
@@ -593,9 +602,30 @@ class MissionStore:
     def replace(self, mission: Mission) -> None:
         """Persist `mission` atomically, then make it active (raises OSError on failure)."""
         if self.path is not None:
-            write_document(self.path, MISSION_SCHEMA,
-                           {"items": [item.to_json() for item in mission.items]})
+            write_document(self.path, MISSION_SCHEMA, self._payload(mission))
         self.mission = mission
+
+    def submit(self, mission: Mission) -> int | None:
+        """Start saving `mission` on the writer's thread and return its ticket (activate it
+        with `replace_saved` once the ticket is durable); None: there is no writer, and it was
+        saved and activated here (`replace`). Raises OSError if it cannot be saved."""
+        if self.writer is None or self.path is None:
+            self.replace(mission)
+            return None
+        return self.writer.submit(self.path, encode_document(MISSION_SCHEMA, self._payload(mission)))
+
+    def replace_saved(self, mission: Mission) -> None:
+        """Make `mission`, whose file the writer has written, active."""
+        self.mission = mission
+
+    def resume(self) -> None:
+        """After a failed save: accept saves again (the file on disk is the old mission)."""
+        if self.writer is not None and self.path is not None:
+            self.writer.resume(self.path)
+
+    @staticmethod
+    def _payload(mission: Mission) -> dict[str, Any]:
+        return {"items": [item.to_json() for item in mission.items]}
 
     def clear(self) -> None:
         self.replace(Mission())

@@ -149,6 +149,7 @@ class MissionProtocol:
         self._upload: _Upload | None = None
         self._completed: tuple[tuple[int, int], int] | None = None  # (peer ids, count)
         self._events: list[object] = []
+        self._saving: dict[int, tuple[Mission, Peer, int]] = {}  # writer ticket -> mission, its sender
         self.progress = NOT_STARTED  # set by the vehicle: NOT_STARTED/ACTIVE/PAUSED/COMPLETE
         self.in_mission_mode = False  # set by the vehicle: True while in AUTO
         self.current = self._first_flown()
@@ -157,6 +158,14 @@ class MissionProtocol:
 
     @property
     def mission(self) -> Mission:
+        """The active mission: the one flown."""
+        return self.store.mission
+
+    def _listed(self) -> Mission:
+        """What a download gets: the newest accepted mission, even while its file is still being
+        written (MAVProxy lists right after sending the last item, before the ACK)."""
+        if self._saving:
+            return self._saving[max(self._saving)][0]
         return self.store.mission
 
     @property
@@ -233,13 +242,14 @@ class MissionProtocol:
             if mission_type != MISSION:
                 return [self._ack(sender, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)]
             return [Outgoing(mavlink.MAVLink_mission_count_message(
-                sender.sysid, sender.compid, len(self.mission), MISSION), sender)]
+                sender.sysid, sender.compid, len(self._listed()), MISSION), sender)]
         if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             if mission_type != MISSION:
                 return [self._ack(sender, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)]
-            if not 0 <= msg.seq < len(self.mission):
+            listed = self._listed()
+            if not 0 <= msg.seq < len(listed):
                 return [self._ack(sender, mavlink.MAV_MISSION_INVALID_SEQUENCE, MISSION)]
-            item = self.mission.items[msg.seq]
+            item = listed.items[msg.seq]
             return [Outgoing(item.to_mavlink(sender.sysid, sender.compid,
                                              int(item.seq == self.current)), sender)]
         if kind == "MISSION_CLEAR_ALL":
@@ -344,12 +354,36 @@ class MissionProtocol:
         return self._replace(Mission(tuple(upload.items)), sender, upload.mission_type)
 
     def _replace(self, mission: Mission, sender: Peer, mission_type: int) -> list[Outgoing]:
-        """Persist and activate `mission`, then ACK ACCEPTED (ERROR if it cannot be saved)."""
+        """Persist and activate `mission`, then ACK ACCEPTED (ERROR if it cannot be saved).
+        A store with a writer saves off the caller's thread: the mission becomes active and the
+        ACK goes out when `settle` hears its file is durable."""
         try:
-            self.store.replace(mission)
+            ticket = self.store.submit(mission)
         except OSError as exc:
-            self._notice(mavlink.MAV_SEVERITY_ERROR, f"mission not saved ({exc}); old mission kept")
-            return [self._ack(sender, mavlink.MAV_MISSION_ERROR, mission_type)]
+            return self._not_saved(exc, sender, mission_type)
+        if ticket is not None:
+            self._saving[ticket] = (mission, sender, mission_type)
+            return []
+        return self._activate(mission, sender, mission_type)
+
+    def settle(self, ticket: int, error: OSError | None) -> list[Outgoing] | None:
+        """The store's writer finished `ticket`: activate and ACK its mission, or ACK ERROR if it
+        could not be written (the old mission stays). None if the ticket is not a mission's."""
+        saving = self._saving.pop(ticket, None)
+        if saving is None:
+            return None
+        mission, sender, mission_type = saving
+        if error is not None:
+            self.store.resume()
+            return self._not_saved(error, sender, mission_type)
+        self.store.replace_saved(mission)
+        return self._activate(mission, sender, mission_type)
+
+    def _not_saved(self, error: OSError, sender: Peer, mission_type: int) -> list[Outgoing]:
+        self._notice(mavlink.MAV_SEVERITY_ERROR, f"mission not saved ({error}); old mission kept")
+        return [self._ack(sender, mavlink.MAV_MISSION_ERROR, mission_type)]
+
+    def _activate(self, mission: Mission, sender: Peer, mission_type: int) -> list[Outgoing]:
         self._completed = (sender.ids, len(mission)) if len(mission) else None
         self.progress = NOT_STARTED
         self.current = self._first_flown()

@@ -16,6 +16,7 @@ with PARAM_VALUE carrying the unchanged value, plus a notice saying why.
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
@@ -26,7 +27,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.mission import VEHICLE_PARAM_TABLE, VehicleConfig
 from autopilot.params import PARAM_TABLE, Gains, ParamSpec
-from autopilot.persist import read_document, write_document
+from autopilot.persist import DurableWriter, encode_document, read_document, write_document
 
 PARAMS_SCHEMA = "auv-autopilot/params"
 _GAIN_FIELDS = {f.name for f in fields(Gains)}
@@ -76,7 +77,9 @@ class ParamStore:
 
     def __init__(self, state_dir: Path | None,
                  tables: tuple[tuple[ParamSpec, ...], ...] = (PARAM_TABLE, VEHICLE_PARAM_TABLE),
-                 wall_clock: Callable[[], float] = time.time) -> None:
+                 wall_clock: Callable[[], float] = time.time, writer: DurableWriter | None = None) -> None:
+        self.writer = writer
+        self._saving: dict[int, dict[str, float]] = {}  # writer ticket -> the values it saves
         self.specs: tuple[ParamSpec, ...] = tuple(spec for table in tables for spec in table)
         self._index = {spec.name: i for i, spec in enumerate(self.specs)}
         for spec in self.specs:
@@ -97,6 +100,7 @@ class ParamStore:
                     self.load_problem = (f"{self.path.name}: unknown parameters ignored: "
                                          + ", ".join(sorted(unknown)))
         self._gains, self._config = self._build(self._values)
+        self._accepted = self._values  # newest accepted values, the last ones maybe still being saved
 
     # ----------------------------------------------------------------- reading
 
@@ -124,29 +128,67 @@ class ParamStore:
     # ----------------------------------------------------------------- writing
 
     def set(self, name: str, value: float) -> float:
-        """Set `name` to `value`, persist, and return the stored value.
+        """Set `name` to `value`, persist (before returning), and return the stored value.
 
         Raises ParamRejected (nothing changes) if the name is unknown, the value is NaN or
         out of range, or the combination breaks `check_gains`; OSError if it cannot be saved.
         """
+        candidate, gains, config = self._candidate(name, value)
+        if self.path is not None:
+            write_document(self.path, PARAMS_SCHEMA, {"values": candidate})
+        self._values = self._accepted = candidate
+        self._gains, self._config = gains, config
+        self.version += 1
+        return candidate[name]
+
+    def request(self, name: str, value: float) -> int | None:
+        """Accept a set and hand its saving to `writer`: returns the writer's ticket, or None if
+        the value is already durable (no writer: saved by `set`). The new value takes effect
+        (`value`, `gains`, `version`) once `settle` hears the ticket was written; a later
+        request is checked against it already. Raises ParamRejected or OSError as `set`."""
+        if self.writer is None or self.path is None:
+            self.set(name, value)
+            return None
+        candidate, _, _ = self._candidate(name, value)
+        ticket = self.writer.submit(self.path, encode_document(PARAMS_SCHEMA, {"values": candidate}))
+        self._accepted = candidate
+        self._saving[ticket] = candidate
+        return ticket
+
+    def settle(self, ticket: int, error: OSError | None) -> bool:
+        """The writer finished `ticket`: on success its values take effect; on failure every
+        value not yet on disk is dropped (they were built on the lost one). False if the
+        ticket is not this store's."""
+        values = self._saving.pop(ticket, None)
+        if values is None:
+            return False
+        if error is None:
+            self._values = values
+            self._gains, self._config = self._build(values)
+            self.version += 1
+        else:
+            self._accepted = dict(self._values)
+            assert self.writer is not None and self.path is not None
+            self.writer.resume(self.path)
+        return True
+
+    def _candidate(self, name: str, value: float) -> tuple[dict[str, float], Gains, VehicleConfig]:
+        """All accepted values with `name` = `value`, checked; raises ParamRejected saying why."""
         spec = self.specs[self._index[name]] if name in self._index else None
         if spec is None:
             raise ParamRejected(f"unknown parameter {name!r}")
         value = float(value)
+        stays = self._accepted[name]
         if math.isnan(value):
-            raise ParamRejected(f"{name}: NaN refused, value stays {self._values[name]:g}")
-        candidate = dict(self._values)
+            raise ParamRejected(f"{name}: NaN refused, value stays {stays:g}")
+        candidate = dict(self._accepted)
         candidate[name] = value
         try:
             spec.check(value)
             gains, config = self._build(candidate)
         except ValueError as exc:
-            raise ParamRejected(f"{exc}; value stays {self._values[name]:g}") from None
-        if self.path is not None:
-            write_document(self.path, PARAMS_SCHEMA, {"values": candidate})
-        self._values, self._gains, self._config = candidate, gains, config
-        self.version += 1
-        return value
+            raise ParamRejected(f"{exc}; value stays {stays:g}") from None
+        return candidate, gains, config
 
     # ----------------------------------------------------------------- helpers
 
@@ -181,10 +223,11 @@ class ParamStore:
         return values, unknown
 
     def param_value(self, index: int) -> mavlink.MAVLink_param_value_message:
-        """PARAM_VALUE for parameter `index` (REAL32, with param_count and param_index)."""
+        """PARAM_VALUE for parameter `index` (REAL32, with param_count and param_index): the
+        newest accepted value, even while it is being saved (a read sees what was set)."""
         spec = self.specs[index]
         return mavlink.MAVLink_param_value_message(
-            spec.name.encode("ascii"), self._values[spec.name], mavlink.MAV_PARAM_TYPE_REAL32,
+            spec.name.encode("ascii"), self._accepted[spec.name], mavlink.MAV_PARAM_TYPE_REAL32,
             len(self.specs), index)
 
 
@@ -195,9 +238,12 @@ class ParamReply:
     messages: list[mavlink.MAVLink_param_value_message] = field(default_factory=list)
     notices: list[tuple[int, str]] = field(default_factory=list)
     changed: str | None = None
+    #: a set being saved by the store's writer: answer (PARAM_VALUE) once `settle` has it
+    ticket: int | None = None
 
 
-def _param_id(msg: Any) -> str:
+def param_name(msg: Any) -> str:
+    """The param_id of a PARAM_* message as text."""
     raw = msg.param_id
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", errors="replace")
@@ -210,22 +256,35 @@ _INTEGER_TYPES = {mavlink.MAV_PARAM_TYPE_UINT8: (0, 2**8 - 1), mavlink.MAV_PARAM
                   mavlink.MAV_PARAM_TYPE_UINT32: (0, 2**32 - 1), mavlink.MAV_PARAM_TYPE_INT32: (-2**31, 2**31 - 1)}
 
 
-def check_encoding(name: str, value: float, param_type: int) -> None:
-    """PARAM_SET's value under this vehicle's encoding, C-cast (ArduPilot's, announced as
-    MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST): an integer param_type carries the number itself
-    as a float, so it must be whole and within its type. A bytewise-encoded integer (PX4's: the
-    integer's bits in the float) reads as a tiny or odd float and is refused with that reason,
-    never stored (issue 12: a bytewise 2 became GUI_KX = 2.8e-45)."""
+#: below this a float32 is subnormal: what the bytewise encoding makes of an integer under 2**23
+_SMALLEST_NORMAL_FLOAT32 = 2.0 ** -126
+
+
+def decode_param_value(name: str, value: float, param_type: int) -> tuple[float, str | None]:
+    """PARAM_SET's value as the number it means, and a note if it came bytewise.
+
+    This vehicle announces the C-cast encoding (ArduPilot's, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST):
+    an integer param_type carries the number itself as a float, which must be whole and within
+    its type. A client using the bytewise encoding (PX4's: the integer's bits in the float) sends
+    a subnormal float for any integer below 2**23, which no C-cast integer can be: that is decoded
+    from its bits, so both encodings set what they mean (issue 12: a bytewise 2 was stored as
+    GUI_KX = 2.8e-45). Anything else is refused with the reason (ParamRejected)."""
     if param_type in (mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_REAL64):
-        return
+        return value, None
     if param_type not in _INTEGER_TYPES:
         raise ParamRejected(f"{name}: param_type {param_type} is not supported "
                             "(REAL32 or an integer type up to 32 bits)")
     low, high = _INTEGER_TYPES[param_type]
     kind = mavlink.enums["MAV_PARAM_TYPE"][param_type].name
+    note = None
+    if value != 0.0 and abs(value) < _SMALLEST_NORMAL_FLOAT32:
+        bits = struct.unpack("<I", struct.pack("<f", value))[0]
+        value = float(struct.unpack("<i", struct.pack("<I", bits))[0] if low < 0 else bits)
+        note = f"{name}: value decoded bytewise as {value:g} (this vehicle announces the C-cast encoding)"
     if not math.isfinite(value) or value != int(value) or not low <= value <= high:
-        raise ParamRejected(f"{name}: {value!r} is not a {kind} value; this vehicle uses the C-cast encoding "
-                            "(the number itself as a float, PARAM_ENCODE_C_CAST), not the bytewise one")
+        raise ParamRejected(f"{name}: {value!r} is not a {kind} value (C-cast encoding: the number itself "
+                            "as a float, PARAM_ENCODE_C_CAST; or bytewise: its bits)")
+    return value, note
 
 
 def handle_param_message(store: ParamStore, msg: Any) -> ParamReply:
@@ -243,21 +302,24 @@ def handle_param_message(store: ParamStore, msg: Any) -> ParamReply:
             if msg.param_index < len(store):
                 reply.messages.append(store.param_value(msg.param_index))
         else:
-            index = store.index(_param_id(msg))
+            index = store.index(param_name(msg))
             if index is not None:
                 reply.messages.append(store.param_value(index))
     elif kind == "PARAM_SET":
-        name = _param_id(msg)
+        name = param_name(msg)
         index = store.index(name)
         try:
-            check_encoding(name, msg.param_value, msg.param_type)
-            store.set(name, msg.param_value)
-            reply.changed = name
+            value, note = decode_param_value(name, msg.param_value, msg.param_type)
+            if note is not None:
+                reply.notices.append((mavlink.MAV_SEVERITY_INFO, note))
+            reply.ticket = store.request(name, value)
+            if reply.ticket is None:
+                reply.changed = name
         except ParamRejected as exc:
             reply.notices.append((mavlink.MAV_SEVERITY_WARNING, f"param set refused: {exc}"))
         except OSError as exc:
             reply.notices.append((mavlink.MAV_SEVERITY_ERROR,
                                   f"param {name} not saved ({exc}); value unchanged"))
-        if index is not None:
+        if index is not None and reply.ticket is None:
             reply.messages.append(store.param_value(index))
     return reply

@@ -23,6 +23,7 @@ import json
 import math
 import os
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -84,16 +85,117 @@ def _canonical(payload: Any) -> bytes:
     return json.dumps(payload, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
 
 
-def write_document(path: Path, schema: str, payload: Any, version: int = 1) -> None:
-    """Write `payload` (JSON-able, no NaN) atomically inside a checksummed envelope."""
+def encode_document(schema: str, payload: Any, version: int = 1) -> bytes:
+    """The bytes `write_document` writes: `payload` (JSON-able, no NaN) in a checksummed envelope."""
     envelope = {
         "schema": schema,
         "version": version,
         "sha256": hashlib.sha256(_canonical(payload)).hexdigest(),
         "payload": payload,
     }
-    text = json.dumps(envelope, indent=1, sort_keys=True, allow_nan=False) + "\n"
-    atomic_write(path, text.encode())
+    return (json.dumps(envelope, indent=1, sort_keys=True, allow_nan=False) + "\n").encode()
+
+
+def write_document(path: Path, schema: str, payload: Any, version: int = 1) -> None:
+    """Write `payload` atomically inside a checksummed envelope, before returning."""
+    atomic_write(path, encode_document(schema, payload, version))
+
+
+class DurableWriter:
+    """State files written by a thread of their own, so a control loop never waits on a disk
+    (issue 12: 600 PARAM_SETs, each fsynced on the control thread, stalled the loop).
+
+    `submit(path, data)` queues a complete new content for `path` and returns a ticket; the
+    thread writes it with `atomic_write`. Contents submitted for a path before the thread reached
+    it are coalesced: only the newest is written (each is a whole snapshot, so it includes the
+    older ones) and all their tickets complete together. `completed()` hands the caller the
+    tickets that are now durable, or failed with the OSError, in submission order: reply to the
+    ground station then, never before. After a failure the path refuses (fails) every later
+    content until `resume(path)`: those contents were built on the lost one, so the caller goes
+    back to what is on disk and resumes.
+    """
+
+    def __init__(self, write: Callable[[Path, bytes], None] = atomic_write) -> None:
+        self._write = write
+        self._lock = threading.Condition()
+        self._pending: dict[Path, tuple[bytes, list[int]]] = {}
+        self._failed: dict[Path, OSError] = {}
+        self._done: list[tuple[int, OSError | None]] = []
+        self._next_ticket = 1
+        self._busy = False
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="state-writer", daemon=True)
+        self._thread.start()
+
+    def submit(self, path: Path, data: bytes) -> int:
+        with self._lock:
+            if self._closed:
+                raise OSError(f"{Path(path).name}: the state writer is closed")
+            ticket = self._next_ticket
+            self._next_ticket += 1
+            failure = self._failed.get(path)
+            if failure is not None:
+                self._done.append((ticket, failure))
+                return ticket
+            tickets = self._pending.pop(path, (b"", []))[1]
+            self._pending[path] = (data, [*tickets, ticket])
+            self._lock.notify_all()
+            return ticket
+
+    def completed(self) -> list[tuple[int, OSError | None]]:
+        """(ticket, None if durable else the OSError) for every ticket finished since the last call."""
+        with self._lock:
+            done, self._done = self._done, []
+        return done
+
+    def resume(self, path: Path) -> None:
+        """Accept contents for `path` again after a failure."""
+        with self._lock:
+            self._failed.pop(path, None)
+
+    def idle(self, timeout: float) -> bool:
+        """Wait until everything submitted is written (True) or `timeout` [s] has passed (False)."""
+        deadline = time.monotonic() + timeout
+        with self._lock:
+            while self._pending or self._busy:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    return False
+                self._lock.wait(remaining)
+        return True
+
+    def close(self, timeout: float = 5.0) -> bool:
+        """Finish what was submitted (up to `timeout` [s]) and stop; True if nothing was left."""
+        flushed = self.idle(timeout)
+        with self._lock:
+            self._closed = True
+            self._lock.notify_all()
+        self._thread.join(timeout=1.0)
+        return flushed
+
+    def _run(self) -> None:
+        while True:
+            with self._lock:
+                while not self._pending and not self._closed:
+                    self._lock.wait()
+                if not self._pending:
+                    return
+                path = next(iter(self._pending))
+                data, tickets = self._pending.pop(path)
+                self._busy = True
+            error: OSError | None = None
+            try:
+                self._write(path, data)
+            except OSError as exc:
+                error = exc
+            with self._lock:
+                self._busy = False
+                if error is not None:
+                    self._failed[path] = error
+                    later = self._pending.pop(path, (b"", []))[1]
+                    tickets = [*tickets, *later]
+                self._done.extend((ticket, error) for ticket in tickets)
+                self._lock.notify_all()
 
 
 @dataclass(frozen=True)

@@ -931,6 +931,7 @@ def test_a_signed_command_captured_before_a_restart_is_refused_after_it(tmp_path
         station.sock.sendto(captured, ("127.0.0.1", station.port))
         time.sleep(0.05)
         vehicle.poll()
+        assert vehicle.settle_storage()  # the clear is answered once mission.json is written
         assert any(m.get_type() == "MISSION_ACK" for m in station.received())  # obeyed once
     finally:
         vehicle.close()  # the process dies; only the state dir is left

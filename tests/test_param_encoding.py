@@ -20,15 +20,29 @@ def test_the_vehicle_announces_the_c_cast_encoding():
     assert not CAPABILITIES & mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
 
 
-def test_a_bytewise_integer_is_refused_with_the_reason_and_nothing_changes():
+def test_a_bytewise_integer_is_decoded_from_its_bits_and_said_so():
     store = ParamStore(None)
-    before = store.gains().k_x
-    bytewise_two = struct.unpack("<f", struct.pack("<i", 2))[0]  # 2.8e-45
-    reply = handle_param_message(store, param_set("GUI_KX", bytewise_two, mavlink.MAV_PARAM_TYPE_INT32))
-    assert store.gains().k_x == before
-    assert reply.changed is None
-    assert any("C-cast" in text for _, text in reply.notices)
-    assert reply.messages[0].param_value == before  # answered with the unchanged value
+    bytewise_two = struct.unpack("<f", struct.pack("<i", 2))[0]  # 2.8e-45, what PX4's encoding sends for 2
+    reply = handle_param_message(store, param_set("FS_GCS_ACTION", bytewise_two, mavlink.MAV_PARAM_TYPE_INT32))
+    assert reply.changed == "FS_GCS_ACTION" and store.config().gcs_action == 2.0
+    assert any("decoded bytewise as 2" in text for _, text in reply.notices)
+    assert reply.messages[0].param_value == 2.0
+
+
+def test_a_bytewise_value_out_of_range_is_refused_and_nothing_changes():
+    store = ParamStore(None)
+    bytewise_nine = struct.unpack("<f", struct.pack("<i", 9))[0]
+    reply = handle_param_message(store, param_set("FS_GCS_ACTION", bytewise_nine, mavlink.MAV_PARAM_TYPE_INT32))
+    assert reply.changed is None and store.config().gcs_action == 1.0
+    assert any("FS_GCS_ACTION" in text for _, text in reply.notices)
+    assert reply.messages[0].param_value == 1.0  # answered with the unchanged value
+
+
+def test_a_fraction_for_an_integer_type_is_refused():
+    store = ParamStore(None)
+    reply = handle_param_message(store, param_set("FS_GCS_ACTION", 2.9999, mavlink.MAV_PARAM_TYPE_INT32))
+    assert reply.changed is None and store.config().gcs_action == 1.0
+    assert any("not a MAV_PARAM_TYPE_INT32 value" in text for _, text in reply.notices)
 
 
 def test_a_c_cast_integer_and_a_real32_are_set():

@@ -309,3 +309,21 @@ def test_auv_case_writes_a_recording_by_default_and_none_with_no_rerun(tmp_path,
     assert auv_case(["helix", "--duration", "1", "--out", str(other), "--no-figures",
                      "--no-rerun"]) == 0
     assert not list(other.glob("*.rrd"))
+
+
+def test_a_corrupt_state_file_is_an_event_in_the_recording(tmp_path):
+    """Issue 12: storage that cannot be used is said loudly, in Rerun as well as STATUSTEXT."""
+    from autopilot.mavlink_vehicle import MavlinkVehicle
+
+    state = tmp_path / "state"
+    state.mkdir()
+    (state / "params.json").write_text("[" * 200_000)
+    vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=state, home=(47.0, 8.0, 0.0))
+    tel = RerunTelemetry(role="autopilot", rrd_path=tmp_path / "a.rrd", threaded=False)
+    try:
+        vehicle.telemetry = tel
+    finally:
+        vehicle.close()
+        tel.close()
+    assert summarize_rrd(tmp_path / "a.rrd").rows["events/autopilot"] == 1
+    assert list(state.glob("params.json.corrupt-*"))

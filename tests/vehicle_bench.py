@@ -75,8 +75,15 @@ class Bench:
     def poll(self, rounds: int = 3) -> None:
         """Let the vehicle serve what the ground station sent, at the current simulated time."""
         for _ in range(rounds):
-            self.brain.poll(self.t)
+            self._serve()
             self._drain()
+
+    def _serve(self) -> None:
+        """One poll of the vehicle; what it saved is answered within it, as if the disk were
+        instant, so a session plays the same on any machine (a real loop answers a poll or
+        two later)."""
+        self.brain.poll(self.t)
+        self.vehicle.settle_storage()
 
     def run(self, seconds: float) -> None:
         """Advance `seconds` of simulated time as the lockstep node does: poll, step, advance the
@@ -87,13 +94,13 @@ class Bench:
                 if int(self.t) != int(self.t + PERIOD):
                     self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
                                                         0, 0, 0))
-                self.brain.poll(self.t)
+                self._serve()
                 wrench, _ = self.brain.step(self.t, self.plant.state)
                 self.plant.advance(wrench, PERIOD)
                 self.t = round(self.t + PERIOD, 9)
                 self.samples.append((self.t, self.plant.state, True))
             else:
-                self.brain.poll(self.t)
+                self._serve()
                 self.brain.observe(self.t, self.plant.state)
                 self.samples.append((self.t, self.plant.state, False))
                 return  # lockstep: nothing moves while disarmed
