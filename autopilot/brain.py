@@ -479,8 +479,10 @@ class MissionBrain:
         if out is not None and math.isfinite(out.guidance.x_e):
             g = out.guidance
             segment: Segment = self.controller.path.segments[out.path_index]
-            end = segment.position(segment.w_end) if math.isfinite(segment.w_end) else None
+            # along the path, as a ground station means it: a helix's end point is often close in
+            # a straight line while turns remain; x_e (eq 6) > 0 is the vehicle ahead of the target
+            left = segment.distance_left(out.w) - g.x_e
             values.update(speed_d=self.speed_d(),
                           theta_d=g.theta_d, psi_d=g.psi_d, cross_track=g.y_e, vertical_track=g.z_e,
-                          wp_dist=math.dist((s.x, s.y, s.z), end) if end is not None else math.nan)
+                          wp_dist=max(0.0, left) if math.isfinite(left) else math.nan)
         self.vehicle.update_telemetry(TelemetrySnapshot(**values))

@@ -84,6 +84,10 @@ class Line:
         dx, dy, dz = self.direction
         return (self.start[0] + w * dx, self.start[1] + w * dy, self.start[2] + w * dz)
 
+    def distance_left(self, w: float) -> float:
+        """Length of the line from parameter `w` to its end [m] (inf if it extends)."""
+        return max(0.0, self.w_end - w)
+
     def derivative(self, w: float, xp: ModuleType = math) -> Vec3:
         dx, dy, dz = self.direction
         one = w * 0.0 + 1.0  # same shape as w
@@ -127,6 +131,11 @@ class Helix:
     @property
     def end_z(self) -> float:
         return self.start_z + self.dz_per_rad * self.w_end
+
+    def distance_left(self, w: float) -> float:
+        """Length of the helix from parameter `w` [rad] to its end [m]: |p_P'| is constant,
+        sqrt(R^2 + dz_per_rad^2) per radian (inf if endless)."""
+        return max(0.0, self.w_end - w) * math.hypot(self.radius, self.dz_per_rad)
 
     def _angle(self, w: float) -> float:
         return self.start_angle + (w if self.clockwise else -w)
