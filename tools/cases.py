@@ -72,8 +72,31 @@ def load_scenario(path: Path) -> dict[str, Any]:
     if str(path) in CASES:
         return case_to_scenario(CASES[str(path)]())
     try:
-        return json.loads(Path(path).read_text())
+        data = json.loads(Path(path).read_text())
     except FileNotFoundError:
         raise ValueError(f"scenario file {path} does not exist (or name a case: {sorted(CASES)})") from None
     except json.JSONDecodeError as exc:
         raise ValueError(f"scenario file {path} is not valid JSON: {exc}") from None
+    check_scenario(data, f"scenario file {path}")
+    return data
+
+
+def check_scenario(data: Any, source: str) -> None:
+    """ValueError in one line naming the entry when the processes could not read `data` (checked
+    before any of them starts): an object whose "plant" and "path", where present, are what
+    `PlantSetup.from_dict` and `path_from_dicts` read."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: must hold a JSON object, got {type(data).__name__}")
+    if "plant" in data:
+        if not isinstance(data["plant"], dict):
+            raise ValueError(f"{source}: \"plant\" must be an object (initial, disturbance, ...), "
+                             f"got {data['plant']!r}")
+        try:
+            PlantSetup.from_dict(data["plant"])
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"{source}: \"plant\": {exc}") from None
+    if "path" in data:
+        try:
+            path_from_dicts(data["path"])
+        except (ValueError, TypeError, KeyError) as exc:
+            raise ValueError(f"{source}: \"path\": {exc}") from None

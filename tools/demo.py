@@ -5,12 +5,18 @@ station over MAVLink (upload `examples/helix.waypoints`, download and compare it
 MISSION_START), follows the mission to its end, disarms, stops everything and prints the
 path-following figures with the paths of the files it wrote. Lockstep by default (deterministic,
 as fast as the machine allows); `--realtime` and `--speedup N` run on the wall clock.
+
+Every option and the mission file are checked before any process starts (a bad one is one line
+naming it, exit 2); a process that stops during the run is named with the last lines of its log
+(exit 1).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import signal
 import socket
 import sys
 import time
@@ -18,12 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
+from autopilot.param_store import ParamRejected, ParamStore, parse_param_assignments
 from autopilot.record import COLUMNS
 from link.rerun_telemetry import new_recording_id
 from plant.process import add_environment_arguments
 from tools.cases import case_to_scenario, helix_case
-from tools.gcs import GcsError, GroundStation, fly, read_mission
+from tools.gcs import GcsError, GroundStation, Item, fly, read_mission
 from tools.launch import (
+    Child,
     Fleet,
     check_environment,
     environment_args,
@@ -58,6 +66,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--home", default="43.0,5.0,0.0", help="LAT,LON,ALT of home (the mission file's frame)")
     p.add_argument("--timeout", type=float, default=900.0, help="wall seconds for the whole mission")
     p.add_argument("--can-fd", action=argparse.BooleanOptionalAction, default=True)
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="set a vehicle parameter before the mission, e.g. NAV_SPEED=3 (repeatable)")
     p.add_argument("--no-rerun", action="store_true", help="no Rerun recording")
     p.add_argument("--rerun-connect", default=None, metavar="URL",
                    help="also stream live to a viewer you started (rerun+http://127.0.0.1:9876/proxy)")
@@ -65,10 +75,71 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_options(args: argparse.Namespace) -> list[Item]:
+    """The mission's items when every option can work; ValueError with one line naming the
+    option otherwise. Nothing is started and nothing is written but the run folder."""
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
+        raise ValueError(f"--speedup must be a positive number (1 = real time), got {args.speedup:g}")
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise ValueError(f"--timeout must be a positive number of seconds, got {args.timeout:g}")
+    try:
+        lat, lon, alt = (float(v) for v in args.home.split(","))
+    except ValueError:
+        raise ValueError(f"--home expects LAT,LON,ALT in degrees, degrees, metres, got {args.home!r}") from None
+    if not (abs(lat) <= 90 and abs(lon) <= 180 and math.isfinite(alt)):
+        raise ValueError(f"--home {args.home}: latitude must be within +-90, longitude within +-180 deg")
+    store = ParamStore(None)  # the values in the order the autopilot sets them, cross-checks included
+    for name, value in parse_param_assignments(args.param, "--param").items():
+        try:
+            store.set(name, value)
+        except ParamRejected as exc:
+            raise ValueError(f"--param {name}={value:g}: {exc}") from None
+    check_environment(args)
+    try:
+        items = read_mission(args.mission)
+    except GcsError as exc:
+        raise ValueError(f"--mission: {exc}") from None
+    if not items:
+        raise ValueError(f"--mission {args.mission}: the file holds no mission item")
+    try:
+        args.run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"--run-dir {args.run_dir}: cannot create it ({exc.strerror or exc})") from None
+    return items
+
+
+def stopped_child(fleet: Fleet) -> Child | None:
+    """The first process of the run that has stopped (every one should run until the end)."""
+    dead = fleet.dead()
+    return dead[0] if dead else None
+
+
+def describe_stop(child: Child, lines: int = 6) -> str:
+    """`name stopped (exit N)` and the last lines of its log: what a user needs to act."""
+    code = child.proc.returncode
+    how = f"killed by {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit {code}"
+    try:
+        tail = [ln for ln in child.log_path.read_text(errors="replace").splitlines() if ln.strip()][-lines:]
+    except OSError:
+        tail = []
+    text = f"the {child.name} stopped ({how}) before the mission ended"
+    if tail:
+        text += f"; the end of {child.log_path}:\n" + "\n".join(f"  {ln}" for ln in tail)
+    else:
+        text += f" (its log {child.log_path} is empty)"
+    return text
+
+
 def mission_figures(csv_path: Path, settle: float = 60.0) -> list[str]:
     """Path-following figures of the last mission item flown (the helix), after `settle` s on it."""
-    data = np.genfromtxt(csv_path, delimiter=",", names=True)
-    if data.size < 2:
+    try:
+        with csv_path.open() as f:
+            if len(f.readlines()) < 3:  # a header and at least two control steps
+                return ["no control steps were logged"]
+        data = np.genfromtxt(csv_path, delimiter=",", names=True)
+    except (OSError, ValueError) as exc:
+        return [f"cannot read {csv_path}: {exc}"]
+    if data.size < 2 or data.dtype.names is None or not set(COLUMNS) <= set(data.dtype.names):
         return ["no control steps were logged"]
     run = Run("mission", {name: np.asarray(data[name]) for name in COLUMNS})
     flown = run["item"][run["item"] >= 0]
@@ -82,6 +153,10 @@ def mission_figures(csv_path: Path, settle: float = 60.0) -> list[str]:
         settled = Run("item", {k: v[rows] for k, v in run.data.items()})
         lines.append(format_steady(steady_figures(settled, on_item[0] + settle)))
     return lines
+
+
+class ProcessStopped(GcsError):
+    """A process of the run stopped before the mission ended (the message says which and why)."""
 
 
 class MissionRun:
@@ -143,28 +218,40 @@ class MissionRun:
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    args.run_dir = args.run_dir or Path("runs") / f"mission-{time.strftime('%Y%m%d-%H%M%S')}"
     try:
-        check_environment(args)
+        items = check_options(args)
     except ValueError as exc:
         print(f"auv-demo: {exc}", file=sys.stderr)
         return 2
-    run_dir = args.run_dir or Path("runs") / f"mission-{time.strftime('%Y%m%d-%H%M%S')}"
+    run_dir = args.run_dir
+    extra = [arg for item in args.param for arg in ("--param", item)]
     mission = MissionRun(run_dir, args.lockstep, args.speedup, args.identity, args.home, args.can_fd,
-                         rerun=not args.no_rerun, rerun_connect=args.rerun_connect,
+                         extra=extra, rerun=not args.no_rerun, rerun_connect=args.rerun_connect,
                          plant_extra=environment_args(args))
     gcs = None
     result = 1
     started = time.monotonic()
+
+    def every_process_runs() -> None:
+        child = stopped_child(mission.fleet)
+        if child is not None:
+            raise ProcessStopped(describe_stop(child))
+
     try:
         mission.start()
-        gcs = GroundStation(mission.gcs_connection, printer=lambda text: print(f"gcs: {text}", flush=True))
+        print("started " + ", ".join(f"{c.name} (pid {c.pid})" for c in mission.fleet.children), flush=True)
+        gcs = GroundStation(mission.gcs_connection, printer=lambda text: print(f"gcs: {text}", flush=True),
+                            timeout=30.0)
+        gcs.watchdog = every_process_runs
         gcs.wait_heartbeat(30.0)
-        items = read_mission(args.mission)
         figures = fly(gcs, items, args.timeout)
         print(f"mission of {len(items)} items flown; items reached: {figures['reached']}")
         result = 0
     except (GcsError, RuntimeError) as exc:
-        print(f"auv-demo: {exc}", file=sys.stderr)
+        child = stopped_child(mission.fleet)  # a stopped process explains a lost vehicle best
+        message = str(exc) if child is None or isinstance(exc, ProcessStopped) else describe_stop(child)
+        print(f"auv-demo: {message}", file=sys.stderr)
     except KeyboardInterrupt:
         print("auv-demo: interrupted", file=sys.stderr)
     finally:

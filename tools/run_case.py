@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import sys
 import time
 from pathlib import Path
 
 from autopilot.control import DOUBLE_INPUT, SINGLE_INPUT
+from autopilot.param_store import parse_param_assignments
 from autopilot.params import Gains
 from autopilot.record import COLUMNS
 from tools.cases import CASES
@@ -75,15 +77,42 @@ def open_telemetry(args: argparse.Namespace, case_name: str):
     return telemetry
 
 
+def check_options(args: argparse.Namespace) -> None:
+    """ValueError in one line naming the option when the options cannot make a run (checked
+    before the simulation starts); creates the output folder."""
+    for flag, value in (("--control-period", args.control_period), ("--plant-step", args.plant_step)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{flag} must be a positive number of seconds, got {value:g}")
+    if args.plant_step > args.control_period:
+        raise ValueError(f"--plant-step {args.plant_step:g} s must not be longer than "
+                         f"--control-period {args.control_period:g} s")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration >= args.control_period):
+        raise ValueError(f"--duration must be at least one control period ({args.control_period:g} s), "
+                         f"got {args.duration:g}")
+    if not math.isfinite(args.disturbance_scale):
+        raise ValueError(f"--disturbance-scale must be a finite number, got {args.disturbance_scale:g}")
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"--out {args.out}: cannot create it ({exc.strerror or exc})") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = case_parser().parse_args(argv)
-    changes = {}
-    if args.sigma is not None:
-        changes["FUZ_SIGMA"] = args.sigma
-    if args.lam is not None:
-        changes["FUZ_LAMBDA"] = args.lam
     try:
-        gains = Gains().with_params(**changes)
+        check_options(args)
+    except ValueError as exc:
+        print(f"auv-case: {exc}", file=sys.stderr)
+        return 2
+    try:
+        changes = {}
+        for flag, name, value in (("--sigma", "FUZ_SIGMA", args.sigma), ("--lambda", "FUZ_LAMBDA", args.lam)):
+            if value is not None:
+                changes.update(parse_param_assignments([f"{name}={value!r}"], flag))
+        try:
+            gains = Gains().with_params(**changes)
+        except ValueError as exc:
+            raise ValueError(f"--sigma / --lambda: {exc}") from None
         case = CASES[args.case]()
         telemetry = open_telemetry(args, case.name)
         t0 = time.perf_counter()
