@@ -399,7 +399,9 @@ class AutopilotNode:
         if frame.faults != self.plant_faults or frame.mode != self._plant_mode:
             self.plant_faults, self._plant_mode = frame.faults, frame.mode
             names = [f.name for f in Fault if f & frame.faults] or ["none"]
-            log.warning("plant status %s, faults: %s", NodeMode(frame.mode).name, ", ".join(map(str, names)))
+            normal = frame.mode == NodeMode.RUNNING and not frame.faults
+            log.log(logging.INFO if normal else logging.WARNING, "plant status %s, faults: %s",
+                    NodeMode(frame.mode).name, ", ".join(map(str, names)))
         problems = [str(f.name) for f in Fault if f & frame.faults & PLANT_CRITICAL_FAULTS]
         if frame.mode == NodeMode.FAULT:
             problems.insert(0, "mode FAULT")

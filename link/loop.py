@@ -21,6 +21,18 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, max(0, round(q * (len(ordered) - 1))))]
 
 
+def json_safe(value):
+    """`value` with every non-finite float replaced by None (JSON null), recursively: strict JSON
+    parsers refuse NaN and Infinity, which `json.dumps` writes by default."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value
+
+
 class Every:
     """`due(now)` is True at most once per `interval` seconds of `now`: for log lines and notices
     that repeat (a flood must not become a flood of log)."""
@@ -165,7 +177,7 @@ class LoopStats:
     def write(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(asdict(self), indent=2, default=float))
+        tmp.write_text(json.dumps(json_safe(asdict(self)), indent=2, default=float, allow_nan=False))
         tmp.replace(path)
 
 

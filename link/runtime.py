@@ -130,7 +130,9 @@ def read_scenario(path: Path) -> dict[str, Any]:
 def write_json(path: Path, data: dict[str, Any]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
+    from link.loop import json_safe
+
+    tmp.write_text(json.dumps(json_safe(data), indent=2, allow_nan=False))  # NaN -> null: strict JSON
     tmp.replace(path)
 
 

@@ -82,7 +82,7 @@ def _timed_per_call(fn: Callable[[], object], calls: int, repeats: int) -> list[
 
 
 def _figure(name: str, unit: str, samples: list[float], scale: float, target: str = "", note: str = "") -> Figure:
-    values = [s * scale for s in samples]
+    values = [math.nan if s is None else s * scale for s in samples]  # stats files write null for NaN
     return Figure(name, unit, statistics.median(values), min(values), max(values), len(values), target, note)
 
 

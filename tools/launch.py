@@ -70,13 +70,15 @@ class Fleet:
         return child
 
     def stop(self, grace: float = 5.0) -> None:
-        for child in self.children:
+        """Stop the children in the reverse order of their start (autopilot, plant, then the
+        hub they talk through), each after the one before has ended (SIGTERM, SIGKILL after
+        `grace` s): a node whose bus or peer vanished before it stopped would log a lost hub or
+        a lost plant, and a normal end must log no WARNING."""
+        for child in reversed(self.children):
             if child.proc.poll() is None:
                 child.proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + grace
-        for child in self.children:
             try:
-                child.proc.wait(max(0.1, deadline - time.monotonic()))
+                child.proc.wait(grace)
             except subprocess.TimeoutExpired:
                 child.proc.kill()
                 child.proc.wait()
@@ -229,15 +231,15 @@ def run(args: argparse.Namespace) -> dict:
 
 def speedup_lines(stats: dict) -> list[str]:
     """What a process's stats say about the speedup it achieved (docs/realtime.md)."""
-    achieved = stats.get("achieved_speedup", math.nan)
-    if achieved is None or math.isnan(achieved):
+    achieved = stats.get("achieved_speedup")
+    if not _finite(achieved):
         return []
     requested = stats.get("requested_speedup")
     if requested is None:
         return [f"  achieved speedup {achieved:.1f}x real time (lockstep: as fast as the machine allows)"]
     recent = stats.get("achieved_speedup_recent", math.nan)
     line = f"  achieved speedup {achieved:.2f}x of x{requested:g} requested"
-    if recent is not None and not math.isnan(recent):
+    if _finite(recent):
         line += f" (last seconds: {recent:.2f}x)"
     lines = [line]
     if achieved < 0.9 * requested:
@@ -249,6 +251,11 @@ def speedup_lines(stats: dict) -> list[str]:
         lines.append(f"  waited for {extra['command_waits']} late commands ({extra['command_wait_s']:.2f} s wall), "
                      f"{extra['command_stalls']} stalls (held command after the wait bound)")
     return lines
+
+
+def _finite(value: object) -> bool:
+    """A figure of a stats file that was measured (null, or NaN in older files, when it was not)."""
+    return isinstance(value, (int, float)) and math.isfinite(value)
 
 
 def report(run_dir: Path) -> list[str]:
@@ -273,7 +280,7 @@ def report(run_dir: Path) -> list[str]:
             f"frames sent {s['frames_sent']} ({s['frames_sent'] / wall:.0f}/s), received {s['frames_received']}, "
             f"rejected {s['frames_rejected']}")
         lines += speedup_lines(s)
-        if s["period_p50_ms"] == s["period_p50_ms"]:  # not NaN: a real-time run
+        if _finite(s.get("period_p50_ms")):  # a real-time run (null or NaN in lockstep)
             scheduling = f"SCHED_FIFO {s['rt_priority']}" if s.get("rt_priority") else "normal scheduling"
             lines.append(f"  loop period p50 {s['period_p50_ms']:.3f} ms, p99 {s['period_p99_ms']:.3f} ms, "
                          f"max {s['period_max_ms']:.3f} ms, |jitter| p99 {s['jitter_p99_ms']:.3f} ms ({scheduling})")
@@ -292,7 +299,7 @@ def report(run_dir: Path) -> list[str]:
         if "compute_p50_ms" in extra:
             lines.append(f"  control computation p50 {extra['compute_p50_ms']:.3f} ms, "
                          f"p99 {extra['compute_p99_ms']:.3f} ms")
-        if not math.isnan(extra.get("sample_wait_p50_ms", math.nan)):
+        if _finite(extra.get("sample_wait_p50_ms")):
             lines.append(f"  wait for the plant's sample after wake-up p50 {extra['sample_wait_p50_ms']:.3f} ms, "
                          f"p99 {extra['sample_wait_p99_ms']:.3f} ms, max {extra['sample_wait_max_ms']:.3f} ms")
     csv_path = run_dir / "autopilot.csv"
