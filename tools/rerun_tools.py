@@ -294,8 +294,11 @@ def screenshot(rrd: str | Path, png: str | Path, size: str = "2000x1150",
             while client is None:
                 if viewer.poll() is not None or time.monotonic() > deadline:
                     log.seek(0)
-                    raise RerunToolError(f"headless viewer did not start ({' '.join(cmd)}):\n"
-                                         + log.read().decode(errors="replace")[-3000:])
+                    text = log.read().decode(errors="replace")
+                    if "No graphics adapter was found" in text:
+                        raise RerunToolError(f"the headless viewer found no {renderer} adapter: install Mesa's "
+                                             "software driver (Debian/Ubuntu: apt-get install mesa-vulkan-drivers)")
+                    raise RerunToolError(f"headless viewer did not start ({' '.join(cmd)}):\n" + text[-3000:])
                 try:
                     client = ViewerClient.connect(url)
                     client.get_state()
