@@ -141,3 +141,27 @@ def test_fixed_settings_are_checked_against_table_2_together_with_each_swept_val
     plan = plan_grid([parse_axis("FUZ_LAMBDA=0.5,1")], SweepSettings(base={"sigma": 0.23}))
     assert [r.run_id for r in plan.runs] == [1] and [s.run_id for s in plan.skipped] == [0]
     assert "FUZ_SIGMA" in plan.skipped[0].reason
+
+
+def test_sweep_command_prints_its_results_table_and_draws_heatmaps_of_a_2d_grid(cluster, tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from tools.sweep import _layout
+
+    script = Path(sys.executable).parent / "auv-sweep"
+    cmd = [str(script)] if script.exists() else [sys.executable, "-m", "tools.sweep"]
+    done = subprocess.run([*cmd, "line", "--grid", "FUZ_SIGMA=0,0.15", "--grid", "FUZ_LAMBDA=0.5,1",
+                           "--duration", "62", "--scheduler", cluster.scheduler_address, "--out", str(tmp_path),
+                           "--no-progress"], capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    header = next(i for i, line in enumerate(lines) if line.split()[:3] == ["run_id", "FUZ_SIGMA", "FUZ_LAMBDA"])
+    rows = [line.split() for line in lines[header + 1:header + 5]]
+    assert [row[:3] for row in rows] == [["0", "0", "0.5"], ["1", "0", "1"], ["2", "0.15", "0.5"], ["3", "0.15", "1"]]
+    table = pd.read_parquet(tmp_path / "results.parquet")
+    assert _layout(table, plan_grid([parse_axis("FUZ_SIGMA=0,0.15"), parse_axis("FUZ_LAMBDA=0.5,1")],
+                                    SweepSettings("line")))[0] == "heatmap"
+    for figure in [*LINE_CRITERIA, "criteria", "criteria-curves"]:
+        assert (tmp_path / f"{figure}.png").stat().st_size > 1000

@@ -24,7 +24,9 @@ chunk neither duplicates nor loses a run.
 
 Outputs in `--out DIR`: results.parquet (one row per valid run: run id, swept parameters,
 criteria, `finite`), results.csv with `--csv`, sweep.json (settings, counts, skipped runs, wall
-time), one PNG per criterion over the first two swept parameters and criteria.png with all.
+time), one PNG per criterion over the first two swept parameters (heatmaps for a grid over two
+or more) and criteria.png with all (plus criteria-curves.png for a grid whose second parameter has
+few values). The results table is also printed (its first 30 runs).
 """
 
 from __future__ import annotations
@@ -387,12 +389,17 @@ def _edges(values: np.ndarray) -> np.ndarray:
 
 
 def _layout(table: pd.DataFrame, plan: Plan) -> tuple[str, list[str]]:
-    """How to draw: "curve" (one swept parameter, or a second one with few values), "heatmap"
-    (a grid over two parameters) or "scatter" (a random sample); and the swept parameters."""
+    """How to draw: "curve" (one swept parameter), "heatmap" (a grid over two or more) or
+    "scatter" (a random sample); and the swept parameters."""
     swept = [n for n in plan.names if table[n].nunique() > 1] if len(table) else []
-    if len(swept) == 1 or (len(swept) > 1 and plan.kind == "grid" and table[swept[1]].nunique() <= MAX_CURVES):
+    if len(swept) == 1:
         return "curve", swept
     return ("scatter" if plan.kind == "random" else "heatmap"), swept
+
+
+def _few_curves(table: pd.DataFrame, kind: str, swept: list[str]) -> bool:
+    """A heatmap whose second parameter has <= MAX_CURVES values is also drawn as curves."""
+    return kind == "heatmap" and table[swept[1]].nunique() <= MAX_CURVES
 
 
 def _draw(ax: Any, fig: Any, part: pd.DataFrame, kind: str, swept: list[str], criterion: str, label: str,
@@ -435,9 +442,10 @@ def _limits(values: pd.Series) -> tuple[float, float]:
 def plot_criteria(table: pd.DataFrame, plan: Plan, criteria: dict[str, str], out_dir: Path) -> list[Path]:
     """Figures of the criteria over the first two swept parameters: `<criterion>.png` per
     criterion (panels per value of a third parameter, or medians over the rest) and
-    `criteria.png` with every criterion in one figure. A grid is drawn as a heatmap (blank cells:
-    skipped or diverged runs), or as curves when the second parameter has <= MAX_CURVES values;
-    a random sample as a scatter."""
+    `criteria.png` with every criterion in one figure. A grid over two parameters is drawn as
+    heatmaps (blank cells: skipped or diverged runs), and also as curves in `criteria-curves.png`
+    when the second parameter has <= MAX_CURVES values; one parameter as curves; a random
+    sample as a scatter."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -459,6 +467,15 @@ def plot_criteria(table: pd.DataFrame, plan: Plan, criteria: dict[str, str], out
         written.append(out_dir / f"{criterion}.png")
         fig.savefig(written[-1], dpi=110)
         plt.close(fig)
+    written.append(_overview(plt, table, criteria, kind, swept, out_dir / "criteria.png"))
+    if _few_curves(table, kind, swept):
+        written.append(_overview(plt, table, criteria, "curve", swept, out_dir / "criteria-curves.png"))
+    return written
+
+
+def _overview(plt: Any, table: pd.DataFrame, criteria: dict[str, str], kind: str, swept: list[str],
+              path: Path) -> Path:
+    """Every criterion in one figure, drawn as `kind`."""
     cols = min(3, len(criteria))
     rows = math.ceil(len(criteria) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.0 * rows), squeeze=False)
@@ -470,10 +487,24 @@ def plot_criteria(table: pd.DataFrame, plan: Plan, criteria: dict[str, str], out
         ax.set_visible(False)
     fig.suptitle(f"{', '.join(criteria)}{note}; {len(table)} runs", fontsize=9)
     fig.tight_layout()
-    written.append(out_dir / "criteria.png")
-    fig.savefig(written[-1], dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
-    return written
+    return path
+
+
+#: At most this many rows of the results table are printed (all of them are in results.parquet).
+PRINTED_ROWS = 30
+
+
+def results_lines(table: pd.DataFrame, rows: int = PRINTED_ROWS) -> list[str]:
+    """The results table as text, a row per run (the first `rows` runs, then how many more)."""
+    if table.empty:
+        return ["no results"]
+    shown = table.head(rows).to_string(index=False, float_format=lambda v: f"{v:.4g}")
+    lines = shown.splitlines()
+    if len(table) > rows:
+        lines.append(f"... {len(table) - rows} more runs (all {len(table)} in results.parquet)")
+    return lines
 
 
 def summary(plan: Plan, settings: SweepSettings, result: SweepResult, cluster: dict[str, Any]) -> dict[str, Any]:
@@ -573,6 +604,7 @@ def main(argv: list[str] | None = None) -> int:
         written += plot_criteria(result.table, plan, settings.criteria, out)
     (out / "sweep.json").write_text(json.dumps(summary(plan, settings, result, cluster), indent=2))
     written.append(out / "sweep.json")
+    print("\n".join(results_lines(result.table)))
     diverged = int((~result.table["finite"]).sum()) if len(result.table) else 0
     print(f"{len(result.table)} runs in {result.wall_s:.1f} s ({result.runs_per_s:.1f} runs/s, "
           f"{result.chunks} chunks of <= {result.chunk_size}), {diverged} diverged")
