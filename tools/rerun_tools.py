@@ -344,6 +344,8 @@ def main(argv: list[str] | None = None) -> int:
     sh.add_argument("rrd", type=Path)
     sh.add_argument("png", type=Path)
     sh.add_argument("--size", default="2000x1150")
+    sh.add_argument("--at", type=float, default=None, metavar="S",
+                    help="time cursor [s of sim_time] (default: the end)")
     b = sub.add_parser("bench", help="telemetry cost per step and 50 Hz loop jitter")
     b.add_argument("--steps", type=int, default=5000)
     b.add_argument("--jitter-seconds", type=float, default=20.0)
@@ -358,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
             for entity, n in sorted(summary.rows.items()):
                 print(f"{n:>8}  {entity}")
         elif args.command == "screenshot":
-            print(screenshot(args.rrd, args.png, args.size))
+            print(screenshot(args.rrd, args.png, args.size, at=args.at))
         else:
             for c in bench_telemetry_cost(args.steps):
                 print(f"{c.name:<32} p50 {c.p50_us:8.2f} us  p99 {c.p99_us:8.2f} us  "
