@@ -5,7 +5,7 @@
     python3 dev.py test   # set up, then lint and run the whole test suite
 
 Set-up creates `.venv/` beside this file and installs the project (editable) with its test
-extras; it is repeated only when pyproject.toml changes. Extra arguments after the command are
+and sweep extras; it is repeated only when pyproject.toml changes. Extra arguments after the command are
 passed on (`python3 dev.py test -k helix`, `python3 dev.py demo --realtime`).
 """
 
@@ -40,7 +40,7 @@ def setup() -> None:
         venv.EnvBuilder(with_pip=True).create(VENV)
     steps = [
         (PYTHON, "-m", "pip", "install", "--quiet", "--upgrade", "pip"),
-        (PYTHON, "-m", "pip", "install", "--quiet", "-e", ".[test]"),
+        (PYTHON, "-m", "pip", "install", "--quiet", "-e", ".[test,sweep]"),
         # MAVProxy is a test client only; without --no-deps it pulls 1 GB of GUI packages.
         (PYTHON, "-m", "pip", "install", "--quiet", "--no-deps", "MAVProxy"),
     ]

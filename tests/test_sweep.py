@@ -165,3 +165,15 @@ def test_sweep_command_prints_its_results_table_and_draws_heatmaps_of_a_2d_grid(
                                     SweepSettings("line")))[0] == "heatmap"
     for figure in [*LINE_CRITERIA, "criteria", "criteria-curves"]:
         assert (tmp_path / f"{figure}.png").stat().st_size > 1000
+
+
+def test_sweep_without_its_extra_says_what_to_install():
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['pandas'] = None; from tools.sweep import main; "
+            "raise SystemExit(main(['line', '--grid', 'FUZ_SIGMA=0,0.1']))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert done.stderr.strip() == ("auv-sweep: needs the sweep extra (pandas missing): pip install -e '.[sweep]' "
+                                   "(python3 dev.py setup installs it)")

@@ -46,7 +46,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
+
+try:
+    import pandas as pd
+except ImportError:  # the `sweep` extra is not installed: main() says so in one line
+    pd = None  # type: ignore[assignment]
 
 from autopilot.params import PARAM_TABLE, PARAMS_BY_NAME, Gains, gains_from_params
 from plant.disturbance import StepProfile
@@ -564,8 +568,21 @@ def plan_from_args(args: argparse.Namespace) -> tuple[Plan, SweepSettings]:
     return plan_grid([parse_axis(g) for g in args.grid], settings), settings
 
 
+def missing_extra() -> list[str]:
+    """The packages of the `sweep` extra (pyproject.toml) that are not installed."""
+    import importlib.util
+
+    return [name for name in ("pandas", "distributed", "tqdm")
+            if (name == "pandas" and pd is None) or importlib.util.find_spec(name) is None]
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    missing = missing_extra()
+    if missing:
+        print(f"auv-sweep: needs the sweep extra ({', '.join(missing)} missing): pip install -e '.[sweep]' "
+              "(python3 dev.py setup installs it)", file=sys.stderr)
+        return 2
     try:
         plan, settings = plan_from_args(args)
         if args.workers is not None and args.workers < 1:
