@@ -760,8 +760,9 @@ def main(argv: list[str] | None = None) -> int:
         elif args.action == "mode":
             if args.mode is not None:
                 gcs.set_mode(args.mode)
-                while gcs.recv(["HEARTBEAT"]) is not None and gcs.mode_name() != args.mode.upper():
-                    pass
+                deadline = time.monotonic() + gcs.timeout  # accepted: wait for the heartbeat to show it
+                while gcs.mode_name() != args.mode.upper() and time.monotonic() < deadline:
+                    gcs.recv(["HEARTBEAT"], max(0.0, deadline - time.monotonic()))
             print(gcs.mode_name())
         elif args.action == "param":
             if args.param_action == "get":
