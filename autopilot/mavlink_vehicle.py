@@ -490,6 +490,7 @@ class MavlinkVehicle:
         self._conditions: dict[str, tuple[int, str]] = {}
         self.loop_load: float | None = None  # the control loop's own figure (set_loop_load)
         self.telemetry = None  # a RerunTelemetry: conditions also go there as events
+        self.tlog = None  # a link.tlog.TelemetryLog: every packet sent and received is logged there
         self._text_tokens = float(TEXT_BURST)
         self._text_time: float | None = None
         self._texts_suppressed = 0
@@ -795,6 +796,8 @@ class MavlinkVehicle:
                 if frames > MAX_FRAMES and not self._links[link].stream:
                     self.stats["dropped_frames"] += 1
                     return
+                if self.tlog is not None and msg.get_type() != "BAD_DATA":
+                    self.tlog.packet(msg.get_msgbuf())
                 self._dispatch(msg, link, address, now)
                 msg = parser.parse_char(b"")
         except Exception:  # noqa: BLE001 - hostile bytes must never stop the loop (R11.1)
@@ -874,7 +877,7 @@ class MavlinkVehicle:
                 enable_outgoing(encoder, self.signing.key, link_id=link % 256, timestamp=self.signing.timestamp)
         return encoder
 
-    def _send_to(self, msg: Any, link: int, address: Any) -> None:
+    def _send_to(self, msg: Any, link: int, address: Any, logged: bool = True) -> None:
         encoder = self._encoder(link, address)
         try:
             data = msg.pack(encoder)
@@ -883,6 +886,8 @@ class MavlinkVehicle:
             log.warning("cannot pack %s", msg.get_type(), exc_info=True)
             return
         encoder.seq = (encoder.seq + 1) % 256
+        if logged and self.tlog is not None:
+            self.tlog.packet(data)
         try:
             self._links[link].send(data, address)
         except OSError:
@@ -897,8 +902,8 @@ class MavlinkVehicle:
         return out
 
     def _broadcast(self, msg: Any) -> None:
-        for link, address in self._destinations(self._now):
-            self._send_to(msg, link, address)
+        for index, (link, address) in enumerate(self._destinations(self._now)):
+            self._send_to(msg, link, address, logged=index == 0)  # the .tlog holds each message once
 
     def _send(self, out: Outgoing) -> None:
         if out.to is None:

@@ -405,27 +405,86 @@ def add_can_arguments(parser: argparse.ArgumentParser) -> None:
         "--can-interface",
         choices=sorted(can.VALID_INTERFACES),
         metavar="NAME",
-        help="python-can interface: remote (embedded hub), socketcan, pcan, virtual, ...",
+        help="python-can interface: remote (embedded hub), socketcan, pcan, ... "
+        "(default: python-can's configuration, else remote)",
     )
-    group.add_argument("--can-channel", metavar="CHANNEL", help="e.g. ws://127.0.0.1:PORT/, can0, vcan0")
-    group.add_argument("--can-bitrate", type=int, metavar="BIT/S", help="nominal bit rate")
-    group.add_argument("--can-data-bitrate", type=int, metavar="BIT/S", help="CAN FD data phase bit rate")
+    group.add_argument("--can-channel", metavar="CHANNEL",
+                       help="e.g. ws://127.0.0.1:PORT/, can0, vcan0 (default: python-can's configuration, "
+                            f"else {DEFAULT_CHANNEL})")
+    group.add_argument("--can-bitrate", type=int, metavar="BIT/S", help="nominal bit rate (default: the interface's)")
+    group.add_argument("--can-data-bitrate", type=int, metavar="BIT/S",
+                       help="CAN FD data phase bit rate (default: the interface's)")
     group.add_argument(
         "--can-fd",
         action=argparse.BooleanOptionalAction,
         default=None,
         help="CAN FD profile (one frame per snapshot; default) or classic 8-byte parts",
     )
-    group.add_argument("--can-config", metavar="PATH", help="python-can config file (INI, [default] section)")
-    group.add_argument("--can-config-context", metavar="SECTION", help="section of the config file to use")
+    group.add_argument("--can-config", metavar="PATH",
+                       help="python-can config file (INI, [default] section; default: python-can's search path)")
+    group.add_argument("--can-config-context", metavar="SECTION",
+                       help="section of the config file to use (default: [default])")
     group.add_argument(
         "--can-bus-kwargs",
         type=_bus_kwarg,
         nargs="+",
         default=[],
         metavar="KEY=VALUE",
-        help="extra keyword arguments for the python-can backend",
+        help="extra keyword arguments for the python-can backend (default: none)",
     )
+    group.add_argument("--can-connect-timeout", type=float, default=5.0, metavar="S",
+                       help="wall seconds to wait for the first connection to a remote hub before giving up "
+                            "(0: do not wait)")
+
+
+#: python-can interfaces whose bus another process can share (docs in README, "CAN interfaces")
+IN_PROCESS_INTERFACES = frozenset({"virtual"})
+
+#: what to do when an interface cannot be opened, by interface
+_OPEN_HINTS = {
+    "socketcan": "for a virtual SocketCAN bus: sudo modprobe vcan && sudo ip link add dev {channel} type vcan "
+                 "&& sudo ip link set up {channel}; for hardware: ip link set {channel} up type can bitrate ...",
+    "pcan": "is the PEAK driver (PCAN-Basic) installed and the adapter plugged in?",
+    "kvaser": "is the Kvaser CANlib driver installed and the adapter plugged in?",
+    "remote": "is a hub listening there? auv-run and auv-vehicle print their hub's URL; auv-hub prints its own",
+}
+
+
+def open_checked_bus(args: argparse.Namespace, connect_timeout: float | None = None) -> ReconnectingBus:
+    """:func:`bus_from_args`, with the checks a command makes before it starts its loop:
+
+    - an interface that cannot be opened (socketcan without that channel, pcan without its
+      driver or adapter, ...) is an OSError at once, naming it and saying what to do;
+    - the remote hub must accept the connection within `connect_timeout` s (default the
+      ``--can-connect-timeout`` option, 5 s) or it is an OSError naming the URL (a wrong port);
+    - ``virtual`` is a bus inside one process: it is warned about (no other process hears it).
+
+    Once connected, a lost hub is reconnected in the background as before.
+    """
+    interface = getattr(args, "can_interface", None)
+    if interface in IN_PROCESS_INTERFACES:
+        _log.warning("--can-interface %s is a bus inside this process only: no other process (plant, "
+                     "autopilot, logger) hears it; use remote (the embedded hub, the default) or socketcan",
+                     interface)
+    if connect_timeout is None:
+        connect_timeout = getattr(args, "can_connect_timeout", 5.0)
+    try:
+        bus = bus_from_args(args)
+    except (can.CanError, ValueError, TypeError, KeyError) as exc:
+        raise OSError(f"CAN bus {interface or ''} {args.can_channel or ''}: {exc}".replace("  ", " ")) from None
+    if bus.connected:
+        return bus
+    name, channel = bus.config.get("interface"), bus.config.get("channel")
+    if name == "remote" and connect_timeout > 0:
+        bus.wait_connected(connect_timeout)
+    if bus.connected:
+        return bus
+    reason = bus.stats.last_error or "no connection"
+    bus.shutdown()
+    hint = _OPEN_HINTS.get(str(name), "").format(channel=channel)
+    waited = f" within {connect_timeout:g} s" if name == "remote" else ""
+    raise OSError(f"CAN interface {name} channel {channel} cannot be opened{waited} ({reason})"
+                  + (f": {hint}" if hint else ""))
 
 
 def bus_from_args(args: argparse.Namespace, **overrides: Any) -> ReconnectingBus:

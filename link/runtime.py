@@ -9,22 +9,84 @@ import math
 import signal
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
+
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """--help shows every option's default: "(default: X)" is appended unless the help already
+    says what the default is (options whose default None means "the scenario's", "none", ...).
+    Descriptions keep their line breaks."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        flag = action.nargs == 0 and isinstance(action.default, bool)  # --realtime, --no-rerun: say it in words
+        if "default" in text or flag or action.default in (None, argparse.SUPPRESS) or not action.option_strings:
+            return text
+        return super()._get_help_string(action)
+
+
+class CommandParser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line naming the option (exit 2), as the project's
+    commands report every bad input, and whose --help shows the defaults."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0 (a speedup, a period, a timeout)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """argparse type: a finite number >= 0 (a duration)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return value
+
+
+def make_run_dir(path: Path, option: str = "--run-dir") -> Path:
+    """Create the run folder (and its parents); ValueError naming `option` when it cannot be."""
+    try:
+        Path(path).mkdir(parents=True, exist_ok=True)
+        probe = Path(path) / ".write-test"
+        probe.touch()
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(f"{option} {path}: cannot create or write it ({exc.strerror or exc})") from None
+    return Path(path)
 
 
 def add_run_arguments(parser: argparse.ArgumentParser, scenario_required: bool = True) -> None:
     group = parser.add_argument_group("run")
     group.add_argument("--scenario", type=Path, required=scenario_required,
-                       help="scenario JSON file (auv-run writes one)")
+                       help="scenario JSON file (auv-run writes one) or a paper case: helix, line")
     group.add_argument("--run-dir", type=Path, default=Path("runs/latest"), help="where logs and figures go")
     clock = group.add_mutually_exclusive_group()
     clock.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
-                       help="deterministic lockstep clock (default)")
+                       help="deterministic lockstep clock (the default)")
     clock.add_argument("--realtime", dest="lockstep", action="store_false", help="wall-clock paced")
-    group.add_argument("--speedup", type=float, default=1.0, help="real time only: run N times faster")
-    group.add_argument("--duration", type=float, default=None, help="simulated seconds (default: scenario's)")
-    group.add_argument("--control-period", type=float, default=None, help="[s] (default: scenario's, 0.02)")
-    group.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    group.add_argument("--speedup", type=positive_float, default=1.0, help="real time only: run N times faster")
+    group.add_argument("--duration", type=non_negative_float, default=None,
+                       help="simulated seconds (default: the scenario's; none: until stopped)")
+    group.add_argument("--control-period", type=positive_float, default=None,
+                       help="[s] (default: the scenario's, else 0.02)")
+    group.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+                       help="of the process's log (stderr)")
     add_priority_argument(group)
 
 
@@ -61,7 +123,8 @@ def add_rerun_arguments(parser: argparse.ArgumentParser) -> None:
                        "(default RUN_DIR/<role>.rrd)")
     group.add_argument("--rerun-connect", default=None, metavar="URL",
                        help="also stream live to a viewer you started, e.g. rerun+http://127.0.0.1:9876/proxy")
-    group.add_argument("--recording-id", default=None, help="shared by the processes of one run (the launcher's)")
+    group.add_argument("--recording-id", default=None,
+                       help="shared by the processes of one run (default: the launcher's, else a new one)")
     group.add_argument("--no-rerun", action="store_true", help="no Rerun telemetry")
 
 
@@ -114,17 +177,32 @@ class StopFlag:
         return self.stopped
 
 
-def read_scenario(path: Path) -> dict[str, Any]:
-    """A scenario JSON file (the launcher writes one per run); ValueError saying what is wrong."""
+def read_scenario(path: Path, named: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A scenario JSON file (the launcher writes one per run), or one of `named` (name ->
+    function returning a scenario: the paper's cases) when no such file exists; ValueError
+    saying what is wrong."""
+    named = named or {}
+    if str(path) in named and not Path(path).exists():
+        return named[str(path)]()
     try:
         data = json.loads(Path(path).read_text())
     except FileNotFoundError:
-        raise ValueError(f"scenario file {path} does not exist") from None
+        also = f" (or name a built-in scenario: {', '.join(sorted(named))})" if named else ""
+        raise ValueError(f"scenario file {path} does not exist{also}") from None
+    except IsADirectoryError:
+        raise ValueError(f"scenario file {path} is a folder") from None
     except json.JSONDecodeError as exc:
         raise ValueError(f"scenario file {path} is not valid JSON: {exc}") from None
     if not isinstance(data, dict):
         raise ValueError(f"scenario file {path}: expected a JSON object")
     return data
+
+
+def built_in_scenarios() -> dict[str, Any]:
+    """The scenarios `--scenario` accepts by name: the paper's cases (tools/cases.py)."""
+    from tools.cases import CASES, case_to_scenario
+
+    return {name: (lambda case=case: case_to_scenario(case())) for name, case in CASES.items()}
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:

@@ -7,13 +7,17 @@ import dataclasses
 import logging
 import sys
 
-from link.can_bus import add_can_arguments, bus_from_args
+from link.can_bus import add_can_arguments, open_checked_bus
 from link.runtime import (
+    CommandParser,
     StopFlag,
     TelemetryLogHandler,
     add_rerun_arguments,
     add_run_arguments,
+    built_in_scenarios,
+    make_run_dir,
     open_telemetry,
+    positive_float,
     read_scenario,
     run_node,
     setup_logging,
@@ -26,13 +30,13 @@ log = logging.getLogger("plant")
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="auv-plant", description=__doc__)
+    p = CommandParser(prog="auv-plant", description=__doc__)
     add_run_arguments(p)
     add_can_arguments(p)
     add_rerun_arguments(p)
-    p.add_argument("--command-timeout", type=float, default=0.1,
+    p.add_argument("--command-timeout", type=positive_float, default=0.1,
                    help="real time: zero forces after this many simulated seconds without a command")
-    p.add_argument("--announce-interval", type=float, default=0.25,
+    p.add_argument("--announce-interval", type=positive_float, default=0.25,
                    help="lockstep: re-publish the waiting state every N wall seconds")
     add_environment_arguments(p)
     return p
@@ -42,7 +46,7 @@ def add_environment_arguments(parser: argparse.ArgumentParser) -> None:
     """--environment, --current, --current-sigma, --current-tau, --current-seed (docs/environment.md)."""
     group = parser.add_argument_group("water")
     group.add_argument("--environment", choices=tuple(KINDS), default=None,
-                       help="paper: the scenario's own section-4 disturbance (default); calm: none; "
+                       help="paper: the scenario's own section-4 disturbance (the default); calm: none; "
                             "current: an ocean current (NED), mean plus Gauss-Markov variation")
     group.add_argument("--current", metavar="N,E,D", default=None,
                        help="--environment current: mean current [m/s] north, east, down (default 0,0.5,0)")
@@ -73,7 +77,10 @@ def main(argv: list[str] | None = None) -> int:
     setup_logging("plant", args.log_level)
     stop = StopFlag()
     try:
-        scenario = read_scenario(args.scenario)
+        make_run_dir(args.run_dir)
+        scenario = read_scenario(args.scenario, built_in_scenarios())
+        if not isinstance(scenario.get("plant"), dict):
+            raise ValueError(f"scenario {args.scenario}: \"plant\" must be an object (the start state and water)")
         setup = PlantSetup.from_dict(scenario["plant"])
         if environment is not None:
             setup = dataclasses.replace(setup, environment=environment)
@@ -82,9 +89,9 @@ def main(argv: list[str] | None = None) -> int:
         plant = setup.build()
         water = setup.profile if isinstance(setup.environment, PaperEnvironment) else setup.environment
         log.info("water: %s", water)
+        bus = open_checked_bus(args)
         telemetry = open_telemetry(args, "plant")
-        bus = bus_from_args(args)
-    except (ValueError, KeyError) as exc:
+    except (ValueError, KeyError, TypeError, OSError) as exc:
         print(f"auv-plant: {exc}", file=sys.stderr)
         return 2
     node = PlantNode(bus, plant, period, bus.profile, args.lockstep, args.speedup, args.command_timeout,

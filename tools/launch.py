@@ -3,7 +3,9 @@ scenario, supervise them, stop them all cleanly, and report the result.
 
 Every child gets PR_SET_PDEATHSIG (Linux), so even a launcher killed with SIGKILL leaves no
 orphans; Ctrl-C or the death of any child stops the others (SIGTERM, then SIGKILL after a grace
-period). The run folder receives the scenario, each process's log and stats, and the CSVs.
+period), and a child that died is named with the last lines of its log. The run folder receives
+the scenario, each process's log and stats, and the CSVs. While it runs, auv-run prints the hub's
+URL (for python-can's tools) and the simulated time reached every few seconds.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from link.can_bus import IN_PROCESS_INTERFACES
+from link.runtime import CommandParser, make_run_dir, non_negative_float, positive_float
 from plant.environment import environment_from_options
 from plant.process import add_environment_arguments
 from tools.cases import load_scenario
@@ -83,6 +87,58 @@ class Fleet:
 
     def dead(self) -> list[Child]:
         return [c for c in self.children if c.proc.poll() is not None]
+
+
+def log_tail(path: Path, lines: int = 6) -> list[str]:
+    """The last `lines` non-empty lines of a log file (none if it cannot be read)."""
+    try:
+        with path.open("rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(0, f.tell() - 8192))
+            text = f.read().decode("utf-8", "replace")
+    except OSError:
+        return []
+    return [line for line in text.splitlines() if line.strip()][-lines:]
+
+
+def death_report(child: Child, lines: int = 6) -> str:
+    """Which child died, how, and why: the last lines of its log, indented."""
+    code = child.proc.returncode
+    how = f"was killed by signal {-code}" if code is not None and code < 0 else f"exited with code {code}"
+    tail = log_tail(child.log_path, lines)
+    why = "".join(f"\n    {line}" for line in tail) if tail else " (its log is empty)"
+    return f"{child.name} {how}; the end of {child.log_path}:{why}"
+
+
+def last_simulated_time(csv_path: Path) -> float | None:
+    """The simulated time of the last complete row of a node's CSV (first column), if any."""
+    try:
+        with csv_path.open("rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(0, f.tell() - 4096))
+            rows = f.read().decode("ascii", "replace").split("\n")
+    except OSError:
+        return None
+    for row in reversed(rows[:-1]):  # the text after the last newline may be half written
+        try:
+            return float(row.split(",", 1)[0])
+        except ValueError:
+            continue
+    return None
+
+
+def check_can(args: argparse.Namespace) -> None:
+    """ValueError naming the option for a CAN choice that cannot carry a run of processes."""
+    interface = getattr(args, "can_interface", None)
+    if interface in IN_PROCESS_INTERFACES:
+        raise ValueError(f"--can-interface {interface}: python-can's {interface} bus exists inside one process, "
+                         "and the plant and the autopilot are two: they would never hear each other. Use remote "
+                         "(the default: the embedded hub) or socketcan with a vcan channel")
+
+
+def uses_hub(args: argparse.Namespace) -> bool:
+    """True when the processes talk through a python-can-remote hub (started, or --can-channel's)."""
+    return getattr(args, "can_interface", None) in (None, "remote")
 
 
 def start_hub(fleet: Fleet, timeout: float = 15.0, rt_priority: int = 0) -> str:
@@ -152,6 +208,10 @@ def node_args(module: str, scenario: Path, args: argparse.Namespace, url: str | 
         out += ["--duration", str(args.duration)]
     if url is not None:
         out += ["--can-interface", "remote", "--can-channel", url]
+    elif getattr(args, "can_interface", None):
+        out += ["--can-interface", args.can_interface]
+        if getattr(args, "can_channel", None):
+            out += ["--can-channel", str(args.can_channel)]
     if not args.can_fd:
         out += ["--no-can-fd"]
     if module == "plant.process":
@@ -159,35 +219,60 @@ def node_args(module: str, scenario: Path, args: argparse.Namespace, url: str | 
     return out
 
 
+def add_can_choice(p: argparse.ArgumentParser) -> None:
+    """--can-interface, --can-channel and --can-fd of a launcher (README, "CAN interfaces")."""
+    p.add_argument("--can-interface", default=None, metavar="NAME",
+                   help="python-can interface both processes open: remote (a python-can-remote hub), socketcan, "
+                        "pcan, kvaser, ... (virtual is refused: it does not cross processes; default: remote, "
+                        "on a hub started for the run)")
+    p.add_argument("--can-channel", default=None, metavar="CHANNEL",
+                   help="remote: the URL of a running hub (ws://127.0.0.1:PORT/) instead of starting one; "
+                        "otherwise the interface's channel, e.g. vcan0 (default: a new hub's URL)")
+    p.add_argument("--can-fd", action=argparse.BooleanOptionalAction, default=True,
+                   help="CAN FD profile, or classic 8-byte frames")
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="auv-run", description=__doc__)
+    p = CommandParser(prog="auv-run", description=__doc__)
     p.add_argument("scenario", nargs="?", default="helix", help="scenario file or paper case (helix, line)")
     p.add_argument("--run-dir", type=Path, default=None, help="default runs/<scenario>-<time>")
     clock = p.add_mutually_exclusive_group()
-    clock.add_argument("--lockstep", dest="lockstep", action="store_true", default=True)
-    clock.add_argument("--realtime", dest="lockstep", action="store_false")
-    p.add_argument("--speedup", type=float, default=1.0)
-    p.add_argument("--duration", type=float, default=None)
-    p.add_argument("--can-fd", action=argparse.BooleanOptionalAction, default=True)
-    p.add_argument("--can-channel", default=None, help="use this hub URL instead of starting one")
-    p.add_argument("--log-level", default="INFO")
-    p.add_argument("--timeout", type=float, default=None, help="wall seconds before giving up")
-    p.add_argument("--autopilot-arg", action="append", default=[], help="extra autopilot argument")
+    clock.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                       help="deterministic lockstep clock, as fast as the machine allows (the default)")
+    clock.add_argument("--realtime", dest="lockstep", action="store_false", help="wall-clock paced")
+    p.add_argument("--speedup", type=positive_float, default=1.0, help="real time only: run N times faster")
+    p.add_argument("--duration", type=non_negative_float, default=None,
+                   help="simulated seconds (default: the scenario's)")
+    add_can_choice(p)
+    p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+                   help="of the processes' logs (RUN_DIR/<process>.log)")
+    p.add_argument("--timeout", type=positive_float, default=None,
+                   help="wall seconds before giving up (default: none)")
+    p.add_argument("--progress-interval", type=positive_float, default=2.0,
+                   help="wall seconds between progress lines")
+    p.add_argument("--autopilot-arg", action="append", default=[],
+                   help="extra autopilot argument (repeatable; default: none)")
     p.add_argument("--no-rerun", action="store_true", help="no Rerun recording")
     p.add_argument("--rt-priority", type=int, default=0, metavar="N",
                    help="real time only: run hub, plant and autopilot under SCHED_FIFO priority N "
                         "(needs root or CAP_SYS_NICE; 0: normal scheduling)")
-    p.add_argument("--rerun-connect", default=None, metavar="URL", help="also stream live to this viewer")
+    p.add_argument("--rerun-connect", default=None, metavar="URL",
+                   help="also stream live to this viewer (default: none)")
     add_environment_arguments(p)
     return p
 
 
+def say(text: str) -> None:
+    print(f"auv-run: {text}", flush=True)
+
+
 def run(args: argparse.Namespace) -> dict:
     check_environment(args)
+    check_can(args)
     scenario = load_scenario(Path(args.scenario))
     if args.run_dir is None:
         args.run_dir = Path("runs") / f"{scenario.get('name', 'run')}-{time.strftime('%Y%m%d-%H%M%S')}"
-    args.run_dir.mkdir(parents=True, exist_ok=True)
+    make_run_dir(args.run_dir)
     scenario_path = args.run_dir / "scenario.json"
     scenario_path.write_text(json.dumps(scenario, indent=2))
     if not getattr(args, "no_rerun", False):
@@ -197,22 +282,39 @@ def run(args: argparse.Namespace) -> dict:
     fleet = Fleet(args.run_dir)
     started = time.monotonic()
     outcome = "completed"
+    interval = getattr(args, "progress_interval", None)
     try:
-        url = args.can_channel or start_hub(fleet, rt_priority=0 if args.lockstep else getattr(args, "rt_priority", 0))
+        url = None
+        if uses_hub(args):
+            url = args.can_channel or start_hub(fleet, rt_priority=0 if args.lockstep else
+                                                getattr(args, "rt_priority", 0))
+            say(f"CAN hub {url} (record it: python -m can.logger -i remote -c {url} -f run.log)")
+        else:
+            say(f"CAN {args.can_interface} {args.can_channel or '(python-can configuration)'}")
         plant = fleet.start("plant", node_args("plant.process", scenario_path, args, url))
         autopilot = fleet.start("autopilot", node_args("autopilot.process", scenario_path, args, url)
                                 + ["--follow-scenario"] + args.autopilot_arg)
+        duration = args.duration if args.duration is not None else scenario.get("duration")
+        clock = "lockstep" if args.lockstep else f"real time x{args.speedup:g}"
+        say(f"flying {scenario.get('name', args.scenario)} for {duration} s simulated ({clock}); "
+            f"run folder {args.run_dir}")
+        said = time.monotonic()
         while autopilot.proc.poll() is None:
             if args.timeout is not None and time.monotonic() - started > args.timeout:
                 outcome = "timed out"
                 break
             others = [c for c in fleet.dead() if c is not autopilot and (c.proc.returncode != 0 or c.name == "hub")]
             if others:
-                outcome = f"{others[0].name} died (exit {others[0].proc.returncode}); see {others[0].log_path}"
+                outcome = death_report(others[0])
                 break
+            if interval is not None and time.monotonic() - said >= interval:
+                said = time.monotonic()
+                t = last_simulated_time(args.run_dir / "plant.csv")
+                if t is not None:
+                    say(f"t = {t:.1f} s simulated after {said - started:.1f} s wall")
             time.sleep(0.05)
         if autopilot.proc.returncode not in (None, 0):
-            outcome = f"autopilot exited with {autopilot.proc.returncode}; see {autopilot.log_path}"
+            outcome = death_report(autopilot)
         if outcome == "completed":
             try:
                 plant.proc.wait(10.0)
@@ -314,7 +416,12 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, RuntimeError) as exc:
         print(f"auv-run: {exc}", file=sys.stderr)
         return 2
-    print(f"run {result['outcome']} in {result['wall_s']:.1f} s wall: {result['run_dir']}")
+    outcome = result["outcome"]
+    if outcome in ("completed", "timed out", "interrupted"):
+        print(f"run {outcome} in {result['wall_s']:.1f} s wall: {result['run_dir']}")
+    else:  # a process died: say which and why first
+        print(f"auv-run: {outcome}", file=sys.stderr, flush=True)
+        print(f"run failed in {result['wall_s']:.1f} s wall: {result['run_dir']}")
     print("\n".join(report(Path(result["run_dir"]))))
     if result["recording"] is not None:
         print(f"Rerun recording: {result['recording']} (open it with: rerun {result['recording']})")
