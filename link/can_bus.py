@@ -483,7 +483,7 @@ def open_checked_bus(args: argparse.Namespace, connect_timeout: float | None = N
     bus.shutdown()
     hint = _OPEN_HINTS.get(str(name), "").format(channel=channel)
     waited = f" within {connect_timeout:g} s" if name == "remote" else ""
-    raise OSError(f"CAN interface {name} channel {channel} cannot be opened{waited} ({reason})"
+    raise OSError(f"CAN interface {name} channel {channel or '(its default)'} cannot be opened{waited} ({reason})"
                   + (f": {hint}" if hint else ""))
 
 

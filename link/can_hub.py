@@ -46,7 +46,6 @@ per-client threads (woken by one frame on the hub's channel), which then shut th
 
 from __future__ import annotations
 
-import argparse
 import ipaddress
 import logging
 import signal
@@ -66,7 +65,7 @@ from can_remote import RemoteServer
 from can_remote.server import ClientRequestHandler, RemoteServerProtocol
 from can_remote.websocket import WebSocket, get_accept_key
 
-from link.runtime import add_priority_argument, set_realtime_priority
+from link.runtime import CommandParser, add_priority_argument, set_realtime_priority
 
 HUB_HOST = "127.0.0.1"
 """The only address the hub binds."""
@@ -298,10 +297,12 @@ def start_hub(port: int = 0) -> Hub:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m link.can_hub [--port N]``; serves until SIGINT/SIGTERM."""
-    parser = argparse.ArgumentParser(
-        prog="python -m link.can_hub",
-        description="Embedded virtual CAN hub (python-can-remote server on 127.0.0.1).",
+    """Command line: ``auv-hub [--port N]`` (or ``python -m link.can_hub``); serves until
+    SIGINT/SIGTERM."""
+    parser = CommandParser(
+        prog="auv-hub",
+        description="Embedded virtual CAN hub (python-can-remote server on 127.0.0.1). Prints "
+        "'CAN hub listening on ws://127.0.0.1:PORT/' once it listens; give that URL to --can-channel.",
     )
     parser.add_argument(
         "--port",
@@ -309,7 +310,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=DEFAULT_HUB_PORT,
         help=f"TCP port on 127.0.0.1 (0: pick a free one; default {DEFAULT_HUB_PORT})",
     )
-    parser.add_argument("-v", "--verbose", action="store_true", help="log connections")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log connections (default: warnings only)")
     add_priority_argument(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(

@@ -20,7 +20,7 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.Raw
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         flag = action.nargs == 0 and isinstance(action.default, bool)  # --realtime, --no-rerun: say it in words
-        if "default" in text or flag or action.default in (None, argparse.SUPPRESS) or not action.option_strings:
+        if "default" in text or flag or action.default in (None, argparse.SUPPRESS):
             return text
         return super()._get_help_string(action)
 
@@ -74,7 +74,8 @@ def make_run_dir(path: Path, option: str = "--run-dir") -> Path:
 def add_run_arguments(parser: argparse.ArgumentParser, scenario_required: bool = True) -> None:
     group = parser.add_argument_group("run")
     group.add_argument("--scenario", type=Path, required=scenario_required,
-                       help="scenario JSON file (auv-run writes one) or a paper case: helix, line")
+                       help="scenario JSON file (auv-run writes one) or a paper case: helix, line"
+                            + ("" if scenario_required else " (default: none)"))
     group.add_argument("--run-dir", type=Path, default=Path("runs/latest"), help="where logs and figures go")
     clock = group.add_mutually_exclusive_group()
     clock.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
@@ -122,7 +123,8 @@ def add_rerun_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--rerun-rrd", type=Path, default=None, help="write this process's .rrd here "
                        "(default RUN_DIR/<role>.rrd)")
     group.add_argument("--rerun-connect", default=None, metavar="URL",
-                       help="also stream live to a viewer you started, e.g. rerun+http://127.0.0.1:9876/proxy")
+                       help="also stream live to a viewer you started, e.g. rerun+http://127.0.0.1:9876/proxy "
+                            "(default: none)")
     group.add_argument("--recording-id", default=None,
                        help="shared by the processes of one run (default: the launcher's, else a new one)")
     group.add_argument("--no-rerun", action="store_true", help="no Rerun telemetry")

@@ -136,6 +136,21 @@ def check_can(args: argparse.Namespace) -> None:
                          "(the default: the embedded hub) or socketcan with a vcan channel")
 
 
+def probe_can(args: argparse.Namespace) -> None:
+    """Open and close the CAN bus the processes will open (not a hub the launcher starts), so a
+    bus that cannot work is one line before anything starts: OSError naming it (socketcan
+    without that channel, pcan without its driver or adapter, no hub at --can-channel)."""
+    if uses_hub(args) and not getattr(args, "can_channel", None):
+        return
+    from link.can_bus import open_checked_bus
+
+    options = argparse.Namespace(
+        can_interface=getattr(args, "can_interface", None) or "remote", can_channel=args.can_channel,
+        can_bitrate=None, can_data_bitrate=None, can_fd=getattr(args, "can_fd", True), can_config=None,
+        can_config_context=None, can_bus_kwargs=[])
+    open_checked_bus(options, getattr(args, "can_connect_timeout", 5.0)).shutdown()
+
+
 def uses_hub(args: argparse.Namespace) -> bool:
     """True when the processes talk through a python-can-remote hub (started, or --can-channel's)."""
     return getattr(args, "can_interface", None) in (None, "remote")
@@ -230,6 +245,8 @@ def add_can_choice(p: argparse.ArgumentParser) -> None:
                         "otherwise the interface's channel, e.g. vcan0 (default: a new hub's URL)")
     p.add_argument("--can-fd", action=argparse.BooleanOptionalAction, default=True,
                    help="CAN FD profile, or classic 8-byte frames")
+    p.add_argument("--can-connect-timeout", type=positive_float, default=5.0, metavar="S",
+                   help="wall seconds a hub given with --can-channel has to answer")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -270,6 +287,7 @@ def run(args: argparse.Namespace) -> dict:
     check_environment(args)
     check_can(args)
     scenario = load_scenario(Path(args.scenario))
+    probe_can(args)
     if args.run_dir is None:
         args.run_dir = Path("runs") / f"{scenario.get('name', 'run')}-{time.strftime('%Y%m%d-%H%M%S')}"
     make_run_dir(args.run_dir)
@@ -413,7 +431,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         result = run(args)
-    except (ValueError, RuntimeError) as exc:
+    except (ValueError, RuntimeError, OSError) as exc:
         print(f"auv-run: {exc}", file=sys.stderr)
         return 2
     outcome = result["outcome"]

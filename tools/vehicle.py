@@ -38,6 +38,7 @@ from tools.launch import (
     log_tail,
     merge_recordings,
     node_args,
+    probe_can,
     start_hub,
     uses_hub,
 )
@@ -163,6 +164,10 @@ def prepare(args: argparse.Namespace) -> Path:
         raise ValueError(f"--sysid {args.sysid}: must be within 1..255")
     check_environment(args)
     check_can(args)
+    try:
+        probe_can(args)
+    except OSError as exc:
+        raise ValueError(str(exc)) from None
     if args.run_dir is None:
         args.run_dir = Path("runs") / f"vehicle-{time.strftime('%Y%m%d-%H%M%S')}"
     make_run_dir(args.run_dir)

@@ -1,0 +1,109 @@
+"""The process commands as a user runs them: auv-run, auv-plant, auv-autopilot, auv-hub and
+auv-vehicle refuse bad input in one line naming the option (exit 2) before anything starts,
+show every default in --help, and accept the built-in scenario names."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from autopilot.process import parser as autopilot_parser
+from link.can_hub import main as hub_main
+from plant.process import parser as plant_parser
+from tools.launch import parser as run_parser
+from tools.vehicle import parser as vehicle_parser
+
+ROOT = Path(__file__).resolve().parents[1]
+MODULES = {"auv-run": "tools.launch", "auv-plant": "plant.process", "auv-autopilot": "autopilot.process",
+           "auv-hub": "link.can_hub", "auv-vehicle": "tools.vehicle"}
+
+
+def command(name: str, *argv: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    """`name argv...` as a user types it (the console script's module, from the repository)."""
+    return subprocess.run([sys.executable, "-m", MODULES[name], *argv], capture_output=True, text=True,
+                          cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=timeout)
+
+
+def hub_parser() -> argparse.ArgumentParser:
+    """auv-hub's parser, caught as its main() builds it (it has no parser() of its own)."""
+    seen: list[argparse.ArgumentParser] = []
+    original = argparse.ArgumentParser.parse_args
+
+    def capture(self, args=None, namespace=None):
+        seen.append(self)
+        raise SystemExit(0)
+
+    argparse.ArgumentParser.parse_args = capture
+    try:
+        with pytest.raises(SystemExit):
+            hub_main([])
+    finally:
+        argparse.ArgumentParser.parse_args = original
+    return seen[0]
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_every_option_of_the_command_says_its_default_in_help(name: str) -> None:
+    p = {"auv-run": run_parser, "auv-plant": plant_parser, "auv-autopilot": autopilot_parser,
+         "auv-vehicle": vehicle_parser, "auv-hub": hub_parser}[name]()
+    assert p.prog == name  # the usage line names the command the user typed
+    formatter = p._get_formatter()
+    silent = [action.option_strings[0] for action in p._actions
+              if action.option_strings and action.nargs != 0 and not action.required
+              and "default" not in formatter._expand_help(action)]
+    assert silent == []
+
+
+def test_help_output_of_auv_hub_names_auv_hub_and_shows_defaults() -> None:
+    done = command("auv-hub", "--help")
+    assert done.returncode == 0 and done.stdout.startswith("usage: auv-hub ")
+    assert "default 54701" in done.stdout
+
+
+@pytest.mark.parametrize(("name", "argv", "first_line"), [
+    ("auv-run", ["--speedup", "0"], "auv-run: argument --speedup: must be a finite number > 0, got '0'"),
+    ("auv-run", ["--speedup", "-3"], "auv-run: argument --speedup: must be a finite number > 0, got '-3'"),
+    ("auv-run", ["--run-dir", "/proc/1/none"], "auv-run: --run-dir /proc/1/none: cannot create or write it"),
+    ("auv-plant", ["--scenario", "helix", "--speedup", "0"], "auv-plant: argument --speedup: must be a finite"),
+    ("auv-plant", ["--scenario", "helix", "--run-dir", "/proc/1/none"],
+     "auv-plant: --run-dir /proc/1/none: cannot create or write it"),
+    ("auv-autopilot", ["--speedup=-1"], "auv-autopilot: argument --speedup: must be a finite number > 0"),
+    ("auv-autopilot", ["--run-dir", "/proc/1/none"], "auv-autopilot: --run-dir /proc/1/none: cannot create"),
+    ("auv-autopilot", ["--param", "NAV_SPEED=abc"], "auv-autopilot: --param NAV_SPEED: 'abc' is not a number"),
+    ("auv-plant", ["--scenario", "no-such.json"], "auv-plant: scenario file no-such.json does not exist (or "
+                                                  "name a built-in scenario: helix, line)"),
+])
+def test_a_bad_option_is_one_line_naming_it_and_exit_2(name: str, argv: list[str], first_line: str) -> None:
+    done = command(name, *argv)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.splitlines()[0].startswith(first_line), done.stderr
+
+
+def test_auv_plant_accepts_a_built_in_scenario_name(tmp_path) -> None:
+    """`auv-plant --scenario helix` starts the paper's helix case's plant (no file of that name),
+    and warns that a virtual bus reaches no other process; SIGTERM stops it cleanly."""
+    proc = subprocess.Popen([sys.executable, "-m", "plant.process", "--scenario", "helix", "--no-rerun",
+                             "--run-dir", str(tmp_path), "--can-interface", "virtual", "--can-channel", "x"],
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            env={**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"})
+    lines: list[str] = []
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            lines.append(line)
+            if "period 0.020 s" in line:
+                break
+        proc.terminate()
+        proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, lines
+    assert any("water: SineProfile(mean=1.0" in line for line in lines)  # the helix case's section-4 water
+    assert any("--can-interface virtual is a bus inside this process only" in line for line in lines)
