@@ -142,8 +142,13 @@ def probe_can(args: argparse.Namespace) -> None:
     without that channel, pcan without its driver or adapter, no hub at --can-channel)."""
     if uses_hub(args) and not getattr(args, "can_channel", None):
         return
+    import logging
+
     from link.can_bus import open_checked_bus
 
+    # python-can's pcan module warns at import that its timestamps are not UNIX time: not a
+    # problem of this bus, and it would come before the line that says what is
+    logging.getLogger("can.pcan").setLevel(logging.ERROR)
     options = argparse.Namespace(
         can_interface=getattr(args, "can_interface", None) or "remote", can_channel=args.can_channel,
         can_bitrate=None, can_data_bitrate=None, can_fd=getattr(args, "can_fd", True), can_config=None,
