@@ -107,3 +107,12 @@ def test_auv_plant_accepts_a_built_in_scenario_name(tmp_path) -> None:
     assert proc.returncode == 0, lines
     assert any("water: SineProfile(mean=1.0" in line for line in lines)  # the helix case's section-4 water
     assert any("--can-interface virtual is a bus inside this process only" in line for line in lines)
+
+
+def test_auv_run_names_a_child_that_died_with_the_end_of_its_log(tmp_path) -> None:
+    done = command("auv-run", "helix", "--duration", "1", "--no-rerun", "--run-dir", str(tmp_path),
+                   "--autopilot-arg=--param=NO_SUCH=1")
+    assert done.returncode == 1
+    lines = done.stderr.splitlines()
+    assert lines[0] == f"auv-run: autopilot exited with code 2; the end of {tmp_path / 'autopilot.log'}:"
+    assert "auv-autopilot: --param NO_SUCH: unknown parameter" in lines[-1]

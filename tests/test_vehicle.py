@@ -60,8 +60,8 @@ class Vehicle:
         path = Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children")
         return [int(p) for p in path.read_text().split()]
 
-    def interrupt(self, timeout: float = 30.0) -> tuple[int, str, str]:
-        self.proc.send_signal(signal.SIGINT)
+    def interrupt(self, sig: int = signal.SIGINT, timeout: float = 30.0) -> tuple[int, str, str]:
+        self.proc.send_signal(sig)
         out, err = self.proc.communicate(timeout=timeout)
         return self.proc.returncode, "\n".join(self.lines) + out, err
 
@@ -141,8 +141,8 @@ def test_the_vehicle_stays_up_is_flown_stops_on_ctrl_c_and_keeps_its_mission_acr
             gcs.close()
         assert len(kept) == len(items) and all(same_item(a, b, 1e-6) for a, b in zip(kept[1:], items[1:]))
         assert value is not None and value.param_id == "NAV_SPEED" and value.param_value == pytest.approx(4.0)
-        code, _, err = second.interrupt()
-        assert code == 0, err
+        code, out, err = second.interrupt(signal.SIGTERM)  # as a service manager stops it
+        assert code == 0 and "stopped (SIGTERM)" in out, err
     finally:
         second.stop()
 
