@@ -169,11 +169,13 @@ class StopFlag:
 
     def __init__(self) -> None:
         self.stopped = False
+        self.signal: int | None = None  # the signal that stopped it
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         self.stopped = True
+        self.signal = signum
 
     def __call__(self) -> bool:
         return self.stopped

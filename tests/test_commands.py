@@ -116,3 +116,14 @@ def test_auv_run_names_a_child_that_died_with_the_end_of_its_log(tmp_path) -> No
     lines = done.stderr.splitlines()
     assert lines[0] == f"auv-run: autopilot exited with code 2; the end of {tmp_path / 'autopilot.log'}:"
     assert "auv-autopilot: --param NO_SUCH: unknown parameter" in lines[-1]
+
+
+def test_a_scenario_whose_plant_is_not_an_object_is_one_line_before_anything_starts(tmp_path) -> None:
+    scenario = tmp_path / "bad.json"
+    scenario.write_text('{"name": "bad", "plant": 3, "path": []}')
+    for name, argv in (("auv-run", [str(scenario)]), ("auv-plant", ["--scenario", str(scenario)])):
+        done = command(name, *argv, "--run-dir", str(tmp_path / name))
+        assert done.returncode == 2
+        assert done.stderr.splitlines()[0] == f'{name}: scenario {scenario}: "plant" must be an object (the start ' \
+                                              'state and water)'
+        assert not (tmp_path / name / "plant.log").exists()

@@ -292,6 +292,10 @@ def run(args: argparse.Namespace) -> dict:
     check_environment(args)
     check_can(args)
     scenario = load_scenario(Path(args.scenario))
+    if not isinstance(scenario, dict) or not isinstance(scenario.get("plant"), dict):
+        raise ValueError(f"scenario {args.scenario}: \"plant\" must be an object (the start state and water)")
+    if not isinstance(scenario.get("path"), list):
+        raise ValueError(f"scenario {args.scenario}: \"path\" must be a list of segments (auv-run follows it)")
     probe_can(args)
     if args.run_dir is None:
         args.run_dir = Path("runs") / f"{scenario.get('name', 'run')}-{time.strftime('%Y%m%d-%H%M%S')}"

@@ -20,13 +20,12 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 from autopilot.mavlink_vehicle import DEFAULT_CONNECTIONS
 from autopilot.modes import Identity
 from autopilot.param_store import parse_param_assignments
 from link.rerun_telemetry import new_recording_id
-from link.runtime import CommandParser, make_run_dir, positive_float
+from link.runtime import CommandParser, StopFlag, make_run_dir, positive_float
 from plant.process import add_environment_arguments
 from tools.cases import case_to_scenario, helix_case
 from tools.launch import (
@@ -117,26 +116,11 @@ def client_lines(connections: list[str]) -> list[str]:
     return lines
 
 
-class StopRequest:
-    """SIGINT/SIGTERM set it; the supervisor polls it."""
-
-    def __init__(self) -> None:
-        self.signal: int | None = None
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._on_signal)
-
-    def _on_signal(self, signum: int, frame: Any) -> None:
-        self.signal = signum
-
-    def __bool__(self) -> bool:
-        return self.signal is not None
-
-
-def wait_until_up(fleet: Fleet, names: tuple[str, ...], timeout: float, stop: StopRequest) -> str | None:
+def wait_until_up(fleet: Fleet, names: tuple[str, ...], timeout: float, stop: StopFlag) -> str | None:
     """Wait until each named process has logged that its loop runs; None, or why not."""
     deadline = time.monotonic() + timeout
     pending = set(names)
-    while pending and not stop:
+    while pending and not stop():
         for child in fleet.children:
             if child.name in pending and any(f"{child.name} " in line and " on " in line and "period" in line
                                              for line in log_tail(child.log_path, 40)):
@@ -188,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     scenario_path = args.run_dir / "scenario.json"
     scenario_path.write_text(json.dumps(scenario, indent=2))
     args.duration, args.recording_id = None, None if args.no_rerun else new_recording_id()
-    stop = StopRequest()
+    stop = StopFlag()
     fleet = Fleet(args.run_dir)
     result = 0
     try:
@@ -204,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         if problem is not None:
             print(f"{PROG}: {problem}", file=sys.stderr, flush=True)
             return 1
-        if not stop:
+        if not stop():
             clock = "lockstep (simulated time runs while armed)" if args.lockstep else f"real time x{args.speedup:g}"
             print("\n".join([
                 f"{PROG}: vehicle up: identity {args.identity}, sysid {args.sysid}, home {args.home}, {clock}",
@@ -213,11 +197,11 @@ def main(argv: list[str] | None = None) -> int:
                 f"  run folder:      {args.run_dir} (logs, CSVs, autopilot.tlog, Rerun)",
                 *client_lines(connections),
                 "Ctrl-C stops it."]), flush=True)
-        while not stop:
+        while not stop():
             dead = fleet.dead()
             if dead:
                 time.sleep(0.3)  # a Ctrl-C reaches the children too: let ours arrive first
-                if stop:
+                if stop():
                     break
                 print(f"{PROG}: {death_report(dead[0])}", file=sys.stderr, flush=True)
                 result = 1
@@ -229,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         fleet.stop()
         recording = None if args.no_rerun else merge_recordings(args.run_dir)
-    if stop:
+    if stop.signal is not None:
         print(f"{PROG}: stopped ({signal.Signals(stop.signal).name}); pids "
               + ", ".join(f"{c.name} {c.pid}" for c in fleet.children), flush=True)
     for name in ("autopilot.tlog", "autopilot.csv", "plant.csv"):
