@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
+from autopilot.param_store import ParamStore
 from tools.gcs import GroundStation, read_mission, same_item
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -128,10 +129,11 @@ def test_the_vehicle_stays_up_is_flown_stops_on_ctrl_c_and_keeps_its_mission_acr
     stamps = [p[3] for p in positions]
     assert stamps == sorted(stamps) and abs(stamps[-1] - time.time()) < 600  # wall-clock UNIX time
 
-    second = Vehicle(tmp_path, state, "second")
+    extra_port = free_udp_port()
+    second = Vehicle(tmp_path, state, "second", "--out", f"127.0.0.1:{extra_port}")
     try:
         second.wait_up()
-        gcs = GroundStation(f"udpin:127.0.0.1:{second.gcs_port}", printer=lambda _text: None)
+        gcs = GroundStation(f"udpin:127.0.0.1:{extra_port}", printer=lambda _text: None)  # a second station
         try:
             gcs.wait_heartbeat(30.0)
             kept = gcs.download()
@@ -148,9 +150,15 @@ def test_the_vehicle_stays_up_is_flown_stops_on_ctrl_c_and_keeps_its_mission_acr
 
 
 def test_a_child_that_dies_is_named_with_the_end_of_its_log_and_the_vehicle_exits_1(tmp_path) -> None:
-    vehicle = Vehicle(tmp_path, tmp_path / "state", "run")
+    state = tmp_path / "state"
+    state.mkdir()
+    ParamStore(state).set("NAV_SPEED", 4.0)
+    (state / "notes.txt").write_text("mine")
+    vehicle = Vehicle(tmp_path, state, "run", "--wipe")
     try:
         vehicle.wait_up()
+        assert not (state / ParamStore.FILENAME).exists()  # -w forgot the parameters...
+        assert (state / "notes.txt").read_text() == "mine"  # ...and nothing else
         hub, plant, autopilot = vehicle.children()
         os.kill(plant, signal.SIGKILL)
         _, err = vehicle.proc.communicate(timeout=30)

@@ -21,9 +21,10 @@ import sys
 import time
 from pathlib import Path
 
-from autopilot.mavlink_vehicle import DEFAULT_CONNECTIONS
+from autopilot.mavlink_vehicle import DEFAULT_CONNECTIONS, SIGNING_FILE
+from autopilot.mission import MissionStore
 from autopilot.modes import Identity
-from autopilot.param_store import parse_param_assignments
+from autopilot.param_store import ParamStore, parse_param_assignments
 from link.rerun_telemetry import new_recording_id
 from link.runtime import CommandParser, StopFlag, make_run_dir, positive_float
 from plant.process import add_environment_arguments
@@ -43,6 +44,9 @@ from tools.launch import (
 )
 
 PROG = "auv-vehicle"
+
+#: what the vehicle keeps in its state dir (--wipe removes these and nothing else)
+STATE_FILES = (MissionStore.FILENAME, ParamStore.FILENAME, SIGNING_FILE)
 
 
 def default_state_dir(identity: str, sysid: int) -> Path:
@@ -66,9 +70,14 @@ def parser() -> argparse.ArgumentParser:
     v.add_argument("--state-dir", type=Path, default=None,
                    help="mission, parameters and signing state, kept across restarts (default "
                         "$XDG_STATE_HOME/auv-autopilot/<identity>-sysid<N>, else ~/.local/state/...)")
+    v.add_argument("-w", "--wipe", action="store_true",
+                   help="forget the stored mission, parameters and signing state first (sim_vehicle.py's -w)")
     v.add_argument("--mavlink", action="append", default=None, metavar="CONNECTION",
                    help="the vehicle's pymavlink connection strings, repeatable (default: "
                         f"{' and '.join(DEFAULT_CONNECTIONS)}, as ArduPilot SITL)")
+    v.add_argument("--out", action="append", default=[], metavar="HOST:PORT",
+                   help="also send to this UDP address, repeatable, as sim_vehicle.py's --out: one per extra "
+                        "ground station (default: none)")
     v.add_argument("--autopilot-arg", action="append", default=[], metavar="ARG",
                    help="extra auv-autopilot argument, e.g. --autopilot-arg=--signing-key=... (default: none)")
     r = p.add_argument_group("run")
@@ -155,7 +164,14 @@ def prepare(args: argparse.Namespace) -> Path:
     if args.run_dir is None:
         args.run_dir = Path("runs") / f"vehicle-{time.strftime('%Y%m%d-%H%M%S')}"
     make_run_dir(args.run_dir)
+    for out in args.out:
+        host, _, port = out.removeprefix("udpout:").removeprefix("udp:").rpartition(":")
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise ValueError(f"--out {out}: expected HOST:PORT, e.g. 127.0.0.1:14560")
     state_dir = make_run_dir(args.state_dir or default_state_dir(args.identity, args.sysid), "--state-dir")
+    if args.wipe:
+        for name in STATE_FILES:  # only the vehicle's own files: --state-dir may be any folder
+            (state_dir / name).unlink(missing_ok=True)
     return state_dir
 
 
@@ -166,7 +182,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
-    connections = args.mavlink or list(DEFAULT_CONNECTIONS)
+    connections = (args.mavlink or list(DEFAULT_CONNECTIONS)) + [
+        "udpout:" + out.removeprefix("udpout:").removeprefix("udp:") for out in args.out]
     scenario = case_to_scenario(helix_case())  # the paper's start state and water; no path is followed
     scenario["duration"] = None
     scenario_path = args.run_dir / "scenario.json"
