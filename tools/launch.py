@@ -249,7 +249,7 @@ def add_can_choice(p: argparse.ArgumentParser) -> None:
                    help="remote: the URL of a running hub (ws://127.0.0.1:PORT/) instead of starting one; "
                         "otherwise the interface's channel, e.g. vcan0 (default: a new hub's URL)")
     p.add_argument("--can-fd", action=argparse.BooleanOptionalAction, default=True,
-                   help="CAN FD profile, or classic 8-byte frames")
+                   help="CAN FD profile (the default), or with --no-can-fd classic 8-byte frames")
     p.add_argument("--can-connect-timeout", type=positive_float, default=5.0, metavar="S",
                    help="wall seconds a hub given with --can-channel has to answer")
 
