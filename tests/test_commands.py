@@ -1,13 +1,15 @@
 """The process commands as a user runs them: auv-run, auv-plant, auv-autopilot, auv-hub and
 auv-vehicle refuse bad input in one line naming the option (exit 2) before anything starts,
-show every default in --help, and accept the built-in scenario names."""
+show every default in --help, accept the built-in scenario names, and stop without warnings."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -15,6 +17,8 @@ import pytest
 from autopilot.process import parser as autopilot_parser
 from link.can_hub import main as hub_main
 from plant.process import parser as plant_parser
+from tools.cases import case_to_scenario, helix_case
+from tools.launch import Fleet, node_args, start_hub
 from tools.launch import parser as run_parser
 from tools.vehicle import parser as vehicle_parser
 
@@ -127,3 +131,27 @@ def test_a_scenario_whose_plant_is_not_an_object_is_one_line_before_anything_sta
         assert done.stderr.splitlines()[0] == f'{name}: scenario {scenario}: "plant" must be an object (the start ' \
                                               'state and water)'
         assert not (tmp_path / name / "plant.log").exists()
+
+
+def test_a_normal_stop_leaves_no_lost_link_warning_in_the_nodes_logs(tmp_path) -> None:
+    """The launcher stops the nodes before their hub: no node sees its hub vanish."""
+
+
+    scenario = tmp_path / "scenario.json"
+    scenario.write_text(json.dumps({**case_to_scenario(helix_case()), "duration": None}))
+    fleet = Fleet(tmp_path)
+    args = argparse.Namespace(run_dir=tmp_path, log_level="INFO", lockstep=True, speedup=1.0, duration=None,
+                              can_fd=True, no_rerun=True)
+    try:
+        url = start_hub(fleet)
+        nodes = [fleet.start(name, node_args(f"{name}.process", scenario, args, url))
+                 for name in ("plant", "autopilot")]
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not all(" period " in c.log_path.read_text() for c in nodes):
+            time.sleep(0.1)
+    finally:
+        fleet.stop()
+    logs = {c.name: c.log_path.read_text() for c in fleet.children}
+    assert all(" period " in logs[name] for name in ("plant", "autopilot")), logs
+    assert [name for name, text in logs.items() if "lost (" in text] == []
+    assert [c.proc.returncode for c in fleet.children] == [0, 0, 0]

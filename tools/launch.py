@@ -74,16 +74,21 @@ class Fleet:
         return child
 
     def stop(self, grace: float = 5.0) -> None:
-        for child in self.children:
-            if child.proc.poll() is None:
-                child.proc.send_signal(signal.SIGTERM)
-        deadline = time.monotonic() + grace
-        for child in self.children:
-            try:
-                child.proc.wait(max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                child.proc.kill()
-                child.proc.wait()
+        """SIGTERM the nodes, then the hub once they have closed their buses (so no node sees
+        its hub vanish and warns of a lost link on a normal stop); SIGKILL what is still there
+        after `grace` seconds."""
+        nodes = [c for c in self.children if c.name != "hub"]
+        for wave in (nodes, [c for c in self.children if c.name == "hub"]):
+            for child in wave:
+                if child.proc.poll() is None:
+                    child.proc.send_signal(signal.SIGTERM)
+            deadline = time.monotonic() + grace
+            for child in wave:
+                try:
+                    child.proc.wait(max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    child.proc.kill()
+                    child.proc.wait()
 
     def dead(self) -> list[Child]:
         return [c for c in self.children if c.proc.poll() is not None]
