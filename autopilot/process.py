@@ -116,7 +116,11 @@ def main(argv: list[str] | None = None) -> int:
             brain = PathFollower(controller, None if duration is None else float(duration))
         else:
             vehicle = open_vehicle(args, overrides)
-            vehicle.tlog = tlog = TelemetryLog(args.tlog or args.run_dir / "autopilot.tlog")
+            tlog_path = args.tlog or args.run_dir / "autopilot.tlog"
+            try:
+                vehicle.tlog = tlog = TelemetryLog(tlog_path)
+            except OSError as exc:
+                raise ValueError(f"--tlog {tlog_path}: cannot write it ({exc.strerror or exc})") from None
             placeholder = PathSequence((Line((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), extend=True),))
             controller = Controller(placeholder, vehicle.params.gains(), period, controller=args.controller)
             brain = MissionBrain(vehicle, controller)

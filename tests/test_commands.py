@@ -155,3 +155,10 @@ def test_a_normal_stop_leaves_no_lost_link_warning_in_the_nodes_logs(tmp_path) -
     assert all(" period " in logs[name] for name in ("plant", "autopilot")), logs
     assert [name for name, text in logs.items() if "lost (" in text] == []
     assert [c.proc.returncode for c in fleet.children] == [0, 0, 0]
+
+
+def test_a_tlog_that_cannot_be_written_is_one_line_naming_the_option(tmp_path) -> None:
+    done = command("auv-autopilot", "--run-dir", str(tmp_path), "--tlog", "/proc/1/none/x.tlog",
+                   "--mavlink", "udpin:127.0.0.1:0", "--no-rerun")
+    assert done.returncode == 2
+    assert done.stderr.splitlines()[0].startswith("auv-autopilot: --tlog /proc/1/none/x.tlog: cannot write it")
