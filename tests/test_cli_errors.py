@@ -85,7 +85,7 @@ def test_demo_names_a_process_that_stops_and_ends_without_a_traceback(tmp_path: 
             proc.wait()
     assert proc.returncode == 1, stderr
     assert "Traceback" not in stderr + stdout
-    assert stderr.splitlines()[0] == ("auv-demo: the plant stopped (killed by SIGKILL) before the mission ended; "
+    assert stderr.splitlines()[0] == ("auv-demo: plant was killed by SIGKILL before the mission ended; "
                                       f"the end of {tmp_path / 'plant.log'}:")
     assert stderr.splitlines()[1].startswith("  ")  # its last log lines follow
     assert "wall time" in stdout  # the report still comes

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import socket
 import sys
 import time
@@ -34,6 +33,7 @@ from tools.launch import (
     Child,
     Fleet,
     check_environment,
+    death_report,
     environment_args,
     merge_recordings,
     rerun_args,
@@ -112,22 +112,6 @@ def stopped_child(fleet: Fleet) -> Child | None:
     """The first process of the run that has stopped (every one should run until the end)."""
     dead = fleet.dead()
     return dead[0] if dead else None
-
-
-def describe_stop(child: Child, lines: int = 6) -> str:
-    """`name stopped (exit N)` and the last lines of its log: what a user needs to act."""
-    code = child.proc.returncode
-    how = f"killed by {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit {code}"
-    try:
-        tail = [ln for ln in child.log_path.read_text(errors="replace").splitlines() if ln.strip()][-lines:]
-    except OSError:
-        tail = []
-    text = f"the {child.name} stopped ({how}) before the mission ended"
-    if tail:
-        text += f"; the end of {child.log_path}:\n" + "\n".join(f"  {ln}" for ln in tail)
-    else:
-        text += f" (its log {child.log_path} is empty)"
-    return text
 
 
 def mission_figures(csv_path: Path, settle: float = 60.0) -> list[str]:
@@ -236,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     def every_process_runs() -> None:
         child = stopped_child(mission.fleet)
         if child is not None:
-            raise ProcessStopped(describe_stop(child))
+            raise ProcessStopped(death_report(child, when=" before the mission ended"))
 
     try:
         mission.start()
@@ -250,7 +234,10 @@ def main(argv: list[str] | None = None) -> int:
         result = 0
     except (GcsError, RuntimeError) as exc:
         child = stopped_child(mission.fleet)  # a stopped process explains a lost vehicle best
-        message = str(exc) if child is None or isinstance(exc, ProcessStopped) else describe_stop(child)
+        if child is None or isinstance(exc, ProcessStopped):
+            message = str(exc)
+        else:
+            message = death_report(child, when=" before the mission ended")
         print(f"auv-demo: {message}", file=sys.stderr)
     except KeyboardInterrupt:
         print("auv-demo: interrupted", file=sys.stderr)
