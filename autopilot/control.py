@@ -2,11 +2,27 @@
 and the integrated fuzzy output per channel (surge, pitch, yaw), plus the discrete controller
 that runs guidance and the law at a fixed control period on sampled state.
 
-The law per channel is tau = tau_0 + m (x_d_dot + integral k_f f(d) dt) (eq 26, NOTES.md): the
-integral is one state per channel, advanced by forward Euler at the control period. Time
-derivatives of desired signals and of the speed errors are first-order filtered differences,
-D_k = (T D_k-1 + (x_k - x_k-1)) / (T + dt) (the backward-Euler discretisation of s / (T s + 1));
-angle differences are wrapped so psi_d crossing +-pi does not kick the derivative.
+The law per channel is tau = tau_0 + m (x_d_dot + integral k_f f(d) dt) (eq 26, NOTES.md), with
+the time derivatives of the desired signals and of the speed errors taken through the filter
+s / (T s + 1). The controller only sees samples every control period dt, and the wrench it
+computes is held for the next period; it is discretised so as to follow that continuous law to
+second order in dt (docs/sensitivity.md, "Fidelity to the continuous law"):
+
+- between two samples each input is taken as the straight line joining them (first-order
+  hold), and each filter and integral is solved exactly over it: the filtered derivative
+  D_k = e^(-dt/T) D_k-1 + (1 - e^(-dt/T)) (x_k - x_k-1) / dt (a pure difference for T = 0), the
+  integral by the trapezoidal rule I_k = I_k-1 + k_f (f_k + f_k-1) dt / 2;
+- the wrench is held over [t_k, t_k + dt] while the law it stands for changes, so the value
+  held is the law's mean over that period, predicted from its last three values by the
+  Adams-Bashforth weights (the mean of the parabola through them over the next period):
+  (23 tau_k - 16 tau_k-1 + 5 tau_k-2) / 12, or tau_k + (tau_k - tau_k-1) / 2 while only two
+  are known (after a restart, or when samples were missed), then saturated.
+
+The backward-Euler filter, forward-Euler integral and plain held value this replaces lagged
+the law by about a control period, which at 50 Hz made the line case's elevation drop 10-17 %
+larger than the continuous law's; now every drop of Tables 8 and 9 is within 3.5 % of it.
+
+Angle differences are wrapped so psi_d crossing +-pi does not kick the derivative.
 """
 
 from __future__ import annotations
@@ -109,13 +125,40 @@ class FilteredRate:
         return 0.0
 
     def update(self, value: float, keep: float, gain: float) -> float:
-        """D_k = keep D_k-1 + gain (x_k - x_k-1) with keep = T / (T + dt), gain = 1 / (T + dt)."""
+        """D_k = keep D_k-1 + gain (x_k - x_k-1) with keep, gain = filter_coefficients(T, dt)."""
         change = value - self.previous
         if self.angle:
             change = wrap_angle(change)
         self.previous = value
         self.rate = keep * self.rate + gain * change
         return self.rate
+
+
+def filter_coefficients(tau: float, span: float, xp=math) -> tuple[float, float]:
+    """(keep, gain) of the filtered derivative D_k = keep D_k-1 + gain (x_k - x_k-1) over a
+    sampling interval `span` [s]: the exact solution of T D' + D = x' for x linear between the
+    samples, keep = e^(-span/T), gain = (1 - keep) / span (T = 0: keep 0, the pure difference).
+    `tau` may be an array (a batch)."""
+    if xp is math:
+        keep = math.exp(-span / tau) if tau > 0.0 else 0.0
+    else:
+        with np.errstate(divide="ignore"):
+            keep = np.exp(-span / np.asarray(tau, dtype=float))
+    return keep, (1.0 - keep) / span
+
+
+def law_mean_over_hold(law: tuple, previous: tuple[tuple, ...], periods: int = 1) -> tuple:
+    """The law's mean over the control period its value is held for, predicted from `law`
+    (now) and `previous` (the values one and two periods before, newest first; fewer after a
+    restart): the Adams-Bashforth weights (23, -16, 5) / 12 with two previous values, (3, -1) / 2
+    with one (a previous value `periods` periods old: a slope over that span), none: `law`."""
+    if not previous:
+        return law
+    if len(previous) == 1 or periods != 1:
+        lead = 0.5 / periods
+        return tuple(now + lead * (now - before) for now, before in zip(law, previous[0]))
+    return tuple((23.0 * now - 16.0 * one + 5.0 * two) / 12.0
+                 for now, one, two in zip(law, previous[0], previous[1]))
 
 
 #: Filtered signals, in the order the controller differentiates them.
@@ -129,7 +172,9 @@ def _new_filters() -> tuple[FilteredRate, ...]:
 @dataclass
 class ControllerState:
     """Mutable state of the discrete controller: path position and the per-channel memories
-    (integrals of eq 26 and the filtered derivatives, in FILTERED order)."""
+    (integrals of eq 26 with the fuzzy outputs they last added, the filtered derivatives in
+    FILTERED order, and the unsaturated law of up to the last two steps one period apart,
+    newest first, from which the held wrench is predicted)."""
 
     path_index: int = 0
     w: float = 0.0
@@ -138,6 +183,8 @@ class ControllerState:
     integral_r: float = 0.0
     started: bool = False
     filters: tuple[FilteredRate, ...] = field(default_factory=_new_filters)
+    fuzzy_previous: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    law_previous: tuple[tuple[float, float, float], ...] = ()
 
 
 class Controller:
@@ -172,8 +219,7 @@ class Controller:
         self.surface: FuzzySurface = fuzzy_surface(gains.sigma, gains.lam, gains.a)
         if self.batch is not None:
             self._table = SurfaceTable.of(self.surface, self.batch)
-        self._keep = gains.deriv_tau / (gains.deriv_tau + self.dt)
-        self._gain = 1.0 / (gains.deriv_tau + self.dt)
+        self._keep, self._gain = filter_coefficients(gains.deriv_tau, self.dt, self._xp)
 
     def set_path(self, path: PathSequence, index: int = 0, w: float = 0.0) -> None:
         """Follow a new path from segment `index` at parameter `w`. The integrals (what the law
@@ -198,7 +244,10 @@ class Controller:
         """One control period on the sampled `state`; returns the saturated wrench and all
         intermediate signals. `speed_d` overrides the desired resultant speed U_d [m/s].
         `periods` > 1 says samples were missed (a real-time loop that fell behind): filters,
-        integrals and the path parameter then advance by that many control periods."""
+        integrals and the path parameter then advance by that many control periods.
+
+        On the first sample after a (re)start there is no previous sample: the derivatives are
+        0, the integrals advance by k_f f dt and the wrench is not extrapolated."""
         g = self.gains
         cs = self.state
         xp = self._xp
@@ -220,8 +269,7 @@ class Controller:
         if cs.started:
             keep, gain = self._keep, self._gain
             if periods != 1:
-                span = periods * self.dt
-                keep, gain = g.deriv_tau / (g.deriv_tau + span), 1.0 / (g.deriv_tau + span)
+                keep, gain = filter_coefficients(g.deriv_tau, periods * self.dt, xp)
             theta_d_dot = f_theta.update(gd.theta_d, keep, gain)
             psi_d_dot = f_psi.update(gd.psi_d, keep, gain)
         else:
@@ -260,15 +308,21 @@ class Controller:
             f_q = double_input_output(d_q, g.k_edot_q * e_q_dot, g.a)
             f_r = double_input_output(d_r, g.k_edot_r * e_r_dot, g.a)
         dt = self.dt * periods
-        cs.integral_u += g.k_f_u * f_u * dt                                        # eq (26)
-        cs.integral_q += g.k_f_q * f_q * dt
-        cs.integral_r += g.k_f_r * f_r * dt
+        f_u0, f_q0, f_r0 = cs.fuzzy_previous if cs.started else (f_u, f_q, f_r)
+        cs.fuzzy_previous = (f_u, f_q, f_r)
+        cs.integral_u = cs.integral_u + g.k_f_u * (f_u + f_u0) * (0.5 * dt)       # eq (26)
+        cs.integral_q = cs.integral_q + g.k_f_q * (f_q + f_q0) * (0.5 * dt)
+        cs.integral_r = cs.integral_r + g.k_f_r * (f_r + f_r0) * (0.5 * dt)
         tau_u0, tau_q0, tau_r0 = feedforward_terms(self.model, state.theta, state.u, state.v,
                                                    state.w, state.q, state.r, xp.sin)
         m = self.model
-        wrench = Wrench(saturate(tau_u0 + m.m11 * (u_d_dot + cs.integral_u), g.tau_u_max),
-                        saturate(tau_q0 + m.m55 * (q_d_dot + cs.integral_q), g.tau_q_max),
-                        saturate(tau_r0 + m.m66 * (r_d_dot + cs.integral_r), g.tau_r_max))
+        law = (tau_u0 + m.m11 * (u_d_dot + cs.integral_u),                         # eq (26)
+               tau_q0 + m.m55 * (q_d_dot + cs.integral_q),
+               tau_r0 + m.m66 * (r_d_dot + cs.integral_r))
+        held = law_mean_over_hold(law, cs.law_previous if cs.started else (), periods)
+        cs.law_previous = (law, cs.law_previous[0]) if cs.started and cs.law_previous and periods == 1 else (law,)
+        wrench = Wrench(saturate(held[0], g.tau_u_max), saturate(held[1], g.tau_q_max),
+                        saturate(held[2], g.tau_r_max))
         index, w = cs.path_index, cs.w
         if xp is math:
             cs.path_index, cs.w = self.path.advance(index, w + gd.w_dot * dt)      # eq (10)

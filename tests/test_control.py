@@ -2,7 +2,15 @@ import math
 
 import pytest
 
-from autopilot.control import Controller, FilteredRate, desired_rates, feedforward_terms, saturate
+from autopilot.control import (
+    Controller,
+    FilteredRate,
+    desired_rates,
+    feedforward_terms,
+    filter_coefficients,
+    law_mean_over_hold,
+    saturate,
+)
 from autopilot.params import Gains
 from autopilot.path import Line, PathSequence
 from link.vehicle import TABLE7, VehicleState, Wrench
@@ -37,12 +45,64 @@ def test_filtered_rate_follows_a_ramp_and_ignores_angle_wrap():
     f = FilteredRate()
     f.start(0.0)
     dt, tau = 0.02, 0.05
+    keep, gain = filter_coefficients(tau, dt)
     for k in range(1, 200):
-        rate = f.update(0.5 * k * dt, tau / (tau + dt), 1 / (tau + dt))
+        rate = f.update(0.5 * k * dt, keep, gain)
     assert rate == pytest.approx(0.5)
     a = FilteredRate(angle=True)
     a.start(math.pi - 0.01)
-    assert a.update(-math.pi + 0.01, tau / (tau + dt), 1 / (tau + dt)) == pytest.approx(0.02 / (tau + dt))
+    assert a.update(-math.pi + 0.01, keep, gain) == pytest.approx(0.02 * gain)
+
+
+def test_filtered_derivative_of_a_sampled_ramp_equals_the_continuous_filter_at_every_sample():
+    # s / (T s + 1) driven by x = a t from rest: D(t) = a (1 - exp(-t / T)); a backward-Euler
+    # filter lags it (at t = dt by 11 %), the exact one matches it sample by sample
+    dt, tau, slope = 0.02, 0.05, 0.7
+    keep, gain = filter_coefficients(tau, dt)
+    f = FilteredRate()
+    f.start(0.0)
+    for k in range(1, 40):
+        assert f.update(slope * k * dt, keep, gain) == pytest.approx(slope * (1 - math.exp(-k * dt / tau)),
+                                                                     rel=1e-12)
+
+
+def test_filtered_derivative_without_a_time_constant_is_the_plain_difference():
+    keep, gain = filter_coefficients(0.0, 0.02)
+    assert (keep, gain) == (0.0, 50.0)
+
+
+def test_held_law_is_its_mean_over_the_next_period_for_a_parabola_or_a_line():
+    def law(t):
+        return (3.0 + 2.0 * t - 5.0 * t * t, -1.0 + 0.5 * t, 7.0)
+
+    def mean_next(t, dt):  # exact mean of law over [t, t + dt]
+        a, b = t, t + dt
+        return (3.0 + (b * b - a * a) / (b - a) - 5.0 * (b ** 3 - a ** 3) / (3 * (b - a)),
+                -1.0 + 0.25 * (a + b), 7.0)
+
+    t, dt = 1.3, 0.02
+    three = law_mean_over_hold(law(t), (law(t - dt), law(t - 2 * dt)))
+    assert three == pytest.approx(mean_next(t, dt), rel=1e-12)
+    two = law_mean_over_hold(law(t), (law(t - dt),))
+    assert two[1] == pytest.approx(mean_next(t, dt)[1], rel=1e-12)   # linear: exact from two
+    late = law_mean_over_hold(law(t), (law(t - 3 * dt), law(t - 4 * dt)), periods=3)
+    assert late[1] == pytest.approx(mean_next(t, dt)[1], rel=1e-12)  # a slope over the missed span
+    assert law_mean_over_hold(law(t), ()) == law(t)                  # nothing known: the law itself
+
+
+def test_integral_follows_the_trapezoidal_rule_of_the_fuzzy_output():
+    # level flight on the path, accelerating towards U_d = 4.5 m/s: the surge fuzzy output
+    # changes every step; k_f f is integrated by the trapezoidal rule, the first step by f dt
+    ctl = Controller(PathSequence((Line((0, 0, 10), (1000, 0, 10)),)), dt=0.02)
+    f_previous, integral, outputs = None, 0.0, set()
+    for k in range(5):
+        out = ctl.step(VehicleState(4.3 * k * 0.02, 0, 10, 0, 0, 4.3 + 0.03 * k, 0, 0, 0, 0))
+        outputs.add(out.f_u)
+        increment = out.f_u if f_previous is None else (out.f_u + f_previous) / 2
+        integral += ctl.gains.k_f_u * increment * 0.02
+        f_previous = out.f_u
+        assert ctl.state.integral_u == pytest.approx(integral, rel=1e-12)
+    assert len(outputs) == 5
 
 
 def test_controller_turns_a_non_finite_state_into_zero_forces():

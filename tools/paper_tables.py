@@ -4,6 +4,8 @@ Tables 5 and 6 are exact checks of the fuzzy surface (a = 0.2). Tables 8 and 9 a
 criteria of the line case (definitions in tools.metrics); the paper gives no gains, so its
 numbers are magnitudes and its orderings are claims: each ordering is checked and reported.
 Last, the single- and double-input controllers are compared (response and cost per call).
+`--convergence` prints instead how the Tables 8-9 drops converge as the control period shrinks
+(the table of docs/sensitivity.md, "Fidelity to the continuous law"; a few minutes).
 """
 
 from __future__ import annotations
@@ -12,10 +14,14 @@ import argparse
 import timeit
 from dataclasses import astuple
 
+import numpy as np
+
 from autopilot.control import DOUBLE_INPUT
 from autopilot.fuzzy import double_input_output, fuzzy_surface, signed_distance, surface_output
 from autopilot.params import Gains
+from tools.batch import batch_gains, simulate_batch
 from tools.cases import line_case
+from tools.criteria import batch_line_criteria
 from tools.metrics import LineCriteria, line_criteria
 from tools.simulate import simulate
 
@@ -29,6 +35,52 @@ TABLE8 = {-0.15: (0.3283, 0.9673, 12.2, 2.903, 14.2), 0.0: (0.2318, 0.741, 11.4,
           0.15: (0.1184, 0.512, 9.5, 1.433, 10.7)}
 TABLE9 = {1.5: (0.5035, 2.708, 18.0, 2.764, 16.2), 1.0: (0.2566, 1.152, 12.0, 2.192, 13.1),
           0.5: (0.1184, 0.512, 8.5, 1.422, 10.4)}
+
+
+#: The settings of Table 8 (sigma at lambda = 0.5) and Table 9 (lambda at sigma = 0.15), as
+#: (sigma, lambda); (0.15, 0.5) is in both.
+PAPER_SETTINGS = ((-0.15, 0.5), (0.0, 0.5), (0.15, 0.5), (0.15, 1.0), (0.15, 1.5))
+#: A control period at which the discrete law has converged to the continuous one: halving it
+#: again changes no drop of PAPER_SETTINGS by more than 0.05 % (docs/sensitivity.md).
+CONTINUOUS_PERIOD = 0.00125
+#: The drops of LineCriteria, with their units.
+DROPS = {"off_track_drop": "m", "elevation_drop": "deg", "azimuth_drop": "deg"}
+
+
+def settings_criteria(control_period: float | None = None, duration: float | None = None) -> list[LineCriteria]:
+    """Line-case criteria (tools.metrics) at each of PAPER_SETTINGS, flown together as one
+    batch at `control_period` [s] (None: the default) with the plant's RK4 step at
+    min(0.01 s, period). A `duration` shorter than the case's still gives every drop if it
+    covers the peaks (all within 4.3 s of the disturbance's end), not the recovery times."""
+    sigma, lam = (np.array(v) for v in zip(*PAPER_SETTINGS))
+    gains = batch_gains(len(PAPER_SETTINGS), sigma=sigma, lam=lam)
+    period = {} if control_period is None else {"control_period": control_period,
+                                                "plant_step": min(0.01, control_period)}
+    run = simulate_batch(line_case(), len(PAPER_SETTINGS), gains, duration=duration, **period)
+    return batch_line_criteria(run)
+
+
+def convergence_table(periods: tuple[float, ...] = (0.04, 0.02, 0.01, 0.005, 0.0025)) -> list[str]:
+    """Markdown: each drop of PAPER_SETTINGS at each control period, as its difference from
+    the continuous law's (the drop at CONTINUOUS_PERIOD), and the largest recovery-time
+    difference [s]."""
+    limit = settings_criteria(CONTINUOUS_PERIOD)
+    names = [f"sigma {s:+g}, lambda {x:g}" for s, x in PAPER_SETTINGS]
+    lines = ["| control period [s] | " + " | ".join(f"{n}: off-track / elevation / azimuth drop" for n in names)
+             + " | largest recovery-time difference [s] |",
+             "| ---: |" + " ---: |" * (len(names) + 1)]
+    for period in periods:
+        ours = settings_criteria(period)
+        cells = []
+        for o, c in zip(ours, limit):
+            cells.append(" / ".join(f"{100 * (getattr(o, k) / getattr(c, k) - 1):+.1f} %" for k in DROPS))
+        recovery = max(abs(getattr(o, k) - getattr(c, k)) for o, c in zip(ours, limit)
+                       for k in ("elevation_recovery", "azimuth_recovery"))
+        lines.append(f"| {period:g} | " + " | ".join(cells) + f" | {recovery:.2f} |")
+    lines.append(f"| {CONTINUOUS_PERIOD:g} (the limit) | "
+                 + " | ".join(" / ".join(f"{getattr(c, k):.4f}" for k in DROPS) for c in limit)
+                 + " | - |")
+    return lines
 
 
 def fuzzy_table(lam: float, paper: tuple[float, ...]) -> list[str]:
@@ -86,7 +138,12 @@ def controller_comparison() -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argparse.ArgumentParser(prog="auv-paper", description=__doc__).parse_args(argv)
+    parser = argparse.ArgumentParser(prog="auv-paper", description=__doc__)
+    parser.add_argument("--convergence", action="store_true",
+                        help="print the convergence of the drops with the control period instead")
+    if parser.parse_args(argv).convergence:
+        print("\n".join(convergence_table()))
+        return 0
     out = ["Table 5 (a = 0.2)"] + fuzzy_table(0.5, TABLE5[0.5])
     out += ["Table 6 (a = 0.2)"] + fuzzy_table(1.0, TABLE6[1.0]) + fuzzy_table(1.5, TABLE6[1.5])
     sig = {s: line_criteria(simulate(line_case(), Gains(sigma=s))) for s in SIGMAS}
