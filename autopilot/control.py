@@ -190,7 +190,8 @@ class ControllerState:
 class Controller:
     """Guidance + three fuzzy channels + law, stepped once per control period `dt` [s].
 
-    `controller` selects the single-input fuzzy surface (eq 32) or the 7x7 double-input one.
+    `controller` selects the single-input fuzzy surface (eq 32) or the 7x7 double-input one
+    (Fig. 3); both use the switching-line slope lambda of the gains (sigma is single-input only).
     The gains may be swapped between steps (`set_gains`); the memories are kept.
 
     With `batch=N` the same step runs on numpy arrays of N vehicles at once (state elements and
@@ -302,11 +303,12 @@ class Controller:
                 f_r = surface_output(surface, d_r)
             else:
                 f_u, f_q, f_r = (surface_output_array(self._table, d) for d in (d_u, d_q, d_r))
-        else:
-            d_u, d_q, d_r = g.k_e_u * e_u, g.k_e_q * e_q, g.k_e_r * e_r
-            f_u = double_input_output(d_u, g.k_edot_u * e_u_dot, g.a)
-            f_q = double_input_output(d_q, g.k_edot_q * e_q_dot, g.a)
-            f_r = double_input_output(d_r, g.k_edot_r * e_r_dot, g.a)
+        else:                                                                       # Fig. 3
+            lam = g.lam
+            inputs = ((g.k_e_u * e_u, g.k_edot_u * e_u_dot), (g.k_e_q * e_q, g.k_edot_q * e_q_dot),
+                      (g.k_e_r * e_r, g.k_edot_r * e_r_dot))
+            d_u, d_q, d_r = (e for e, _ in inputs)          # recorded: the scaled errors
+            f_u, f_q, f_r = (double_input_output(e, e_dot, g.a, lam) for e, e_dot in inputs)
         dt = self.dt * periods
         f_u0, f_q0, f_r0 = cs.fuzzy_previous if cs.started else (f_u, f_q, f_r)
         cs.fuzzy_previous = (f_u, f_q, f_r)

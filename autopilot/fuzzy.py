@@ -126,12 +126,16 @@ def surface_output_array(table: SurfaceTable, d: np.ndarray) -> np.ndarray:
 
 
 # Double-input controller (section 3.2.1, Fig. 3): 7 triangular sets per input, centred at
-# -1, -2/3, ..., 1 on both scaled inputs (saturating at the ends), 49 rules whose consequent
-# index follows the Toeplitz pattern clamp(i + j) and whose consequents are the same TSK lines
-# a d + b as above, with d the distance to the main diagonal (lambda = 1). The single-input
-# controller with sigma = 0 and lambda = 1 is its signed-distance reduction: the two agree on
-# the rule grid and along the main diagonal, and differ in between (product inference) and
-# where the Toeplitz index is clamped.
+# -1, -2/3, ..., 1 (saturating at the ends), 49 rules whose consequent index follows the
+# Toeplitz pattern clamp(i + j) and whose consequents are the same TSK lines a d + b as above,
+# with d the signed distance of eq (25). Its grid lies on the plane (e', e_dot') =
+# 2 / (1 + lambda) (e_bar, lambda e_bar_dot): there the lines of equal rule index, e' + e_dot' =
+# k / 3, are the switching lines e_bar + lambda e_bar_dot = k (1 + lambda) / 6, at distance
+# k c / 6 from L_ZE, which are the single-input breakpoints x_k of Table 2 at sigma = 0. So for
+# every lambda the single-input controller with sigma = 0 is its signed-distance reduction: the
+# two agree on the rule grid and along the diagonal e' = e_dot', and differ in between (product
+# inference) and where the Toeplitz index is clamped. At lambda = 1 the plane is (e_bar,
+# e_bar_dot) itself.
 _CENTRES: tuple[float, ...] = tuple(k / 3.0 for k in range(-3, 4))
 
 
@@ -145,12 +149,15 @@ def _triangle_degrees(value: float) -> list[float]:
     return degrees
 
 
-def double_input_output(e_bar: float, e_bar_dot: float, a: float = 0.2) -> float:
-    """Fig. 3 double-input TSK controller: 7 x 7 rules with product inference and weighted
-    average defuzzification; rule (i, j) outputs a d + b_clamp(i+j) with d = (e + e_dot)/sqrt(2)."""
-    mu_e = _triangle_degrees(e_bar)
-    mu_edot = _triangle_degrees(e_bar_dot)
-    d = (e_bar + e_bar_dot) / math.sqrt(2.0)
+def double_input_output(e_bar: float, e_bar_dot: float, a: float = 0.2, lam: float = 1.0) -> float:
+    """Fig. 3 double-input TSK controller with switching-line slope `lam`: 7 x 7 rules on the
+    plane 2 / (1 + lambda) (e_bar, lambda e_bar_dot) (see above) with product inference and
+    weighted average defuzzification; rule (i, j) outputs a d + b_clamp(i+j) with d the signed
+    distance of eq (25), (e_bar + lambda e_bar_dot) / sqrt(1 + lambda^2)."""
+    scale = 2.0 / (1.0 + lam)
+    mu_e = _triangle_degrees(scale * e_bar)
+    mu_edot = _triangle_degrees(scale * (lam * e_bar_dot))
+    d = signed_distance(e_bar, e_bar_dot, lam)
     num = 0.0
     den = 0.0
     for i, me in enumerate(mu_e):

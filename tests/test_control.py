@@ -128,3 +128,14 @@ def test_controller_rejects_bad_configuration():
         Controller(path, dt=0.0)
     with pytest.raises(ValueError, match="controller"):
         Controller(path, controller="triple")
+
+
+def test_double_input_controller_uses_the_switching_line_slope_lambda():
+    path = PathSequence((Line((0, 0, 10), (1000, 0, 10)),))
+    state = VehicleState(0, 3, 12, 0.1, 0.2, 3.0, 0.1, 0.05, 0.02, -0.03)
+    outputs = {}
+    for lam in (0.5, 1.0):
+        ctl = Controller(path, Gains(lam=lam), controller="double")
+        ctl.step(state)
+        outputs[lam] = ctl.step(state._replace(x=0.06, q=0.03))
+    assert outputs[0.5].f_q != outputs[1.0].f_q and outputs[0.5].wrench != outputs[1.0].wrench

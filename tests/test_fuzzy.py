@@ -95,6 +95,28 @@ def test_double_input_fires_the_toeplitz_rule_on_grid_points():
             assert double_input_output(e, edot) == pytest.approx(expected)
 
 
+@pytest.mark.parametrize("lam", [0.5, 1.0, 1.5, 3.0])
+def test_double_input_with_lambda_fires_the_toeplitz_rule_at_the_single_input_breakpoints(lam):
+    # grid point (i, j) of the plane 2 / (1 + lambda) (e, lambda e_dot): rule clamp(i + j), and
+    # where no rule is clamped the single-input surface at sigma = 0 gives the same output
+    single = fuzzy_surface(0.0, lam)
+    scale = 2.0 / (1.0 + lam)
+    for i in range(-3, 4):
+        for j in range(-3, 4):
+            e, edot = i / 3.0 / scale, j / 3.0 / scale / lam
+            d = signed_distance(e, edot, lam)
+            expected = 0.2 * d + RULE_INTERCEPTS[min(6, max(0, i + j + 3))]
+            assert double_input_output(e, edot, 0.2, lam) == pytest.approx(expected)
+            if abs(i + j) <= 3:
+                assert surface_output(single, d) == pytest.approx(expected)
+
+
+def test_double_input_slope_lambda_changes_its_output_off_the_switching_line():
+    # e_dot alone: lambda weighs it in the distance to L_ZE, as in the single-input controller
+    assert double_input_output(0.0, 0.2, 0.2, 0.5) < double_input_output(0.0, 0.2, 0.2, 1.0)
+    assert double_input_output(0.0, 0.0, 0.2, 0.5) == 0.0
+
+
 def test_double_input_agrees_with_single_input_along_the_diagonal():
     single = fuzzy_surface(0.0, 1.0)
     # on the diagonal, where no rule is clamped (|e| <= 1/3) or all are (|e| >= 2/3)

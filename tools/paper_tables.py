@@ -120,18 +120,21 @@ def criteria_table(title: str, label: str, settings: dict[float, LineCriteria],
     return lines
 
 
-def controller_comparison() -> list[str]:
-    single = line_criteria(simulate(line_case(), Gains(sigma=0.0, lam=1.0)))
-    double = line_criteria(simulate(line_case(), Gains(sigma=0.0, lam=1.0),
-                                    controller=DOUBLE_INPUT))
-    surface = fuzzy_surface(0.0, 1.0, 0.2)
+def controller_comparison(lam: float = 0.5) -> list[str]:
+    """The double-input controller (Fig. 3) against the single-input one at the paper's
+    lambda: at sigma = 0 (its signed-distance reduction) and at the paper's sigma = 0.15."""
+    runs = {"single s=0": line_criteria(simulate(line_case(), Gains(sigma=0.0, lam=lam))),
+            "single s=0.15": line_criteria(simulate(line_case(), Gains(sigma=0.15, lam=lam))),
+            "double": line_criteria(simulate(line_case(), Gains(lam=lam), controller=DOUBLE_INPUT))}
+    surface = fuzzy_surface(0.0, lam, 0.2)
     n = 20000
-    t_single = timeit.timeit(lambda: surface_output(surface, signed_distance(0.03, -0.02, 1.0)),
+    t_single = timeit.timeit(lambda: surface_output(surface, signed_distance(0.03, -0.02, lam)),
                              number=n) / n
-    t_double = timeit.timeit(lambda: double_input_output(0.03, -0.02, 0.2), number=n) / n
-    lines = ["Single-input (7 rules, sigma 0, lambda 1) vs double-input (49 rules), line case"]
-    for name, a, b in zip(CRITERIA, astuple(single), astuple(double)):
-        lines.append(f"  {name:<36} single {a:9.4f}   double {b:9.4f}")
+    t_double = timeit.timeit(lambda: double_input_output(0.03, -0.02, 0.2, lam), number=n) / n
+    lines = [f"Single-input (7 rules) vs double-input (49 rules) at lambda = {lam:g}, line case",
+             "  " + " " * 36 + "".join(f"{name:>15}" for name in runs)]
+    for row, name in enumerate(CRITERIA):
+        lines.append(f"  {name:<36}" + "".join(f"{astuple(c)[row]:15.4f}" for c in runs.values()))
     lines.append(f"  cost per call: single {t_single * 1e6:.2f} us, double {t_double * 1e6:.2f} us "
                  f"({t_double / t_single:.1f}x)")
     return lines
