@@ -8,7 +8,8 @@ from tools.paper_tables import PAPER_SETTINGS, settings_criteria
 
 #: 68 s covers every drop's peak (the disturbance ends at 60 s, the last peak is at 64.2 s).
 DURATION = 68.0
-#: Fine enough to stand for the continuous law: its drops are within 0.3 % of those at 0.00125 s.
+#: Fine enough to stand for the continuous law: its drops are within 1 % of those at 0.00125 s
+#: (docs/sensitivity.md, "Fidelity to the continuous law").
 FINE_PERIOD = 0.005
 
 

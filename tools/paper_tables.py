@@ -65,9 +65,10 @@ def convergence_table(periods: tuple[float, ...] = (0.04, 0.02, 0.01, 0.005, 0.0
     the continuous law's (the drop at CONTINUOUS_PERIOD), and the largest recovery-time
     difference [s]."""
     limit = settings_criteria(CONTINUOUS_PERIOD)
-    names = [f"sigma {s:+g}, lambda {x:g}" for s, x in PAPER_SETTINGS]
-    lines = ["| control period [s] | " + " | ".join(f"{n}: off-track / elevation / azimuth drop" for n in names)
-             + " | largest recovery-time difference [s] |",
+    names = [f"sigma {s:g}, lambda {x:g}" for s, x in PAPER_SETTINGS]
+    lines = ["Drops (off-track / elevation / azimuth) against the continuous law's, by control period",
+             "",
+             "| control period [s] | " + " | ".join(names) + " | largest recovery-time difference [s] |",
              "| ---: |" + " ---: |" * (len(names) + 1)]
     for period in periods:
         ours = settings_criteria(period)
