@@ -154,11 +154,14 @@ def law_mean_over_hold(law: tuple, previous: tuple[tuple, ...], periods: int = 1
     with one (a previous value `periods` periods old: a slope over that span), none: `law`."""
     if not previous:
         return law
+    u, q, r = law
+    u1, q1, r1 = previous[0]
     if len(previous) == 1 or periods != 1:
         lead = 0.5 / periods
-        return tuple(now + lead * (now - before) for now, before in zip(law, previous[0]))
-    return tuple((23.0 * now - 16.0 * one + 5.0 * two) / 12.0
-                 for now, one, two in zip(law, previous[0], previous[1]))
+        return (u + lead * (u - u1), q + lead * (q - q1), r + lead * (r - r1))
+    u2, q2, r2 = previous[1]
+    return ((23.0 * u - 16.0 * u1 + 5.0 * u2) / 12.0, (23.0 * q - 16.0 * q1 + 5.0 * q2) / 12.0,
+            (23.0 * r - 16.0 * r1 + 5.0 * r2) / 12.0)
 
 
 #: Filtered signals, in the order the controller differentiates them.
