@@ -1,6 +1,8 @@
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from autopilot.control import (
     Controller,
@@ -64,6 +66,29 @@ def test_filtered_derivative_of_a_sampled_ramp_equals_the_continuous_filter_at_e
     for k in range(1, 40):
         assert f.update(slope * k * dt, keep, gain) == pytest.approx(slope * (1 - math.exp(-k * dt / tau)),
                                                                      rel=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(tau=st.floats(0.001, 2.0), dt=st.floats(0.001, 0.2), slope=st.floats(-10.0, 10.0),
+       coefficients=st.tuples(*(st.floats(-100.0, 100.0),) * 3), t=st.floats(0.0, 100.0))
+def test_discretisation_is_exact_for_ramps_and_parabolas(tau, dt, slope, coefficients, t):
+    # the filter from rest on a ramp equals s / (T s + 1) at every sample; the held value of a
+    # law that is a parabola in time is its mean over the next period
+    keep, gain = filter_coefficients(tau, dt)
+    f = FilteredRate()
+    f.start(0.0)
+    for k in range(1, 6):
+        assert f.update(slope * k * dt, keep, gain) == pytest.approx(slope * -math.expm1(-k * dt / tau),
+                                                                     rel=1e-9, abs=1e-9)
+    c0, c1, c2 = coefficients
+
+    def law(time):
+        return (c0 + c1 * time + c2 * time * time,) * 3
+
+    b = t + dt
+    mean = c0 + c1 * (t + b) / 2 + c2 * (t * t + t * b + b * b) / 3
+    held = law_mean_over_hold(law(t), (law(t - dt), law(t - 2 * dt)))
+    assert held[0] == pytest.approx(mean, rel=1e-9, abs=1e-6 * (1 + abs(c2) * (1 + t) ** 2))
 
 
 def test_filtered_derivative_without_a_time_constant_is_the_plain_difference():
