@@ -79,9 +79,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         make_run_dir(args.run_dir)
         scenario = read_scenario(args.scenario, built_in_scenarios())
-        if not isinstance(scenario.get("plant"), dict):
-            raise ValueError(f"scenario {args.scenario}: \"plant\" must be an object (the start state and water)")
-        setup = PlantSetup.from_dict(scenario["plant"])
+        try:
+            setup = PlantSetup.from_dict(scenario.get("plant"))
+        except ValueError as exc:
+            raise ValueError(f"scenario file {args.scenario}: \"plant\": {exc}") from None
         if environment is not None:
             setup = dataclasses.replace(setup, environment=environment)
         period = args.control_period or float(scenario.get("control_period", 0.02))

@@ -46,6 +46,8 @@ class PlantSetup:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PlantSetup:
         """ValueError naming the missing or bad entry."""
+        if not isinstance(data, dict):
+            raise ValueError(f"must be an object (initial, disturbance, ...), got {data!r}")
         try:
             initial = data["initial"]
             missing = [f for f in VehicleState._fields if f not in initial]

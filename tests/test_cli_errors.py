@@ -3,12 +3,10 @@ any process starts; a process that stops is named with its log; nothing ends in 
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -118,14 +116,3 @@ def test_case_refuses_an_out_dir_it_cannot_create(tmp_path: Path) -> None:
     result = run("auv-case", "tools.run_case", "line", "--no-rerun", "--out", str(blocker / "out"))
     assert result.returncode == 2
     assert first_error_line(result).startswith(f"auv-case: --out {blocker / 'out'}: cannot create it")
-
-
-def test_run_refuses_a_scenario_whose_plant_is_not_an_object(tmp_path: Path) -> None:
-    scenario = tmp_path / "bad.json"
-    scenario.write_text(json.dumps({"name": "bad", "plant": 3}))
-    started = time.monotonic()
-    result = run("auv-run", "tools.launch", str(scenario), "--no-rerun", "--run-dir", str(tmp_path / "run"))
-    assert result.returncode == 2
-    assert first_error_line(result) == (f"auv-run: scenario file {scenario}: \"plant\" must be an object "
-                                        "(initial, disturbance, ...), got 3")
-    assert not (tmp_path / "run").exists() and time.monotonic() - started < 30.0

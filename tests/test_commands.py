@@ -128,8 +128,8 @@ def test_a_scenario_whose_plant_is_not_an_object_is_one_line_before_anything_sta
     for name, argv in (("auv-run", [str(scenario)]), ("auv-plant", ["--scenario", str(scenario)])):
         done = command(name, *argv, "--run-dir", str(tmp_path / name))
         assert done.returncode == 2
-        assert done.stderr.splitlines()[0] == f'{name}: scenario {scenario}: "plant" must be an object (the start ' \
-                                              'state and water)'
+        assert done.stderr.splitlines()[0] == (f'{name}: scenario file {scenario}: "plant": must be an object '
+                                               '(initial, disturbance, ...), got 3')
         assert not (tmp_path / name / "plant.log").exists()
 
 

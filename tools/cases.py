@@ -88,9 +88,6 @@ def check_scenario(data: Any, source: str) -> None:
     if not isinstance(data, dict):
         raise ValueError(f"{source}: must hold a JSON object, got {type(data).__name__}")
     if "plant" in data:
-        if not isinstance(data["plant"], dict):
-            raise ValueError(f"{source}: \"plant\" must be an object (initial, disturbance, ...), "
-                             f"got {data['plant']!r}")
         try:
             PlantSetup.from_dict(data["plant"])
         except (ValueError, TypeError) as exc:

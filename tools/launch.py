@@ -301,10 +301,9 @@ def run(args: argparse.Namespace) -> dict:
     check_environment(args)
     check_can(args)
     scenario = load_scenario(Path(args.scenario))
-    if not isinstance(scenario, dict) or not isinstance(scenario.get("plant"), dict):
-        raise ValueError(f"scenario {args.scenario}: \"plant\" must be an object (the start state and water)")
-    if not isinstance(scenario.get("path"), list):
-        raise ValueError(f"scenario {args.scenario}: \"path\" must be a list of segments (auv-run follows it)")
+    for entry in ("plant", "path"):  # load_scenario checked them where present; auv-run needs both
+        if entry not in scenario:
+            raise ValueError(f"scenario file {args.scenario}: no \"{entry}\" (auv-run flies a plant along a path)")
     probe_can(args)
     if args.run_dir is None:
         args.run_dir = Path("runs") / f"{scenario.get('name', 'run')}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -420,7 +419,7 @@ def report(run_dir: Path) -> list[str]:
             scheduling = f"SCHED_FIFO {s['rt_priority']}" if s.get("rt_priority") else "normal scheduling"
             lines.append(f"  loop period p50 {s['period_p50_ms']:.3f} ms, p99 {s['period_p99_ms']:.3f} ms, "
                          f"max {s['period_max_ms']:.3f} ms, |jitter| p99 {s['jitter_p99_ms']:.3f} ms ({scheduling})")
-            if "work_p50_ms" in s:
+            if _finite(s.get("work_p50_ms")):
                 lines.append(f"  work per step p50 {s['work_p50_ms']:.3f} ms, p99 {s['work_p99_ms']:.3f} ms")
             if s.get("overrun_log"):
                 lines.append("  first overruns (s since start, work ms): "
@@ -429,10 +428,10 @@ def report(run_dir: Path) -> list[str]:
             lines.append(f"  per simulated second: {s['frames_sent'] / s['sim_time_s']:.1f} frames sent, bus load "
                          f"{100 * s['bus_time_1mbit_s'] / s['sim_time_s']:.2f} % of a 1 Mbit/s bus")
         extra = s.get("extra") or {}
-        if "round_trip_p50_ms" in extra:
+        if _finite(extra.get("round_trip_p50_ms")):
             lines.append(f"  state->command round trip p50 {extra['round_trip_p50_ms']:.3f} ms, "
                          f"p99 {extra['round_trip_p99_ms']:.3f} ms")
-        if "compute_p50_ms" in extra:
+        if _finite(extra.get("compute_p50_ms")):
             lines.append(f"  control computation p50 {extra['compute_p50_ms']:.3f} ms, "
                          f"p99 {extra['compute_p99_ms']:.3f} ms")
         if _finite(extra.get("sample_wait_p50_ms")):
