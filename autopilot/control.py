@@ -2,7 +2,7 @@
 and the integrated fuzzy output per channel (surge, pitch, yaw), plus the discrete controller
 that runs guidance and the law at a fixed control period on sampled state.
 
-The law per channel is tau = tau_0 + m (x_d_dot + integral k_f f(d) dt) (eq 26, NOTES.md), with
+The law per channel is tau = tau_0 + m (x_d_dot + integral k_f f(d) dt) (eq 26, docs/paper-notes.md), with
 the time derivatives of the desired signals and of the speed errors taken through the filter
 s / (T s + 1). The controller only sees samples every control period dt, and the wrench it
 computes is held for the next period; it is discretised so as to follow that continuous law to

@@ -1,7 +1,7 @@
 """Single-input (eqs 24-32, Tables 1-4) and double-input (Fig. 3) fuzzy controllers.
 
 Consequents are first-order TSK lines l_i = a d + b_i (eq 27) with b_i = -1, -2/3, ..., 1:
-the spacing is 1/3, not the "b = 1/2" printed under Table 4 (NOTES.md). The single-input
+the spacing is 1/3, not the "b = 1/2" printed under Table 4 (docs/paper-notes.md). The single-input
 surface is evaluated two ways that must agree: the literal weighted average of eq (28), and
 the closed-form piecewise-linear f(d) = kappa_k d + gamma_k of eq (32), whose kappa_k and
 gamma_k are derived from the breakpoints (Table 3) rather than copied from Table 4, which has
@@ -28,7 +28,7 @@ def signed_distance(e_bar: float, e_bar_dot: float, lam: float) -> float:
 
 
 def breakpoints(sigma: float, lam: float) -> tuple[float, ...]:
-    """Table 2 (as corrected in NOTES.md): x1..x7 of the input membership functions.
+    """Table 2 (as corrected in docs/paper-notes.md): x1..x7 of the input membership functions.
 
     c = (1 + lambda) / sqrt(1 + lambda^2); x = (-c/2, -c/3 + sigma, -c/6 + sigma, 0,
     c/6 - sigma, c/3 - sigma, c/2); sigma must lie in (-c/6, c/6).

@@ -1,4 +1,4 @@
-"""Rotations and angles shared by guidance and control (NOTES.md "Frames and signs").
+"""Rotations and angles shared by guidance and control (docs/paper-notes.md "Frames and signs").
 
 R_z(a) = [[c,-s,0],[s,c,0],[0,0,1]], R_y(a) = [[c,0,s],[0,1,0],[-s,0,c]] in NED.
 Functions take floats, or numpy arrays with `xp=numpy`.

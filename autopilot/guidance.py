@@ -42,7 +42,7 @@ def path_parameter_rate(x_e: float, chi_r: float, ups_r: float, tangent_norm: fl
                         speed: float, k_x: float, xp: ModuleType = math) -> float:
     """Eq (10): w_dot = (U_d cos(chi_r) cos(ups_r) + k_x x_e) / |p_P'(w)| [1/s per unit of w].
 
-    Uses the desired speed U_d (NOTES.md), so the virtual target moves at U_d on the path
+    Uses the desired speed U_d (docs/paper-notes.md), so the virtual target moves at U_d on the path
     when the vehicle is on it.
     """
     return (speed * xp.cos(chi_r) * xp.cos(ups_r) + k_x * x_e) / tangent_norm
@@ -50,7 +50,7 @@ def path_parameter_rate(x_e: float, chi_r: float, ups_r: float, tangent_norm: fl
 
 def desired_azimuth_elevation(chi_p: float, ups_p: float, chi_r: float, ups_r: float,
                               xp: ModuleType = math) -> tuple[float, float]:
-    """Eq (14), as corrected in NOTES.md: desired azimuth chi_d and elevation ups_d [rad].
+    """Eq (14), as corrected in docs/paper-notes.md: desired azimuth chi_d and elevation ups_d [rad].
 
     sin(ups_d) = sin(ups_P) cos(ups_r) cos(chi_r) + cos(ups_P) sin(ups_r);
     chi_d = atan2(chi_dy, chi_dx) with the expansion of R_z(chi_P) R_y(ups_P) R_z(chi_r) R_y(ups_r) e_x.

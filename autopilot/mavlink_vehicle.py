@@ -1,4 +1,4 @@
-"""The MAVLink vehicle: what ground stations talk to (MAVLINK-CLIENTS.md R1-R9, R11).
+"""The MAVLink vehicle: what ground stations talk to (docs/mavlink-clients.md R1-R9, R11).
 
 The control loop owns one `MavlinkVehicle` and, once per iteration, in its own thread:
 
@@ -36,7 +36,7 @@ of a mission or when the mission is replaced in flight) are reported the same wa
 also clears the mission progress (NOT_STARTED, current item = the first one flown): arming
 again and entering AUTO flies the mission from its start, from where the vehicle is.
 
-Rules it enforces (R-numbers of MAVLINK-CLIENTS.md):
+Rules it enforces (R-numbers of docs/mavlink-clients.md):
 * HEARTBEAT from compid 1, MAV_TYPE_SUBMARINE, MAVLink 2, 1 Hz and again at once after
   arming, disarming or a mode change; CUSTOM_MODE_ENABLED always, SAFETY_ARMED iff armed
   (R1.1-R1.3). Modes per identity: `autopilot.modes` (R1.4, R3).
@@ -423,7 +423,7 @@ def _clamp_int(value: float, low: int, high: int, default: int = 0) -> int:
 
 
 def system_status(conditions: dict[str, tuple[int, str]], armed: bool, failsafe: bool) -> int:
-    """HEARTBEAT system_status (MAVLINK-CLIENTS R12): any active condition of severity EMERGENCY
+    """HEARTBEAT system_status (docs/mavlink-clients.md R12): any active condition of severity EMERGENCY
     -> MAV_STATE_EMERGENCY; ALERT or CRITICAL (or the snapshot's failsafe) -> MAV_STATE_CRITICAL;
     otherwise ACTIVE when armed, STANDBY when not."""
     worst = min((severity for severity, _ in conditions.values()), default=mavlink.MAV_SEVERITY_DEBUG)

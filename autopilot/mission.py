@@ -1,7 +1,7 @@
 """Mission items, their validation, the mission store, and missions as path segments.
 
 Items (`MissionItem`) keep every MISSION_ITEM_INT field exactly as uploaded, so a download
-returns them bit-exact (MAVLINK-CLIENTS.md R5.4). `check_item` refuses an item with the
+returns them bit-exact (docs/mavlink-clients.md R5.4). `check_item` refuses an item with the
 specific MAV_MISSION_RESULT of R4.5. `MissionStore` persists the active mission atomically
 before the upload is acknowledged (`autopilot.persist`). `build_plan` turns a mission into
 `autopilot.path` segments with a desired speed each (R9).

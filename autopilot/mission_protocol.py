@@ -1,4 +1,4 @@
-"""The MAVLink mission protocol, vehicle side, as a pure state machine (MAVLINK-CLIENTS.md
+"""The MAVLink mission protocol, vehicle side, as a pure state machine (docs/mavlink-clients.md
 R4 upload, R5 download, R6 clear / set current / progress).
 
 No sockets and no clock of its own: `handle(msg, sender, now)` takes one decoded message

@@ -1,4 +1,4 @@
-"""Vehicle modes and how each MAVLink identity encodes them (MAVLINK-CLIENTS.md R1.4, R3).
+"""Vehicle modes and how each MAVLink identity encodes them (docs/mavlink-clients.md R1.4, R3).
 
 The autopilot has one set of modes (`Mode`). On the wire they are announced and decoded in the
 layout of the identity chosen at start-up (`Identity`), never guessed from the numbers (R3.2):

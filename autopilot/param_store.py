@@ -1,4 +1,4 @@
-"""Parameters over MAVLink (MAVLINK-CLIENTS.md R8): the store and the PARAM_* protocol.
+"""Parameters over MAVLink (docs/mavlink-clients.md R8): the store and the PARAM_* protocol.
 
 `ParamStore` holds the values of `autopilot.params.PARAM_TABLE` (control gains, read by the
 loop through `gains()`) followed by `autopilot.mission.VEHICLE_PARAM_TABLE` (mission limits,

@@ -1,5 +1,5 @@
-"""Crash-safe state files under `--state-dir` (ARCHITECTURE.md: "a kill at any moment loses
-nothing that was acknowledged").
+"""Crash-safe state files under `--state-dir` (docs/security.md: a kill at any moment loses
+nothing that was acknowledged).
 
 Writing: `atomic_write` puts the bytes in a temporary file in the same directory, fsyncs it,
 renames it over the target and fsyncs the directory, so the target is always either the old

@@ -1,4 +1,4 @@
-"""MAVLink 2 message signing for the vehicle (MAVLINK-CLIENTS.md R10), done right.
+"""MAVLink 2 message signing for the vehicle (docs/mavlink-clients.md R10), done right.
 
 pymavlink's `MAVLink.check_signature` records a stream's timestamp *before* it checks the
 signature, so one forged packet with a far-future timestamp locks the real signed sender out.

@@ -56,7 +56,7 @@ def test_kappa_gamma_match_table4_with_the_notes_corrections():
     assert s.kappa[2] == pytest.approx(2 * root / (1 + lam) + a)
     assert s.kappa[3] == pytest.approx(2 * root / (1 + lam - 6 * sigma * root) + a)
     assert s.gamma[1] == pytest.approx(-6 * sigma * root / (1 + lam + 6 * sigma * root))
-    # Table 4 prints 6 sigma; only 2 sigma makes the surface continuous (NOTES.md).
+    # Table 4 prints 6 sigma; only 2 sigma makes the surface continuous (docs/paper-notes.md).
     assert s.gamma[2] == pytest.approx(-2 * sigma * root / (1 + lam))
     assert s.gamma[5] == pytest.approx(2 * sigma * root / (1 + lam))
     assert (s.kappa[0], s.gamma[0], s.kappa[7], s.gamma[7]) == (a, -1.0, a, 1.0)

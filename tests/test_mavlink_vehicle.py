@@ -1,5 +1,5 @@
 """The MAVLink vehicle end to end over real UDP sockets on 127.0.0.1, with pymavlink clients
-and, when installed, real MAVProxy (MAVLINK-CLIENTS.md R1-R9, R11).
+and, when installed, real MAVProxy (docs/mavlink-clients.md R1-R9, R11).
 
 The control loop is not part of this module: a small thread stands in for it, calling
 `update_telemetry` and `poll` as the loop does, and runs the test's calls to the vehicle

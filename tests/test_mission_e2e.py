@@ -100,7 +100,7 @@ def test_mavproxy_loads_lists_saves_arms_flies_the_helix_and_disarms(tmp_path):
     assert any("waypoint 2" in line for line in console.log)  # MAVProxy's report of each current item
     original, back = read_mission(DEFAULT_MISSION), read_mission(saved)
     assert len(back) == len(original)
-    # MAVProxy's wp save writes %f: 1e-6 deg, so compare x/y within 2e-6 deg (MAVLINK-CLIENTS R5.4)
+    # MAVProxy's wp save writes %f: 1e-6 deg, so compare x/y within 2e-6 deg (docs/mavlink-clients.md R5.4)
     assert all(same_item(a, b, xy_tolerance=2e-6) for a, b in zip(original, back))
     run = flown(tmp_path / "run")
     assert HELIX_SEQ in set(run["item"].astype(int))

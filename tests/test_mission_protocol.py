@@ -1,5 +1,5 @@
 """The mission protocol state machine (autopilot/mission_protocol.py) with an injected clock:
-MAVLINK-CLIENTS.md R4 (upload), R5 (download), R6 (clear, set current, progress)."""
+docs/mavlink-clients.md R4 (upload), R5 (download), R6 (clear, set current, progress)."""
 
 from __future__ import annotations
 

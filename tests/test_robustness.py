@@ -1,4 +1,4 @@
-"""Bad input over real sockets while a mission flies (issue 6, MAVLINK-CLIENTS.md R11, R4.4, R1.2).
+"""Bad input over real sockets while a mission flies (issue 6, docs/mavlink-clients.md R11, R4.4, R1.2).
 
 One flight for the whole module: hub, plant and autopilot as processes in real time (speedup 1),
 the example helix uploaded, downloaded, armed and started by a pymavlink ground station. Once the

@@ -51,7 +51,7 @@ from tools.demo import DEFAULT_MISSION, MissionRun
 from tools.gcs import for_autopilot, read_mission
 
 FLOWS = ("mavsdk", "mavproxy")
-#: the identity each client needs (MAVLINK-CLIENTS R3): MAVSDK starts missions only under generic,
+#: the identity each client needs (docs/mavlink-clients.md R3): MAVSDK starts missions only under generic,
 #: MAVProxy's `mode auto` only under ardusub
 IDENTITY = {"mavsdk": "generic", "mavproxy": "ardusub"}
 #: MISSION_CURRENT seq a real-time run watches for: examples/helix.waypoints' entry waypoint
@@ -251,7 +251,7 @@ def fly_mavsdk(port: int, mission: Path, target: int | None, timeout: float, wai
                                     texts=tuple(texts))
             time.sleep(0.1)  # polling the client's view, not timing the simulation
         action.arm()
-        time.sleep(wait)  # the operator's pause this flow is about (MAVLINK-CLIENTS R12)
+        time.sleep(wait)  # the operator's pause this flow is about (docs/mavlink-clients.md R12)
         mission_raw.start_mission()
         reached_at = None
         while time.monotonic() < deadline:
@@ -424,7 +424,7 @@ def fly_mavproxy(master: str, mission: Path, target: int | None, timeout: float,
             texts = console.report().texts
             return console.report(f"mavproxy arm throttle: {arm[1]} {ARM_ATTEMPTS} times"
                                   + (f" (vehicle: {texts[-1]})" if texts else ""))
-        time.sleep(wait)  # the operator's pause this flow is about (MAVLINK-CLIENTS R12)
+        time.sleep(wait)  # the operator's pause this flow is about (docs/mavlink-clients.md R12)
         console.send("mode auto")
         console.expect(r"COMMAND_ACK: DO_SET_MODE: ACCEPTED", 15)
         reached_at = None
