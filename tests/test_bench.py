@@ -7,7 +7,16 @@ import json
 
 import pytest
 
-from tools.bench import BENCHMARKS, BenchmarkSkipped, bench_batch_helix, bench_sweep_scaling, main, require
+from tools.bench import (
+    BENCHMARKS,
+    BenchmarkSkipped,
+    Figure,
+    bench_batch_helix,
+    bench_sweep_scaling,
+    calibrated,
+    main,
+    require,
+)
 
 
 def test_report_is_written_as_json_and_markdown_with_the_machine_and_every_figure(tmp_path, capsys):
@@ -24,6 +33,15 @@ def test_report_is_written_as_json_and_markdown_with_the_machine_and_every_figur
     for f in report["figures"]:
         assert f"| {f['name']} | {f['median']:.4g} |" in page
     assert "plant RK4 step" in capsys.readouterr().out
+    # every figure is also given in the run's calibration unit, measured in the same run
+    unit_us = report["calibration"]["unit_us"]
+    assert report["calibration"]["workload"] == "sum(range(1000))" and len(report["calibration"]["samples_us"]) == 3
+    assert f"**1 cal = {unit_us:.4g} us**" in page
+    for f in report["figures"]:
+        assert f["cal_unit"] == "cal"
+        assert f["cal_median"] == pytest.approx(f["median"] / unit_us)
+        assert f"| {f['name']} | {f['median']:.4g} | {f['low']:.4g}..{f['high']:.4g} | us | {f['cal_median']:.4g} |" \
+            in page
     # the page is rendered from the JSON alone, without running anything again
     again = tmp_path / "again.md"
     assert main(["--from-json", str(out), "--markdown", str(again)]) == 0
@@ -88,3 +106,15 @@ def test_the_machine_probe_counts_every_iteration_whose_work_exceeds_the_interva
     assert len(late) == 10 and overruns == 10
     late, overruns = _paced_probe(interval=0.002, seconds=0.02, work=0.0)
     assert len(late) == 10 and overruns == 0 and min(late) >= 0.0
+
+
+def test_calibration_units_divide_times_multiply_rates_and_leave_counts_alone():
+    unit = 20e-6  # 1 cal = 20 us
+    step = calibrated(Figure("step", "us", 10.0, 8.0, 12.0, 3), unit)
+    assert (step.cal_median, step.cal_low, step.cal_high) == pytest.approx((0.5, 0.4, 0.6)) and step.cal_unit == "cal"
+    assert calibrated(Figure("launch", "s", 2.0, 2.0, 2.0, 1), unit).cal_median == pytest.approx(1e5)
+    rate = calibrated(Figure("batch", "veh-s/s", 10_000.0, 5_000.0, 20_000.0, 2), unit)
+    assert (rate.cal_median, rate.cal_low, rate.cal_unit) == (pytest.approx(0.2), pytest.approx(0.1), "veh-s/cal")
+    for unitless in (Figure("overruns", "count", 3.0, 1.0, 5.0, 2), Figure("scaling", "x", 1.9, 1.8, 2.0, 2)):
+        assert calibrated(unitless, unit) == unitless and unitless.cal_median is None
+

@@ -18,6 +18,15 @@ Benchmarks (BENCHMARKS, in order):
   (`autopilot.mavlink_vehicle`) and the per-step cost of Rerun telemetry (`link.rerun_telemetry`).
 A benchmark whose module cannot be imported here is skipped with the reason; one that raises is
 reported as failed (exit status 1) and the others still run.
+
+Calibration units: absolute figures move by a factor of about 5 between machines of one kind (and
+with the other load on a shared one), so every run also times a fixed pure-Python workload,
+CALIBRATION_WORKLOAD (`sum(range(1000))`), the way `python3 -m timeit` does (the best of 5
+repeats of an auto-ranged loop), before the first benchmark, between benchmarks and after the
+last. The median of those timings is the run's calibration unit, 1 cal; every figure is reported
+in it as well, next to its absolute value (`calibrated`): a time in cal (multiples of the
+workload's time), a rate per cal (what gets done in the time of one workload), a count or ratio
+unchanged (it has no time in it).
 """
 
 from __future__ import annotations
@@ -32,8 +41,9 @@ import statistics
 import sys
 import tempfile
 import time
+import timeit
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -57,6 +67,50 @@ class Figure:
     repeats: int
     target: str = ""
     note: str = ""
+    cal_median: float | None = None  # the figure in calibration units (`calibrated`), if it has a time in it
+    cal_low: float | None = None
+    cal_high: float | None = None
+    cal_unit: str = ""
+
+
+CALIBRATION_WORKLOAD = "sum(range(1000))"
+"""The fixed pure-Python workload whose time is the calibration unit (1 cal) of a run."""
+
+#: how each unit converts to calibration units: (factor to seconds, exponent of time, unit in cal).
+#: A time (exponent 1) is divided by the unit, a rate (exponent -1) multiplied by it.
+CALIBRATED_UNITS: dict[str, tuple[float, int, str]] = {
+    "us": (1e-6, 1, "cal"),
+    "ms": (1e-3, 1, "cal"),
+    "s": (1.0, 1, "cal"),
+    "veh-s/s": (1.0, -1, "veh-s/cal"),
+    "runs/s": (1.0, -1, "runs/cal"),
+    "x real": (1.0, -1, "sim-s/cal"),
+}
+
+
+_CALIBRATION_LOOPS: list[int] = []  # the loop count auto-ranged by the first calibration of the process
+
+
+def calibration_seconds(repeats: int = 5) -> float:
+    """Seconds of one CALIBRATION_WORKLOAD, timed as `python3 -m timeit` does: a loop count
+    auto-ranged to >= 0.2 s (once per process; later calibrations reuse it), the best of
+    `repeats` loops."""
+    timer = timeit.Timer(CALIBRATION_WORKLOAD)
+    if not _CALIBRATION_LOOPS:
+        _CALIBRATION_LOOPS.append(timer.autorange()[0])
+    number = _CALIBRATION_LOOPS[0]
+    return min(timer.repeat(repeats, number)) / number
+
+
+def calibrated(figure: Figure, unit_s: float) -> Figure:
+    """`figure` with its value in calibration units of `unit_s` seconds (unchanged for a count
+    or a ratio, whose units have no time in them)."""
+    if figure.unit not in CALIBRATED_UNITS or not unit_s > 0:
+        return figure
+    to_seconds, exponent, unit = CALIBRATED_UNITS[figure.unit]
+    scale = (to_seconds / unit_s) ** exponent
+    return replace(figure, cal_median=figure.median * scale, cal_low=figure.low * scale,
+                   cal_high=figure.high * scale, cal_unit=unit)
 
 
 class BenchmarkSkipped(Exception):
@@ -89,7 +143,7 @@ def _figure(name: str, unit: str, samples: list[float], scale: float, target: st
 def bench_control_step(repeats: int) -> list[Figure]:
     """One control step: guidance + three fuzzy channels + law, on a helix-like state."""
     figures = []
-    for kind, target in ((SINGLE_INPUT, "<= 10 us"), (DOUBLE_INPUT, "")):
+    for kind, target in ((SINGLE_INPUT, "<= 0.5 cal (issue 15: half of 1.0 cal)"), (DOUBLE_INPUT, "")):
         case = helix_case()
         ctl = Controller(case.path, controller=kind)
         state = case.initial
@@ -121,17 +175,27 @@ def bench_helix_inprocess(repeats: int) -> list[Figure]:
 def bench_batch_helix(repeats: int, vehicles: int = 1000, duration: float = 60.0) -> list[Figure]:
     """The paper helix flown by `vehicles` vehicles at once for `duration` simulated seconds, each
     vehicle with its own sigma and lambda (as in a sweep): vehicle-seconds per wall-second. The
-    batch is one process doing element-wise numpy, so this is also the figure per core."""
+    batch is one process doing element-wise numpy, so this is also the figure per core. Each
+    round also flies one vehicle in-process (`tools.simulate`, recording every step, as
+    `in-process 300 s helix`) for as long, and the ratio of the two throughputs is reported:
+    both are measured in the same round, so the machine's load cancels out of it."""
     from tools.batch import batch_gains, simulate_batch
 
     gains = batch_gains(vehicles, sigma=np.linspace(-0.15, 0.15, vehicles), lam=np.linspace(0.5, 1.5, vehicles))
-    samples = []
+    samples, single, ratio = [], [], []
     for _ in range(max(1, repeats // 3)):
         t0 = time.perf_counter()
         simulate_batch(helix_case(), vehicles, gains, duration=duration)
         samples.append(vehicles * duration / (time.perf_counter() - t0))
-    return [_figure(f"batch helix, {vehicles} vehicles", "veh-s/s", samples, 1.0, ">= 5000 per core",
-                    f"{duration:g} s of the helix per vehicle, 1 process (1 core)")]
+        t0 = time.perf_counter()
+        simulate(helix_case(), duration=duration)
+        single.append(duration / (time.perf_counter() - t0))
+        ratio.append(samples[-1] / single[-1])
+    note = f"{duration:g} s of the helix per vehicle, 1 process (1 core)"
+    return [_figure(f"batch helix, {vehicles} vehicles", "veh-s/s", samples, 1.0, ">= 5000 per core", note),
+            _figure("in-process helix, 1 vehicle", "veh-s/s", single, 1.0, "", note),
+            _figure(f"batch helix, {vehicles} vehicles vs 1 in-process", "x", ratio, 1.0,
+                    ">= 50 per core (issue 15)", "throughput ratio, same round")]
 
 
 def _sweep_plan(runs: int, duration: float) -> tuple[Any, Any]:
@@ -465,46 +529,87 @@ def run_benchmarks(names: list[str], repeats: int) -> dict[str, Any]:
     skipped: list[dict[str, str]] = []
     failed: list[dict[str, str]] = []
     load_start = machine().get("load_average")
+    started = time.monotonic()
+    calibrations = [calibration_seconds()]
+    seconds: dict[str, float] = {}
     for name in names:
+        t0 = time.monotonic()
         try:
             figures.extend(BENCHMARKS[name](repeats))
         except BenchmarkSkipped as exc:
             skipped.append({"benchmark": name, "reason": str(exc)})
         except Exception as exc:  # report it and carry on with the others
             failed.append({"benchmark": name, "error": f"{type(exc).__name__}: {exc}"})
+        seconds[name] = round(time.monotonic() - t0, 2)
+        calibrations.append(calibration_seconds())
+    unit = statistics.median(calibrations)
+    figures = [calibrated(f, unit) for f in figures]
     info = machine()
     info["load_average_at_start"] = load_start  # other work on the machine skews the figures
     info["load_average_at_end"] = info.pop("load_average", None)
+    calibration = {"workload": CALIBRATION_WORKLOAD, "unit_us": unit * 1e6,
+                   "samples_us": [round(c * 1e6, 3) for c in calibrations]}
     return {"machine": info, "repeats": repeats, "date": time.strftime("%Y-%m-%d %H:%M:%S %z"),
+            "calibration": calibration, "wall_s": round(time.monotonic() - started, 1), "benchmark_s": seconds,
             "figures": [asdict(f) for f in figures], "skipped": skipped, "failed": failed}
 
 
+def _cal(value: float | None) -> str:
+    return "" if value is None else f"{value:.4g}"
+
+
 def format_table(figures: list[Figure]) -> str:
-    lines = [f"{'benchmark':<44}{'median':>12}{'min..max':>24}  {'unit':<8}{'target'}"]
+    lines = [f"{'benchmark':<44}{'median':>12}{'min..max':>24}  {'unit':<8}{'in cal':>12}  {'cal unit':<10}{'target'}"]
     for f in figures:
         spread = f"{f.low:.4g}..{f.high:.4g}"
-        lines.append(f"{f.name:<44}{f.median:>12.4g}{spread:>24}  {f.unit:<8}{f.target}")
+        lines.append(f"{f.name:<44}{f.median:>12.4g}{spread:>24}  {f.unit:<8}{_cal(f.cal_median):>12}  "
+                     f"{f.cal_unit:<10}{f.target}")
     return "\n".join(lines)
 
 
+CALIBRATION_TEXT = (
+    "Calibration unit (cal): absolute figures move by a factor of about 5 between machines of one kind, and "
+    "with the other load on a shared machine, so each run also times the fixed pure-Python workload "
+    "`{workload}` as `python3 -m timeit` does (best of 5 repeats of an auto-ranged loop), before the first "
+    "benchmark, between benchmarks and after the last; 1 cal is the median of those timings. Every figure is "
+    "also given in cal: a time as a multiple of the workload's time (a control step of 0.5 cal costs half a "
+    "`{workload}`), a rate per cal (vehicle-seconds, runs, simulated seconds done in the time of one "
+    "workload); counts and ratios have no time in them and stay as they are. Compare figures across "
+    "machines in cal, within one run in either.")
+
+
 def markdown(report: dict[str, Any]) -> str:
-    """The report as a Markdown page: machine, figures with spread and targets, skipped/failed."""
+    """The report as a Markdown page: machine, calibration, figures with spread (absolute and in
+    calibration units) and targets, skipped/failed, and the notes on what the figures measure."""
     m = report["machine"]
+    cal = report.get("calibration")
     lines = ["# Benchmarks", "",
              "Generated by `auv-bench --markdown docs/benchmarks.md` (`tools/bench.py`) from its JSON report; "
              "do not edit by hand. Median and min..max over the repeats; targets beside them.", "",
-             f"Run {report.get('date', '')}, {report.get('repeats', '')} repeats.", "",
-             "| machine | |", "| --- | --- |"]
+             f"Run {report.get('date', '')}, {report.get('repeats', '')} repeats"
+             + (f", {report['wall_s']:g} s for the whole run." if "wall_s" in report else "."), ""]
+    if cal:
+        samples = cal.get("samples_us", [])
+        lines += [CALIBRATION_TEXT.format(workload=cal["workload"]), "",
+                  f"**1 cal = {cal['unit_us']:.4g} us** in this run (`{cal['workload']}`; "
+                  f"{len(samples)} timings, {min(samples):.4g}..{max(samples):.4g} us).", ""]
+    lines += ["| machine | |", "| --- | --- |"]
     lines += [f"| {k} | {v} |" for k, v in m.items()]
-    lines += ["", "| benchmark | median | min..max | unit | repeats | target | note |",
-              "| --- | ---: | ---: | --- | ---: | --- | --- |"]
+    if report.get("benchmark_s"):
+        lines += ["", "| benchmark group | wall s |", "| --- | ---: |"]
+        lines += [f"| {k} | {v:g} |" for k, v in report["benchmark_s"].items()]
+    lines += ["", "| benchmark | median | min..max | unit | median in cal | min..max in cal | cal unit | repeats "
+              "| target | note |",
+              "| --- | ---: | ---: | --- | ---: | ---: | --- | ---: | --- | --- |"]
     previous = None
     for f in report["figures"]:
         note = f.get("note", "")
         shown = "as above" if note and note == previous else note
         previous = note
-        cells = (f["name"], f"{f['median']:.4g}", f"{f['low']:.4g}..{f['high']:.4g}", f["unit"], str(f["repeats"]),
-                 f["target"], shown)
+        has_cal = f.get("cal_median") is not None
+        cells = (f["name"], f"{f['median']:.4g}", f"{f['low']:.4g}..{f['high']:.4g}", f["unit"],
+                 _cal(f.get("cal_median")), f"{f['cal_low']:.4g}..{f['cal_high']:.4g}" if has_cal else "",
+                 f.get("cal_unit", ""), str(f["repeats"]), f["target"], shown)
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
     for title, key, field in (("Skipped", "skipped", "reason"), ("Failed", "failed", "error")):
         if report.get(key):
