@@ -250,7 +250,7 @@ def bench_sweep_scaling(repeats: int, runs: int = 1000, duration: float = 62.0, 
 
 
 def _launch(lockstep: bool, speedup: float, duration: float, must_complete: bool = True,
-            rt_priority: int = 0) -> dict[str, Any]:
+            rt_priority: int = 0, no_rerun: bool = False) -> dict[str, Any]:
     """One 3-process helix flight (hub, plant, autopilot) over CAN with tools.launch:
     {"autopilot": stats, "plant": stats, "wall_s": launch wall time, "outcome": ...}.
 
@@ -264,7 +264,7 @@ def _launch(lockstep: bool, speedup: float, duration: float, must_complete: bool
         result = launch.run(argparse.Namespace(
             scenario="helix", run_dir=run_dir, lockstep=lockstep, speedup=speedup, duration=duration,
             can_fd=True, can_channel=None, log_level="WARNING", timeout=timeout, autopilot_arg=[],
-            rt_priority=rt_priority))
+            rt_priority=rt_priority, no_rerun=no_rerun))
         paths = {role: run_dir / f"{role}_stats.json" for role in ("autopilot", "plant")}
         if (must_complete and result["outcome"] != "completed") or not all(p.exists() for p in paths.values()):
             logs = {p.name: p.read_text()[-400:] for p in run_dir.glob("*.log")}
@@ -274,15 +274,185 @@ def _launch(lockstep: bool, speedup: float, duration: float, must_complete: bool
 
 
 def bench_lockstep_can(repeats: int, duration: float = 60.0) -> list[Figure]:
-    """The helix for `duration` s as 3 processes in lockstep over CAN (tools.launch): simulated
-    seconds per wall-second of the autopilot loop, and the wall time of the whole launch."""
+    """The helix for `duration` s as 3 processes in lockstep over CAN (tools.launch, as `auv-run`
+    flies it: Rerun recording and CSVs on): simulated seconds per wall-second of the autopilot
+    loop, the wall time per step, and the wall time of the whole launch."""
     flights = [_launch(True, 1.0, duration) for _ in range(max(1, repeats // 3))]
     frames = flights[0]["autopilot"]["frames_sent"]
     note = f"{duration:g} s helix, CAN FD via the embedded hub, {frames} frames sent by the autopilot"
     return [_figure("lockstep helix over CAN, speed", "x real",
-                    [f["autopilot"]["sim_time_s"] / f["autopilot"]["wall_time_s"] for f in flights], 1.0, "", note),
+                    [f["autopilot"]["sim_time_s"] / f["autopilot"]["wall_time_s"] for f in flights], 1.0,
+                    ">= 50 (issue 15)", note),
+            _figure("lockstep helix over CAN, wall time per step", "us",
+                    [f["autopilot"]["wall_time_s"] / max(1, f["autopilot"]["steps"]) for f in flights], 1e6,
+                    "<= 400 us (50 x real at 20 ms)", "as above"),
             _figure(f"lockstep helix over CAN, {duration:g} s launch", "s", [f["wall_s"] for f in flights], 1.0, "",
                     "hub + plant + autopilot, start to stop")]
+
+
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of process `pid` so far (Linux /proc; NaN elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return math.nan
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _echo_client(url: str, answer: bytes) -> None:
+    """The far end of the transport probe (its own process): answer every frame with one frame
+    of `answer`'s length, as the autopilot answers a state with a command, until id 0x7FF."""
+    import can
+
+    from link.can_bus import open_bus
+
+    bus = open_bus("remote", url, fd=True)
+    reply = can.Message(arbitration_id=0x101, data=answer, is_fd=True, bitrate_switch=True, is_extended_id=False)
+    try:
+        bus.wait_connected(10.0)
+        while (msg := bus.recv(10.0)) is not None and msg.arbitration_id != 0x7FF:
+            bus.send(reply)
+    finally:
+        bus.shutdown()
+
+
+def _transport_probe(round_trips: int) -> dict[str, float]:
+    """Round trips of a 64-byte FD frame (a NavigationState's size) answered by a 32-byte one (an
+    ActuatorCommand's) through a hub process, between this process and an echo process, both
+    python-can `remote` clients opened as the nodes open theirs (`link.can_bus.open_bus`), with no
+    encoding and no work at either end: the wall time per round trip, and the CPU time the hub and
+    the echo process spend per round trip (each round trip is two frames relayed by the hub)."""
+    import multiprocessing
+
+    import can
+
+    from link.can_bus import open_bus
+    launch = require("tools.launch", "the hub process")
+    with tempfile.TemporaryDirectory(prefix="auv-bench-can-") as tmp:
+        fleet = launch.Fleet(Path(tmp))
+        echo = None
+        try:
+            url = launch.start_hub(fleet)
+            echo = multiprocessing.get_context("spawn").Process(target=_echo_client, args=(url, bytes(32)))
+            echo.start()
+            bus = open_bus("remote", url, fd=True)
+            try:
+                bus.wait_connected(10.0)
+                state = can.Message(arbitration_id=0x100, data=bytes(64), is_fd=True, bitrate_switch=True,
+                                    is_extended_id=False)
+                answered = 0
+                deadline = time.monotonic() + 20.0
+                while answered < 50 and time.monotonic() < deadline:  # the echo client is up and answering
+                    bus.send(state)
+                    answered += bus.recv(0.2) is not None
+                hub_pid = fleet.children[0].pid
+                cpu0 = (_cpu_seconds(hub_pid), _cpu_seconds(echo.pid), time.process_time())
+                t0 = time.perf_counter()
+                for _ in range(round_trips):
+                    bus.send(state)
+                    if bus.recv(5.0) is None:
+                        raise RuntimeError("the echo client stopped answering through the hub")
+                wall = (time.perf_counter() - t0) / round_trips
+                cpu1 = (_cpu_seconds(hub_pid), _cpu_seconds(echo.pid), time.process_time())
+                bus.send(can.Message(arbitration_id=0x7FF, is_extended_id=False))
+            finally:
+                bus.shutdown()
+            echo.join(10.0)
+        finally:
+            if echo is not None and echo.is_alive():
+                echo.kill()
+                echo.join()
+            fleet.stop()
+    hub, far, near = ((b - a) / round_trips for a, b in zip(cpu0, cpu1))
+    return {"wall": wall, "hub_cpu": hub, "echo_cpu": far, "near_cpu": near}
+
+
+def _node_costs(calls: int = 2000) -> dict[str, float]:
+    """In-process seconds of what the nodes do on the lockstep path per step, each timed alone
+    (best of 5 loops): the CAN contract's cantools encoding and decoding of each frame, the
+    python-can-remote client's websocket send of each frame (masking included) and read of it,
+    the plant's step (RK4 over one control period + the checks before publishing) and the
+    autopilot's control step."""
+    import socket
+
+    from can_remote.protocol import RemoteProtocolBase
+    from can_remote.websocket import WebSocket
+
+    from link.can_contract import Decoder, clamp_actuator, encode_actuator, encode_state
+    from plant.node import invalid_state, published_values
+
+    def best(fn: Callable[[], object], n: int = calls) -> float:
+        return min(timeit.repeat(fn, number=n, repeat=5)) / n
+
+    case = helix_case()
+    values = published_values(case.initial)
+    state_frame = encode_state("fd", 7, 0.14, values)[0]
+    command_frame = encode_actuator("fd", 7, 0.14, 120.0, 10.0, -5.0, flags=5)[0]
+    decoder = Decoder("fd")
+    near, far = socket.socketpair()
+    try:
+        client = RemoteProtocolBase(WebSocket(None, "can.binary+json.v1", sock=near))
+        client._ws.mask = True  # a client masks what it sends (RFC 6455), as RemoteBus does
+        server = RemoteProtocolBase(WebSocket(None, "can.binary+json.v1", sock=far))
+        ws_client = best(lambda: (client.send_msg(state_frame), server.recv(1.0)))
+        server_side = RemoteProtocolBase(WebSocket(None, "can.binary+json.v1", sock=far))
+        reader = RemoteProtocolBase(WebSocket(None, "can.binary+json.v1", sock=near))
+        ws_server = best(lambda: (server_side.send_msg(state_frame), reader.recv(1.0)))
+    finally:
+        near.close()
+        far.close()
+    plant = Plant(case.initial, profile=case.profile)
+    wrench = Wrench(120.0, 10.0, -5.0)
+    ctl = Controller(case.path)
+    ctl.step(case.initial)
+    return {
+        "encode_state": best(lambda: encode_state("fd", 7, 0.14, values)),
+        "decode_state": best(lambda: decoder.feed(state_frame)),
+        "encode_command": best(lambda: (clamp_actuator("fd", 120.0, 10.0, -5.0),
+                                        encode_actuator("fd", 7, 0.14, 120.0, 10.0, -5.0, flags=5))),
+        "decode_command": best(lambda: decoder.feed(command_frame)),
+        "ws_client_frame": ws_client,
+        "ws_hub_frame": ws_server,
+        "plant_step": best(lambda: (plant.advance(wrench, 0.02), invalid_state(plant.state)), 200),
+        "control_step": best(lambda: ctl.step(case.initial)),
+    }
+
+
+def bench_can_path(repeats: int, round_trips: int = 2000, duration: float = 30.0) -> list[Figure]:
+    """Where the time of one lockstep step over CAN goes (docs/benchmarks.md, "CAN lockstep
+    path"): the transport alone (a round trip through the hub process with no work at either
+    end, and the CPU the hub spends per round trip), the in-process cost of each piece of node
+    work on the path (`_node_costs`), and the lockstep helix flown without the Rerun recording
+    (its difference to `lockstep helix over CAN` is what the recording costs per step)."""
+    rounds = max(1, repeats // 3)
+    probes = [_transport_probe(round_trips) for _ in range(rounds)]
+    costs = [_node_costs() for _ in range(rounds)]
+    quiet = [_launch(True, 1.0, duration, no_rerun=True) for _ in range(rounds)]
+    note = f"{round_trips} round trips 64 B -> 32 B FD through the hub process, no work at either end"
+    figures = [
+        _figure("CAN path: transport round trip", "us", [p["wall"] for p in probes], 1e6, "", note),
+        _figure("CAN path: hub CPU per round trip", "us", [p["hub_cpu"] for p in probes], 1e6, "",
+                "2 frames relayed; /proc CPU time of the hub process"),
+        _figure("CAN path: each client's CPU per round trip", "us",
+                [0.5 * (p["echo_cpu"] + p["near_cpu"]) for p in probes], 1e6, "",
+                "python-can remote client: 1 frame sent, 1 received, no work"),
+    ]
+    labels = {
+        "encode_state": "plant: encode NavigationState (cantools)",
+        "decode_state": "autopilot: decode NavigationState (cantools)",
+        "encode_command": "autopilot: clamp + encode ActuatorCommand (cantools)",
+        "decode_command": "plant: decode ActuatorCommand (cantools)",
+        "ws_client_frame": "client websocket: send 64 B (masked) + read",
+        "ws_hub_frame": "hub websocket: send 64 B (unmasked) + read",
+        "plant_step": "plant: RK4 over 20 ms + state checks",
+        "control_step": "autopilot: control step",
+    }
+    figures += [_figure(f"CAN path: {label}", "us", [c[key] for c in costs], 1e6, "",
+                        "in-process, each alone, best of 5 loops") for key, label in labels.items()]
+    figures.append(_figure("CAN path: lockstep wall time per step, no Rerun", "us",
+                           [f["autopilot"]["wall_time_s"] / max(1, f["autopilot"]["steps"]) for f in quiet], 1e6,
+                           "", f"{duration:g} s helix, --no-rerun (CSVs on)"))
+    return figures
 
 
 #: Real-time flights shared by the jitter and round-trip benchmarks:
@@ -491,6 +661,7 @@ BENCHMARKS: dict[str, Callable[[int], list[Figure]]] = {
     "batch": bench_batch_helix,
     "sweep": bench_sweep_scaling,
     "lockstep": bench_lockstep_can,
+    "canpath": bench_can_path,
     "jitter": bench_realtime_jitter,
     "roundtrip": bench_can_round_trip,
     "mission": bench_mission_upload,
