@@ -299,15 +299,16 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _echo_client(url: str, answer: bytes) -> None:
+def _echo_client(url: str, answer_bytes: int) -> None:
     """The far end of the transport probe (its own process): answer every frame with one frame
-    of `answer`'s length, as the autopilot answers a state with a command, until id 0x7FF."""
+    of `answer_bytes` bytes, as the autopilot answers a state with a command, until id 0x7FF."""
     import can
 
     from link.can_bus import open_bus
 
     bus = open_bus("remote", url, fd=True)
-    reply = can.Message(arbitration_id=0x101, data=answer, is_fd=True, bitrate_switch=True, is_extended_id=False)
+    reply = can.Message(arbitration_id=0x101, data=bytes(answer_bytes), is_fd=True, bitrate_switch=True,
+                        is_extended_id=False)
     try:
         bus.wait_connected(10.0)
         while (msg := bus.recv(10.0)) is not None and msg.arbitration_id != 0x7FF:
@@ -322,19 +323,15 @@ def _transport_probe(round_trips: int) -> dict[str, float]:
     python-can `remote` clients opened as the nodes open theirs (`link.can_bus.open_bus`), with no
     encoding and no work at either end: the wall time per round trip, and the CPU time the hub and
     the echo process spend per round trip (each round trip is two frames relayed by the hub)."""
-    import multiprocessing
-
     import can
 
     from link.can_bus import open_bus
     launch = require("tools.launch", "the hub process")
     with tempfile.TemporaryDirectory(prefix="auv-bench-can-") as tmp:
         fleet = launch.Fleet(Path(tmp))
-        echo = None
         try:
             url = launch.start_hub(fleet)
-            echo = multiprocessing.get_context("spawn").Process(target=_echo_client, args=(url, bytes(32)))
-            echo.start()
+            echo = fleet.start("echo", ["-c", f"from tools.bench import _echo_client; _echo_client({url!r}, 32)"])
             bus = open_bus("remote", url, fd=True)
             try:
                 bus.wait_connected(10.0)
@@ -357,11 +354,8 @@ def _transport_probe(round_trips: int) -> dict[str, float]:
                 bus.send(can.Message(arbitration_id=0x7FF, is_extended_id=False))
             finally:
                 bus.shutdown()
-            echo.join(10.0)
+            echo.proc.wait(10.0)
         finally:
-            if echo is not None and echo.is_alive():
-                echo.kill()
-                echo.join()
             fleet.stop()
     hub, far, near = ((b - a) / round_trips for a, b in zip(cpu0, cpu1))
     return {"wall": wall, "hub_cpu": hub, "echo_cpu": far, "near_cpu": near}
