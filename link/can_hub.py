@@ -37,6 +37,19 @@ never shut down (its queue keeps collecting every frame), and a send to it kills
 thread with a traceback. The hub serves clients with a small protocol subclass that ends such
 a client cleanly instead (``_HubProtocol``; tested by resetting a client's connection).
 
+Relaying (issue 15: a lockstep step spent 0.8 ms, most of it in the transport, docs/benchmarks.md):
+python-can-remote's server puts a client's frame on its ``virtual`` bus, whose ``send`` deep-copies
+it into every other client's queue, where that client's sender thread wakes up, packs it and
+writes it: two thread hand-offs and a copy per frame and hop. Here the thread that read the frame
+writes it on to every other client at once (``_HubProtocol.relay``: the websocket frame is built
+once and sent without blocking); only when a client's socket cannot take it whole right away (a
+client that reads slowly or not at all) does the rest go through that client's queue and sender
+thread, after which everything for that client does until the queue is empty again (order kept),
+and the 2 s hang-up applies as before. Periodic tasks still run on the client's ``virtual`` bus
+and reach the others through their queues. The server side unmasks a client's frame in one
+integer operation instead of python-can-remote's byte loop (``_HubWebSocket``); the bytes
+relayed are the same.
+
 Stopping: python-can-remote's server has no "close all clients" call. ``Hub.stop`` stops the
 accept loop, closes the listening socket (so the port can be reused at once), sends every
 client a websocket close frame, shuts the client sockets down and waits (bounded) for the
@@ -49,6 +62,7 @@ from __future__ import annotations
 import argparse
 import ipaddress
 import logging
+import queue
 import signal
 import socket
 import struct
@@ -63,8 +77,18 @@ from urllib.parse import urlsplit
 
 import can
 from can_remote import RemoteServer
+from can_remote.protocol import (
+    BINARY_MESSAGE_TYPE,
+    BINARY_MSG_STRUCT,
+    IS_BRS,
+    IS_ERROR_FRAME,
+    IS_ESI,
+    IS_EXTENDED_ID,
+    IS_FD,
+    IS_REMOTE_FRAME,
+)
 from can_remote.server import ClientRequestHandler, RemoteServerProtocol
-from can_remote.websocket import WebSocket, get_accept_key
+from can_remote.websocket import BINARY, WebSocket, WebsocketClosed, get_accept_key
 
 from link.runtime import add_priority_argument, set_realtime_priority
 
@@ -89,13 +113,65 @@ MIN_PERIODIC_S = 0.005  # the shortest periodic task a client may start on the h
 MAX_PERIODIC_TASKS = 16  # per client
 
 
+class _HubWebSocket(WebSocket):
+    """python-can-remote's websocket with the server's reading made cheaper: the mask key and the
+    payload are read in one call and unmasked in one integer operation (python-can-remote 0.3.0
+    XORs byte by byte in Python); the frames are the same."""
+
+    def read_frame(self) -> tuple[int, bytearray]:
+        b1, b2 = self._read_exactly(2)
+        opcode = b1 & 0xF
+        length = b2 & 0x7F
+        if length == 126:
+            (length,) = struct.unpack(">H", self._read_exactly(2))
+        elif length == 127:
+            (length,) = struct.unpack(">Q", self._read_exactly(8))
+        if not b2 & 0x80:
+            return opcode, self._read_exactly(length)
+        masked = self._read_exactly(4 + length)
+        if not length:
+            return opcode, bytearray()
+        key = (bytes(masked[:4]) * (length // 4 + 1))[:length]
+        plain = int.from_bytes(masked[4:], "big") ^ int.from_bytes(key, "big")
+        return opcode, bytearray(plain.to_bytes(length, "big"))
+
+
+def _binary_ws_frame(msg: can.Message, timestamp: float) -> bytes:
+    """``msg`` as the server-to-client websocket frame of the ``can.binary+json.v1`` subprotocol
+    (unmasked, as a server sends it): what python-can-remote's ``send_msg`` writes, built once."""
+    flags = ((IS_EXTENDED_ID if msg.is_extended_id else 0) | (IS_REMOTE_FRAME if msg.is_remote_frame else 0)
+             | (IS_ERROR_FRAME if msg.is_error_frame else 0) | (IS_FD if msg.is_fd else 0)
+             | (IS_BRS if msg.bitrate_switch else 0) | (IS_ESI if msg.error_state_indicator else 0))
+    payload = bytes((BINARY_MESSAGE_TYPE,)) + BINARY_MSG_STRUCT.pack(timestamp, msg.arbitration_id, msg.dlc,
+                                                                     flags) + bytes(msg.data)
+    length = len(payload)
+    if length <= 125:
+        header = bytes((0x80 | BINARY, length))
+    elif length <= 65535:
+        header = bytes((0x80 | BINARY, 126)) + struct.pack(">H", length)
+    else:
+        header = bytes((0x80 | BINARY, 127)) + struct.pack(">Q", length)
+    return header + payload
+
+
+class _Backlog:
+    """What a client's socket could not take at once: the rest of a websocket frame, sent by
+    that client's sender thread (module docstring, "Relaying")."""
+
+    __slots__ = ("frame",)
+
+    def __init__(self, frame: bytes) -> None:
+        self.frame = frame
+
+
 class _HubProtocol(RemoteServerProtocol):
     """Server side of one client. python-can-remote 0.3.0 lets a send to a vanished client
     (killed process, reset connection) kill the sender thread with a traceback and never shut
     that client's ``virtual`` bus down, so the dead client's queue would collect every later
     frame for ever. Here a failed send or close ends the client cleanly instead, and so does a
     send that cannot go out for CLIENT_SEND_TIMEOUT_S (a client that does not read); periodic
-    tasks are bounded."""
+    tasks are bounded. Frames from the client are relayed to the others directly
+    (:meth:`relay`, module docstring)."""
 
     def send_msg(self, msg: can.Message) -> None:
         try:
@@ -115,8 +191,14 @@ class _HubProtocol(RemoteServerProtocol):
         except OSError as error:
             self._gone(error)
 
-    def __init__(self, config: dict, websocket: WebSocket) -> None:
-        super().__init__(config, websocket)
+    def __init__(self, config: dict, websocket: WebSocket, peers: list[_HubProtocol] | None = None) -> None:
+        self.peers: list[_HubProtocol] = peers if peers is not None else []  # every client, this one included
+        self._relay_lock = threading.Lock()
+        self._backlog = 0  # frames handed to the sender thread and not yet written
+        self.relayed_late = 0  # frames (or their rest) that went through the sender thread
+        self._answered = False  # the bus request is answered: frames may go out directly
+        self.running = True
+        super().__init__(config, websocket)  # joins `peers` as it answers the bus request
         send_periodic = self.bus.send_periodic
 
         def bounded_periodic(msg: can.Message, period: float, duration: float | None = None, **kwargs):
@@ -129,6 +211,20 @@ class _HubProtocol(RemoteServerProtocol):
 
         self.bus.send_periodic = bounded_periodic
 
+    def send_bus_response(self, channel_info: str) -> None:
+        """Take frames from the others, then answer the bus request: a client may send as soon as
+        it has the answer, and its peer must be listed by then (the ``virtual`` bus this replaces
+        had its queue before the answer went out). Until the answer is out, relayed frames wait
+        in the queue (the answer comes first on the wire)."""
+        self.peers.append(self)
+        try:
+            super().send_bus_response(channel_info)
+        except BaseException:
+            self.peers.remove(self)  # never served: the handler's own removal is not reached
+            raise
+        with self._relay_lock:
+            self._answered = True
+
     def _gone(self, exc: OSError) -> None:
         if self.running:
             _log.info("CAN hub: client gone (%s)", exc)
@@ -138,6 +234,92 @@ class _HubProtocol(RemoteServerProtocol):
                 self._ws.socket.shutdown(socket.SHUT_RDWR)  # wakes the receiving thread too
             except OSError:
                 pass
+
+    # -- relaying (module docstring, "Relaying")
+
+    def _receive_from_client(self) -> None:
+        """python-can-remote's loop, except that a CAN frame goes straight to the other clients."""
+        while self.running:
+            try:
+                event = self.recv()
+            except WebsocketClosed as exc:
+                _log.info("Websocket closed: %s", exc)
+                break
+            if event is None:
+                continue
+            if isinstance(event, can.Message):
+                self._relay_to_peers(event)
+            elif event["type"] == "periodic_start":
+                msg = can.Message(**event["payload"]["msg"])
+                if msg.arbitration_id in self._send_tasks:
+                    self._send_tasks[msg.arbitration_id].modify_data(msg)
+                else:
+                    self._send_tasks[msg.arbitration_id] = self.bus.send_periodic(
+                        msg, event["payload"]["period"], event["payload"].get("duration"))
+            elif event["type"] == "periodic_stop":
+                self._send_tasks.pop(event["payload"]).stop()
+
+    def _relay_to_peers(self, msg: can.Message) -> None:
+        timestamp = time.time()  # as the virtual bus stamps what it carries
+        msg.timestamp = timestamp
+        frame: bytes | None = None
+        for peer in list(self.peers):
+            if peer is self or not peer.running:
+                continue
+            if peer._use_binary:
+                frame = frame or _binary_ws_frame(msg, timestamp)
+                peer.relay(frame)
+            else:  # the JSON subprotocol: through its sender thread, as python-can-remote does
+                peer.bus.queue.put(msg)
+
+    def relay(self, frame: bytes) -> None:
+        """Write a websocket ``frame`` from another client to this one without blocking: at once
+        when nothing of this client's is waiting and its socket takes it whole, else (the rest of)
+        it through this client's sender thread, which keeps the order."""
+        ws = self._ws
+        with self._relay_lock:
+            if self._answered and not self._backlog and ws._send_lock.acquire(blocking=False):
+                try:
+                    if ws.closed or not self.running:
+                        return
+                    try:
+                        sent = ws.socket.send(frame, socket.MSG_DONTWAIT)
+                    except BlockingIOError:
+                        sent = 0
+                    except OSError as exc:
+                        self._gone(exc)
+                        return
+                finally:
+                    ws._send_lock.release()
+                if sent == len(frame):
+                    return
+                frame = frame[sent:]
+            self._backlog += 1
+            self.relayed_late += 1
+        self.bus.queue.put(_Backlog(frame))
+
+    def _send_to_client(self) -> None:
+        """python-can-remote's sender thread, reading this client's queue: frames of other
+        clients' periodic tasks (from the ``virtual`` bus) and the relay's backlog."""
+        while self.running:
+            try:
+                item = self.bus.queue.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            if isinstance(item, _Backlog):
+                try:
+                    with self._ws._send_lock:
+                        if not self._ws.closed:
+                            self._ws.socket.sendall(item.frame)
+                except OSError as exc:
+                    self._gone(exc)
+                finally:
+                    with self._relay_lock:
+                        self._backlog -= 1
+            elif self.running:
+                self.send_msg(item)
+        _log.info("Disconnecting from CAN bus")
+        self.bus.shutdown()
 
 
 def loopback_origin(origin: str) -> bool:
@@ -181,8 +363,8 @@ class _HubHandler(ClientRequestHandler):
         seconds = int(CLIENT_SEND_TIMEOUT_S)
         micros = int((CLIENT_SEND_TIMEOUT_S - seconds) * 1e6)
         self.request.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO, struct.pack("ll", seconds, micros))
-        client = _HubProtocol(self.server.config, WebSocket(None, subprotocol, sock=self.request))
-        self.server.clients.append(client)
+        client = _HubProtocol(self.server.config, _HubWebSocket(None, subprotocol, sock=self.request),
+                              peers=self.server.clients)  # lists itself in server.clients
         try:
             client.run()
         finally:

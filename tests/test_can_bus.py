@@ -124,6 +124,32 @@ def test_lockstep_exchange_over_the_hub_pairs_each_command_with_its_state(hub: H
         autopilot.shutdown()
 
 
+def test_frames_for_a_client_that_reads_late_wait_in_the_hub_and_arrive_all_in_order(hub: Hub) -> None:
+    """The hub writes a frame on to the others at once when their sockets take it, else through
+    that client's queue (issue 15); a client that has not been reading for a while still gets
+    every frame, in the order sent."""
+    sender, late = open_bus(channel=hub.url), open_bus(channel=hub.url)
+    try:
+        late._inner.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # type: ignore[union-attr]
+        for client in hub._server.clients:  # small buffers on the hub's side too: they fill soon
+            client._ws.socket.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+        count = 3000
+        for k in range(count):
+            assert sender.send(encode_state("fd", k, k * 0.02, STATE)[0])
+        deadline = time.monotonic() + 10.0
+        while not any(c.relayed_late for c in hub._server.clients) and time.monotonic() < deadline:
+            time.sleep(0.01)  # polling the hub's state (it relays on its own thread), not timing it
+        assert any(c.relayed_late for c in hub._server.clients), "the hub's socket to the client never filled"
+        decoder = Decoder("fd")
+        counters = [decoder.feed(m).counter for m in recv_all(late, count, timeout=30.0)]  # type: ignore[union-attr]
+        assert counters == list(range(count))
+        assert sender.send(encode_state("fd", count, 0.0, STATE)[0])  # and direct again once drained
+        assert decoder.feed(recv_all(late, 1)[0]).counter == count  # type: ignore[union-attr]
+    finally:
+        sender.shutdown()
+        late.shutdown()
+
+
 def test_hub_restarted_on_the_same_port_and_clients_resume_without_exception(hub: Hub) -> None:
     a = open_bus(channel=hub.url, backoff_initial=0.02, backoff_max=0.1)
     b = open_bus(channel=hub.url, backoff_initial=0.02, backoff_max=0.1)
