@@ -14,13 +14,20 @@ pcan, kvaser, ...) works the same.
 returns None (both counted in ``stats``) while the underlying bus is gone, a background
 thread reconnects with bounded exponential backoff, and traffic resumes when it is back.
 The control loops never see an exception from a dead hub.
+
+On the embedded hub's ``remote`` interface the client's websocket masks what it sends (RFC 6455)
+with one integer operation per frame (:class:`_MaskingWebSocket`) instead of python-can-remote
+0.3.0's loop over every byte: the same frames, a quarter of the cost (issue 15,
+docs/benchmarks.md "CAN lockstep path").
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
 import socket
+import struct
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -30,7 +37,7 @@ from typing import Any
 import can
 from can.bus import CanProtocol
 from can_remote import RemoteBus
-from can_remote.websocket import WebsocketClosed
+from can_remote.websocket import WebSocket, WebsocketClosed
 
 from link.can_contract import Profile
 from link.can_hub import DEFAULT_HUB_PORT, hub_url
@@ -96,6 +103,37 @@ def resolve_config(
 
 
 # ----------------------------------------------------------------------------- the bus
+
+
+class _MaskingWebSocket(WebSocket):
+    """python-can-remote's client websocket whose ``send_frame`` builds the masked frame in one
+    integer XOR (python-can-remote 0.3.0 XORs byte by byte in Python): the frame is the one RFC
+    6455 defines, with a fresh random 4-byte masking key per frame, written in one ``sendall``."""
+
+    def send_frame(self, opcode: int, data: bytes | bytearray = b"") -> None:
+        length = len(data)
+        if length <= 125:
+            frame = bytearray((0x80 | opcode, 0x80 | length))
+        elif length <= 65535:
+            frame = bytearray((0x80 | opcode, 0x80 | 126)) + struct.pack(">H", length)
+        else:
+            frame = bytearray((0x80 | opcode, 0x80 | 127)) + struct.pack(">Q", length)
+        mask = os.urandom(4)
+        frame += mask
+        if length:
+            key = (mask * (length // 4 + 1))[:length]
+            frame += (int.from_bytes(data, "big") ^ int.from_bytes(key, "big")).to_bytes(length, "big")
+        with self._send_lock:
+            if not self.closed:
+                self.socket.sendall(frame)
+
+
+def client_websocket(sock: socket.socket, subprotocol: str = "can.binary+json.v1") -> WebSocket:
+    """The client end of a hub connection over an open socket, as :class:`ReconnectingBus` makes
+    a ``remote`` bus's (masking what it sends); for measuring it (``auv-bench``)."""
+    websocket = _MaskingWebSocket(None, subprotocol, sock=sock)
+    websocket.mask = True
+    return websocket
 
 
 @dataclass
@@ -233,6 +271,9 @@ class ReconnectingBus(can.BusABC):
                 bus.socket.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             except OSError:
                 pass
+            websocket = bus.remote_protocol._ws
+            if type(websocket) is WebSocket and websocket.mask:
+                websocket.__class__ = _MaskingWebSocket  # the same connection, cheaper masking
         with self._lock:
             self._inner = bus
             self.stats.connects += 1

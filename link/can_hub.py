@@ -136,6 +136,11 @@ class _HubWebSocket(WebSocket):
         return opcode, bytearray(plain.to_bytes(length, "big"))
 
 
+def hub_websocket(sock: socket.socket, subprotocol: str = "can.binary+json.v1") -> WebSocket:
+    """The hub's end of a client connection over an open socket, as the hub serves it."""
+    return _HubWebSocket(None, subprotocol, sock=sock)
+
+
 def _binary_ws_frame(msg: can.Message, timestamp: float) -> bytes:
     """``msg`` as the server-to-client websocket frame of the ``can.binary+json.v1`` subprotocol
     (unmasked, as a server sends it): what python-can-remote's ``send_msg`` writes, built once."""
@@ -363,7 +368,7 @@ class _HubHandler(ClientRequestHandler):
         seconds = int(CLIENT_SEND_TIMEOUT_S)
         micros = int((CLIENT_SEND_TIMEOUT_S - seconds) * 1e6)
         self.request.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO, struct.pack("ll", seconds, micros))
-        client = _HubProtocol(self.server.config, _HubWebSocket(None, subprotocol, sock=self.request),
+        client = _HubProtocol(self.server.config, hub_websocket(self.request, subprotocol),
                               peers=self.server.clients)  # lists itself in server.clients
         try:
             client.run()

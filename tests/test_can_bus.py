@@ -10,6 +10,7 @@ import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -148,6 +149,42 @@ def test_frames_for_a_client_that_reads_late_wait_in_the_hub_and_arrive_all_in_o
     finally:
         sender.shutdown()
         late.shutdown()
+
+
+@pytest.mark.parametrize("length", [0, 1, 3, 4, 79, 125, 126, 300, 65535, 70000])
+def test_the_client_websocket_masks_frames_that_python_can_remote_reads_back_unchanged(length: int) -> None:
+    from can_remote.websocket import WebSocket
+
+    from link.can_bus import _MaskingWebSocket
+
+    near, far = socket.socketpair()
+    try:
+        sender = _MaskingWebSocket(None, "can.binary+json.v1", sock=near)
+        sender.mask = True
+        reader = WebSocket(None, "can.binary+json.v1", sock=far)  # python-can-remote's own server side
+        payload = bytearray(os.urandom(length))
+        for _ in range(2):  # a fresh masking key each time, the same payload read back
+            writer = threading.Thread(target=sender.send, args=(payload,), daemon=True)  # may exceed the buffer
+            writer.start()
+            assert reader.read() == payload
+            writer.join(5.0)
+    finally:
+        near.close()
+        far.close()
+
+
+def test_a_remote_bus_sends_through_the_cheaper_masking_and_the_hub_relays_it(hub: Hub) -> None:
+    from link.can_bus import _MaskingWebSocket
+
+    sender, receiver = open_bus(channel=hub.url), open_bus(channel=hub.url)
+    try:
+        assert type(sender._inner.remote_protocol._ws) is _MaskingWebSocket  # type: ignore[union-attr]
+        (frame,) = encode_state("fd", 4, 0.08, STATE)
+        assert sender.send(frame)
+        assert bytes(recv_all(receiver, 1)[0].data) == bytes(frame.data)
+    finally:
+        sender.shutdown()
+        receiver.shutdown()
 
 
 def test_hub_restarted_on_the_same_port_and_clients_resume_without_exception(hub: Hub) -> None:

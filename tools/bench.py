@@ -370,9 +370,10 @@ def _node_costs(calls: int = 2000) -> dict[str, float]:
     import socket
 
     from can_remote.protocol import RemoteProtocolBase
-    from can_remote.websocket import WebSocket
 
+    from link.can_bus import client_websocket
     from link.can_contract import Decoder, clamp_actuator, encode_actuator, encode_state
+    from link.can_hub import hub_websocket
     from plant.node import invalid_state, published_values
 
     def best(fn: Callable[[], object], n: int = calls) -> float:
@@ -384,14 +385,11 @@ def _node_costs(calls: int = 2000) -> dict[str, float]:
     command_frame = encode_actuator("fd", 7, 0.14, 120.0, 10.0, -5.0, flags=5)[0]
     decoder = Decoder("fd")
     near, far = socket.socketpair()
-    try:
-        client = RemoteProtocolBase(WebSocket(None, "can.binary+json.v1", sock=near))
-        client._ws.mask = True  # a client masks what it sends (RFC 6455), as RemoteBus does
-        server = RemoteProtocolBase(WebSocket(None, "can.binary+json.v1", sock=far))
-        ws_client = best(lambda: (client.send_msg(state_frame), server.recv(1.0)))
-        server_side = RemoteProtocolBase(WebSocket(None, "can.binary+json.v1", sock=far))
-        reader = RemoteProtocolBase(WebSocket(None, "can.binary+json.v1", sock=near))
-        ws_server = best(lambda: (server_side.send_msg(state_frame), reader.recv(1.0)))
+    try:  # the websockets of both hops as the project opens them (link.can_bus, link.can_hub)
+        client = RemoteProtocolBase(client_websocket(near))
+        hub_side = RemoteProtocolBase(hub_websocket(far))
+        ws_client = best(lambda: (client.send_msg(state_frame), hub_side.recv(1.0)))
+        ws_server = best(lambda: (hub_side.send_msg(state_frame), client.recv(1.0)))
     finally:
         near.close()
         far.close()
@@ -436,8 +434,8 @@ def bench_can_path(repeats: int, round_trips: int = 2000, duration: float = 30.0
         "decode_state": "autopilot: decode NavigationState (cantools)",
         "encode_command": "autopilot: clamp + encode ActuatorCommand (cantools)",
         "decode_command": "plant: decode ActuatorCommand (cantools)",
-        "ws_client_frame": "client websocket: send 64 B (masked) + read",
-        "ws_hub_frame": "hub websocket: send 64 B (unmasked) + read",
+        "ws_client_frame": "websocket client -> hub: send 64 B (masked) + read",
+        "ws_hub_frame": "websocket hub -> client: send 64 B + read",
         "plant_step": "plant: RK4 over 20 ms + state checks",
         "control_step": "autopilot: control step",
     }
