@@ -26,6 +26,12 @@ counter: repeat; lower: stale; jump > 1: lost steps. The counter, not t, identif
 
 Float32 rounding: decoded values equal ``float32(value)``; classic t is float32 (resolution
 1 ms beyond 2.3 h), FD t is float64.
+
+Speed (issue 15, docs/benchmarks.md "CAN lockstep path"): what is looked up in the DBC per
+signal (ranges, units, BRS) is looked up once per message (:func:`_signal_limits`). A snapshot is
+encoded by cantools without its own ``strict`` re-check when every signal of the message has a
+DBC range, since this module has then checked every value against it already (finite, inside
+the range, ints as ints); it was half of the encoding time.
 """
 
 from __future__ import annotations
@@ -217,6 +223,35 @@ def frame_id(name: str) -> int:
     return dbc_message(name).frame_id
 
 
+@dataclass(frozen=True)
+class _Limits:
+    """What the checks need of one DBC signal: its range (None: unbounded), unit, and whether a
+    decoded value is an int (no scaling, not a float signal)."""
+
+    low: float | None
+    high: float | None
+    unit: str
+    integer: bool
+
+
+@functools.cache
+def _signal_limits(name: str) -> Mapping[str, _Limits]:
+    """The :class:`_Limits` of every signal of DBC message ``name``, looked up once."""
+    limits = {}
+    for signal in dbc_message(name).signals:
+        integer = not signal.is_float and signal.scale == 1 and signal.offset == 0
+        limits[signal.name] = _Limits(signal.minimum, signal.maximum, signal.unit or "", integer)
+    return MappingProxyType(limits)
+
+
+@functools.cache
+def _fully_bounded(name: str) -> bool:
+    """Whether every signal of DBC message ``name`` has a DBC minimum and maximum: the checks of
+    this module then cover what cantools' ``strict`` encoding would check again."""
+    return all(lim.low is not None and lim.high is not None for lim in _signal_limits(name).values())
+
+
+@functools.cache
 def _bitrate_switch(message: DbcMessage) -> bool:
     """BRS of an FD message from the DBC attribute ``CANFD_BRS`` (default of its definition)."""
     if not message.is_fd:
@@ -251,15 +286,15 @@ def _check_profile(profile: str) -> Profile:
 def _check_value(message: DbcMessage, name: str, value: float) -> float:
     """Finite and inside the DBC range of signal ``name``, else ValueError."""
     value = float(value)
-    signal = message.get_signal_by_name(name)
-    unit = f" {signal.unit}" if signal.unit else ""
+    limits = _signal_limits(message.name)[name]
     if not math.isfinite(value):
         raise ValueError(
             f"{message.name}.{name} is {value}: non-finite values are never put on the bus; "
             "the caller decides what to send instead"
         )
-    low, high = signal.minimum, signal.maximum
+    low, high = limits.low, limits.high
     if (low is not None and value < low) or (high is not None and value > high):
+        unit = f" {limits.unit}" if limits.unit else ""
         raise ValueError(f"{message.name}.{name} = {value}{unit} is outside the DBC range [{low}, {high}]")
     return value
 
@@ -268,14 +303,17 @@ def _check_int(message: DbcMessage, name: str, value: int) -> int:
     """An int (not bool/float) inside the DBC range of signal ``name``, else ValueError."""
     if isinstance(value, bool) or not isinstance(value, int):
         raise ValueError(f"{message.name}.{name} must be an int, got {value!r}")
-    signal = message.get_signal_by_name(name)
-    if not signal.minimum <= value <= signal.maximum:
-        raise ValueError(f"{message.name}.{name} = {value} is outside [{signal.minimum}, {signal.maximum}]")
+    limits = _signal_limits(message.name)[name]
+    if not limits.low <= value <= limits.high:  # type: ignore[operator]
+        raise ValueError(f"{message.name}.{name} = {value} is outside [{limits.low}, {limits.high}]")
     return value
 
 
-def _to_can(message: DbcMessage, signals: Mapping[str, float | int]) -> can.Message:
-    data = message.encode(dict(signals), scaling=True, padding=False, strict=True)
+def _to_can(message: DbcMessage, signals: Mapping[str, float | int], checked: bool = False) -> can.Message:
+    """The frame of ``signals``; ``checked``: every value passed this module's checks (cantools'
+    own strict check is then skipped for a message whose signals are all bounded)."""
+    strict = not (checked and _fully_bounded(message.name))
+    data = message.encode(dict(signals), scaling=True, padding=False, strict=strict)
     return can.Message(
         arbitration_id=message.frame_id,
         is_extended_id=message.is_extended_frame,
@@ -296,11 +334,11 @@ def _encode_snapshot(
     values: dict[str, float | int] = {k: _check_value(message, k, v) for k, v in floats.items()}
     values.update({k: _check_int(message, k, v) for k, v in ints.items()})
     if counter_signal == "counter":
-        return [_to_can(message, {"counter": counter, **values})]
+        return [_to_can(message, {"counter": counter, **values}, checked=True)]
     values["counter_hi"] = counter >> CLASSIC_COUNTER_LO_BITS
     low = counter & _COUNTER_LO_MASK
     return [
-        _to_can(message, {"part": part, "counter_lo": low, **{s: values[s] for s in payload}})
+        _to_can(message, {"part": part, "counter_lo": low, **{s: values[s] for s in payload}}, checked=True)
         for part, payload in enumerate(_parts(name))
     ]
 
@@ -509,19 +547,19 @@ class Decoder:
             raise _Rejected("decode_error", f"{message.name}: {exc}") from None
         assert isinstance(decoded, dict)
         signals: dict[str, float | int] = {}
+        limits = _signal_limits(message.name)
         for name, value in decoded.items():
-            signal = message.get_signal_by_name(name)
             number = float(value)  # type: ignore[arg-type]
             if not math.isfinite(number):
                 raise _Rejected("non_finite", f"{message.name}.{name} is {number}")
-            low, high = signal.minimum, signal.maximum
+            lim = limits[name]
+            low, high = lim.low, lim.high
             if (low is not None and number < low) or (high is not None and number > high):
                 raise _Rejected(
                     "out_of_range",
                     f"{message.name}.{name} = {number} outside [{low}, {high}]",
                 )
-            integer = not signal.is_float and signal.scale == 1 and signal.offset == 0
-            signals[name] = int(number) if integer else number
+            signals[name] = int(number) if lim.integer else number
         return signals
 
     def _add_part(self, message: DbcMessage, signals: dict[str, float | int]) -> Frame | None:

@@ -339,3 +339,33 @@ def test_clamped_forces_are_inside_the_dbc_range_and_always_encodable(profile) -
         frame = decoder.feed(msg)
     assert (frame.tau_u, frame.tau_q, frame.tau_r) == (12.5, 0.0, 1e6)
     assert cc.actuator_ranges(profile)["tau_r"] == (-1e6, 1e6)
+
+
+
+def test_snapshots_encode_to_the_bytes_of_cantools_strict_encoding() -> None:
+    """The snapshot path skips cantools' own strict re-check (issue 15: half the encoding time)
+    because every value was checked against the DBC already: the bytes are those strict gives,
+    and what strict refuses is still refused."""
+    rng = random.Random(15)
+    db = cantools.database.load_file(str(cc.DBC_PATH), strict=True)
+    state, command = db.get_message_by_name("NavigationState"), db.get_message_by_name("ActuatorCommand")
+
+    def within(message, name: str) -> float:
+        signal = message.get_signal_by_name(name)
+        return rng.uniform(signal.minimum, signal.maximum)
+
+    for _ in range(50):
+        counter, t = rng.randrange(0, 2**32), within(state, "t")
+        values = [within(state, n) for n in cc.STATE_FIELDS]
+        forces = [within(command, n) for n in cc.ACTUATOR_FIELDS]
+        flags = rng.randrange(0, 8)
+        (state_frame,) = cc.encode_state("fd", counter, t, values)
+        (command_frame,) = cc.encode_actuator("fd", counter, t, *forces, flags=flags)
+        assert bytes(state_frame.data) == state.encode(
+            {"counter": counter, "t": t, **dict(zip(cc.STATE_FIELDS, values))}, padding=False, strict=True)
+        assert bytes(command_frame.data) == command.encode(
+            {"counter": counter, "t": t, **dict(zip(cc.ACTUATOR_FIELDS, forces)), "flags": flags},
+            padding=False, strict=True)
+    beyond = command.get_signal_by_name("tau_u").maximum * 1.01
+    with pytest.raises(ValueError, match="outside the DBC range"):
+        cc.encode_actuator("fd", 1, 0.0, beyond, 0.0, 0.0)
