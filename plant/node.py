@@ -193,7 +193,11 @@ class PlantNode:
                         frame.counter, seen, wrench, self.conflicting_commands)
 
     # --------------------------------------------------------------- physics
-    def _advance(self, wrench: Wrench, counter: int) -> None:
+    def _advance(self, wrench: Wrench, counter: int, publish: bool = False) -> None:
+        """Apply `wrench` (what the actuators give of it) over one period. `publish` (lockstep):
+        put the new state on the bus as soon as it is known, before the CSV row and the telemetry
+        of the step are written, which then overlap the autopilot's work instead of delaying it
+        (issue 15); what is recorded is the same."""
         if self.diverged is not None:
             return  # the model left its domain: hold the last valid state, keep answering
         applied = self.actuators.apply(wrench)
@@ -204,7 +208,9 @@ class PlantNode:
                             tuple(round(v, 1) for v in wrench), tuple(round(v, 1) for v in applied),
                             self.saturated_commands)
             wrench = applied
-        self._log_row(wrench, counter)
+        row = (self.plant.t, *self.plant.state, *wrench, counter) if self.csv.enabled else None
+        if not publish and row is not None:
+            self.csv.append(row)
         before = (self.plant.state, self.plant.t, self.plant.steps)
         self.plant.advance(wrench, self.period)
         problem = invalid_state(self.plant.state)
@@ -213,17 +219,19 @@ class PlantNode:
             self.diverged = f"t={self.plant.t:.2f} s: {problem}; the plant holds its last valid state"
             self.faults |= Fault.NON_FINITE
             log.error("vehicle state invalid at %s", self.diverged)
+            if publish and row is not None:
+                self.csv.append(row)
             return
         self._published_at.pop(self.k, None)
         self.k += 1
         self.stats.steps += 1
+        if publish:
+            self.publish_state()
+            if row is not None:
+                self.csv.append(row)
         if self.telemetry is not None:
             t = self.plant.t
             self.telemetry.plant_step(t, self.plant.state, wrench, self.plant.disturbance(t))
-
-    def _log_row(self, wrench: Wrench, counter: int) -> None:
-        if self.csv.enabled:
-            self.csv.append((self.plant.t, *self.plant.state, *wrench, counter))
 
     def _done(self) -> bool:
         return self.duration is not None and self.plant.t >= self.duration - 1e-9
@@ -290,11 +298,11 @@ class PlantNode:
                 self.stale_commands += 1
                 continue
             self._accept_round_trip(frame)
-            self._advance(Wrench(frame.tau_u, frame.tau_q, frame.tau_r), frame.counter)
-            self._record_speed()
-            if self.diverged is None:  # a held state is only re-announced, not echoed at once
-                self.publish_state()
+            held = self.diverged is not None  # a held state is only re-announced, not echoed at once
+            self._advance(Wrench(frame.tau_u, frame.tau_q, frame.tau_r), frame.counter, publish=True)
+            if not held and self.diverged is None:
                 last_publish = self.clock()
+            self._record_speed()
 
     def _wait_first_command(self, should_stop: Callable[[], bool]) -> ActuatorFrame | None:
         """Hold the initial state (re-published every announce_interval) until the autopilot

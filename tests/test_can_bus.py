@@ -511,3 +511,50 @@ def logger_alive_or_fail(proc: subprocess.Popen[str]) -> None:
     if proc.poll() is not None:
         output = proc.stdout.read() if proc.stdout else ""
         pytest.fail(f"python -m can.logger exited with {proc.returncode}: {output}")
+
+
+def test_the_lockstep_plant_logs_each_step_with_the_state_it_was_commanded_from(tmp_path: Path) -> None:
+    """The plant publishes state k+1 before it writes the row of step k (issue 15: the row and the
+    telemetry then overlap the autopilot's work); the row still holds t_k, the state published as
+    k, the command for k and its counter."""
+    import csv
+    import threading
+
+    import numpy as np
+
+    from plant.node import PlantNode
+    from plant.plant import Plant
+    from tools.cases import helix_case
+
+    channel = f"plant-log-{os.getpid()}-{time.monotonic_ns()}"
+    plant_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    autopilot = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    case = helix_case()
+    node = PlantNode(plant_bus, Plant(case.initial, profile=case.profile), lockstep=True, duration=0.2,
+                     log_path=tmp_path / "plant.csv")
+    runner = threading.Thread(target=node.run, daemon=True)
+    runner.start()
+    decoder, published, commands = Decoder("fd"), {}, {}
+    try:
+        deadline = time.monotonic() + 20.0
+        while runner.is_alive() and time.monotonic() < deadline:
+            frame = decoder.feed(autopilot.recv(0.1))
+            if isinstance(frame, cc.StateFrame) and frame.counter not in published:
+                published[frame.counter] = frame
+                commands[frame.counter] = (100.0 + frame.counter, 1.0, -1.0)
+                for msg in encode_actuator("fd", frame.counter, frame.t, *commands[frame.counter]):
+                    autopilot.send(msg)
+        runner.join(5.0)
+    finally:
+        plant_bus.shutdown()
+        autopilot.shutdown()
+    with open(tmp_path / "plant.csv") as rows:
+        logged = list(csv.DictReader(rows))
+    assert [int(r["command_counter"]) for r in logged] == list(range(10))
+    for k, row in enumerate(logged):
+        assert float(row["t"]) == pytest.approx(k * 0.02)
+        state = [np.float32(float(row[name])) for name in ("x", "y", "z", "u", "v", "w", "q", "r")]
+        sent = published[k].as_dict()
+        assert state == [np.float32(sent[name]) for name in ("x", "y", "z", "u", "v", "w", "q", "r")]
+        assert tuple(float(row[n]) for n in ("tau_u", "tau_q", "tau_r")) == commands[k]
+    assert max(published) == 10  # the state after the last step went out too
