@@ -31,7 +31,8 @@ Speed (issue 15, docs/benchmarks.md "CAN lockstep path"): what is looked up in t
 signal (ranges, units, BRS) is looked up once per message (:func:`_signal_limits`). A snapshot is
 encoded by cantools without its own ``strict`` re-check when every signal of the message has a
 DBC range, since this module has then checked every value against it already (finite, inside
-the range, ints as ints); it was half of the encoding time.
+the range, ints as ints); it was half of the encoding time. The FD snapshots' signals all have
+scale 1 and offset 0, so cantools' scaling step (identity for them) is skipped as well.
 """
 
 from __future__ import annotations
@@ -252,6 +253,13 @@ def _fully_bounded(name: str) -> bool:
 
 
 @functools.cache
+def _identity_scaling(name: str) -> bool:
+    """Whether every signal of DBC message ``name`` has scale 1, offset 0 and no value table: its
+    physical values are its raw values, and cantools' scaling step changes nothing."""
+    return all(s.scale == 1 and s.offset == 0 and not s.choices for s in dbc_message(name).signals)
+
+
+@functools.cache
 def _bitrate_switch(message: DbcMessage) -> bool:
     """BRS of an FD message from the DBC attribute ``CANFD_BRS`` (default of its definition)."""
     if not message.is_fd:
@@ -312,8 +320,9 @@ def _check_int(message: DbcMessage, name: str, value: int) -> int:
 def _to_can(message: DbcMessage, signals: Mapping[str, float | int], checked: bool = False) -> can.Message:
     """The frame of ``signals``; ``checked``: every value passed this module's checks (cantools'
     own strict check is then skipped for a message whose signals are all bounded)."""
-    strict = not (checked and _fully_bounded(message.name))
-    data = message.encode(dict(signals), scaling=True, padding=False, strict=strict)
+    fast = checked and _fully_bounded(message.name)
+    scaling = not (fast and _identity_scaling(message.name))  # ints are ints already (checked)
+    data = message.encode(dict(signals), scaling=scaling, padding=False, strict=not fast)
     return can.Message(
         arbitration_id=message.frame_id,
         is_extended_id=message.is_extended_frame,
@@ -331,7 +340,15 @@ def _encode_snapshot(
     counter_signal = "counter" if not message.is_multiplexed() else "counter_lo"
     if isinstance(counter, bool) or not isinstance(counter, int) or not 0 <= counter <= COUNTER_MAX:
         raise ValueError(f"{name}: counter must be an int in [0, 2**32 - 1], got {counter!r}")
-    values: dict[str, float | int] = {k: _check_value(message, k, v) for k, v in floats.items()}
+    values: dict[str, float | int] = {}
+    if _fully_bounded(name):  # the common case, checked inline: a value outside (or NaN) gets the full check
+        limits = _signal_limits(name)
+        for key, value in floats.items():
+            number = float(value)
+            lim = limits[key]
+            values[key] = number if lim.low <= number <= lim.high else _check_value(message, key, number)  # type: ignore[operator]
+    else:
+        values.update({k: _check_value(message, k, v) for k, v in floats.items()})
     values.update({k: _check_int(message, k, v) for k, v in ints.items()})
     if counter_signal == "counter":
         return [_to_can(message, {"counter": counter, **values}, checked=True)]
