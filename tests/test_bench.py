@@ -118,3 +118,33 @@ def test_calibration_units_divide_times_multiply_rates_and_leave_counts_alone():
     for unitless in (Figure("overruns", "count", 3.0, 1.0, 5.0, 2), Figure("scaling", "x", 1.9, 1.8, 2.0, 2)):
         assert calibrated(unitless, unit) == unitless and unitless.cal_median is None
 
+
+
+def test_the_page_splits_the_lockstep_step_into_transport_node_work_the_rest_and_rerun():
+    from tools.bench import markdown
+
+    def fig(name: str, us: float) -> dict:
+        return {"name": name, "unit": "us", "median": us, "low": us, "high": us, "repeats": 1, "target": "",
+                "note": ""}
+
+    figures = [fig("lockstep helix over CAN, wall time per step", 800.0),
+               fig("CAN path: lockstep wall time per step, no Rerun", 600.0),
+               fig("CAN path: transport round trip", 200.0), fig("CAN path: hub CPU per round trip", 40.0),
+               fig("CAN path: each client's CPU per round trip", 25.0),
+               fig("CAN path: plant: decode ActuatorCommand (cantools)", 10.0),
+               fig("CAN path: plant: RK4 over 20 ms + state checks", 50.0),
+               fig("CAN path: plant: encode NavigationState (cantools)", 20.0),
+               fig("CAN path: autopilot: decode NavigationState (cantools)", 10.0),
+               fig("CAN path: autopilot: control step", 20.0),
+               fig("CAN path: autopilot: clamp + encode ActuatorCommand (cantools)", 10.0)]
+    report = {"machine": {}, "figures": figures, "skipped": [], "failed": [],
+              "calibration": {"workload": "sum(range(1000))", "unit_us": 20.0, "samples_us": [20.0]}}
+    page = markdown(report)
+    assert "## CAN lockstep path" in page
+    assert "| transport: 4 websocket hops through the hub, 4 wake-ups (probe round trip) | 200 | 10 | 25 % |" in page
+    assert "| ... of which the two clients' CPU | 50 | 2.5 | 6 % |" in page
+    assert "| plant: decode command + RK4 20 ms + checks + encode state | 80 | 4 | 10 % |" in page
+    assert "| the rest: CSV rows, loop bookkeeping, wake-ups delayed by other load | 280 | 14 | 35 % |" in page
+    assert "| Rerun recording (step with it - step without) | 200 | 10 | 25 % |" in page
+    figures.pop(0)  # without the lockstep flight there is nothing to split
+    assert "## CAN lockstep path" not in markdown(report)

@@ -741,6 +741,73 @@ CALIBRATION_TEXT = (
     "machines in cal, within one run in either.")
 
 
+CAN_PATH_TEXT = """\
+## CAN lockstep path
+
+One lockstep step is a chain: the plant publishes NavigationState k (64-byte FD frame), the hub
+relays it, the autopilot decodes it, runs the control step and sends ActuatorCommand k (32
+bytes), the hub relays it, the plant decodes it, integrates 20 ms and publishes state k+1. Four
+websocket hops (client -> hub -> client, twice) and four process wake-ups per step, nothing in
+parallel. The table splits the step measured above (`lockstep helix over CAN`) with the
+`canpath` figures of the same run: the transport is the round trip of the probe (same frame
+sizes, no work at either end, wake-ups included); the node work is the sum of the pieces timed
+in-process; the rest is what neither contains (the CSV rows, the loop's bookkeeping, and the
+machine's other load delaying each wake-up); the Rerun recording is the difference to the flight
+without it.
+
+Before issue 15 (2026-12-16, same machine, load average 6, 1 cal = 13.9 us) a step took 1152 us
+(83 cal): transport 245 us (18 cal) with 140 us of hub CPU per round trip (10 cal: the
+`virtual` bus deep-copied each frame into the other client's queue and woke that client's sender
+thread; the hub unmasked each byte in a Python loop), 47 us per client (python-can-remote masks
+each byte it sends in a Python loop), encoding 24 us (1.7 cal) for a NavigationState and 32 us
+(2.3 cal) for an ActuatorCommand (cantools' strict re-check of values already checked, per-call
+DBC look-ups), decoding 15-22 us, the plant's RK4 59 us, the control step 22 us, and the plant
+wrote its CSV row and telemetry before publishing. Changed: the hub relays from the thread that
+read the frame, built once, without blocking (`link/can_hub.py`); both ends mask/unmask in one
+integer operation (`link/can_bus.py`, `link/can_hub.py`); the contract caches the DBC look-ups
+and skips the strict re-check and the identity scaling (`link/can_contract.py`); the plant
+publishes before its bookkeeping (`plant/node.py`). python-can (`remote` interface) stays the
+interface and the frames on the wire are the same.
+"""
+
+
+def can_path_breakdown(report: dict[str, Any]) -> list[str]:
+    """The CAN_PATH_TEXT table for `report`: the lockstep step split into transport, node work,
+    the rest and the Rerun recording (absolute and in cal); [] without the figures it needs."""
+    by_name = {f["name"]: f for f in report["figures"]}
+    need = ["lockstep helix over CAN, wall time per step", "CAN path: transport round trip",
+            "CAN path: lockstep wall time per step, no Rerun"]
+    if not all(n in by_name for n in need):
+        return []
+    unit_us = (report.get("calibration") or {}).get("unit_us")
+    median = {n: f["median"] for n, f in by_name.items()}
+    step = median["lockstep helix over CAN, wall time per step"]
+    quiet = median["CAN path: lockstep wall time per step, no Rerun"]
+    transport = median["CAN path: transport round trip"]
+    plant = sum(median.get(f"CAN path: {k}", 0.0) for k in (
+        "plant: decode ActuatorCommand (cantools)", "plant: RK4 over 20 ms + state checks",
+        "plant: encode NavigationState (cantools)"))
+    autopilot = sum(median.get(f"CAN path: {k}", 0.0) for k in (
+        "autopilot: decode NavigationState (cantools)", "autopilot: control step",
+        "autopilot: clamp + encode ActuatorCommand (cantools)"))
+    rows = [
+        ("transport: 4 websocket hops through the hub, 4 wake-ups (probe round trip)", transport),
+        ("... of which the hub's CPU", median.get("CAN path: hub CPU per round trip", math.nan)),
+        ("... of which the two clients' CPU", 2 * median.get("CAN path: each client's CPU per round trip", math.nan)),
+        ("plant: decode command + RK4 20 ms + checks + encode state", plant),
+        ("autopilot: decode state + control step + clamp and encode command", autopilot),
+        ("the rest: CSV rows, loop bookkeeping, wake-ups delayed by other load", quiet - transport - plant - autopilot),
+        ("Rerun recording (step with it - step without)", step - quiet),
+        ("lockstep step as `auv-run` flies it (Rerun and CSVs on)", step),
+    ]
+    lines = ["", CAN_PATH_TEXT, "| part of one lockstep step | us | cal | share of the step |",
+             "| --- | ---: | ---: | ---: |"]
+    for label, us in rows:
+        cal = f"{us / unit_us:.3g}" if unit_us else ""
+        lines.append(f"| {label} | {us:.4g} | {cal} | {100 * us / step:.0f} % |")
+    return lines
+
+
 def markdown(report: dict[str, Any]) -> str:
     """The report as a Markdown page: machine, calibration, figures with spread (absolute and in
     calibration units) and targets, skipped/failed, and the notes on what the figures measure."""
@@ -774,6 +841,7 @@ def markdown(report: dict[str, Any]) -> str:
                  _cal(f.get("cal_median")), f"{f['cal_low']:.4g}..{f['cal_high']:.4g}" if has_cal else "",
                  f.get("cal_unit", ""), str(f["repeats"]), f["target"], shown)
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    lines += can_path_breakdown(report)
     for title, key, field in (("Skipped", "skipped", "reason"), ("Failed", "failed", "error")):
         if report.get(key):
             lines += ["", f"## {title}", ""] + [f"- `{s['benchmark']}`: {s[field]}" for s in report[key]]
