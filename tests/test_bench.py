@@ -34,12 +34,14 @@ def test_report_is_written_as_json_and_markdown_with_the_machine_and_every_figur
         assert f"| {f['name']} | {f['median']:.4g} |" in page
     assert "plant RK4 step" in capsys.readouterr().out
     # every figure is also given in the run's calibration unit, measured in the same run
-    unit_us = report["calibration"]["unit_us"]
-    assert report["calibration"]["workload"] == "sum(range(1000))" and len(report["calibration"]["samples_us"]) == 3
-    assert f"**1 cal = {unit_us:.4g} us**" in page
-    for f in report["figures"]:
+    samples = report["calibration"]["samples_us"]
+    assert report["calibration"]["workload"] == "sum(range(1000))" and len(samples) == 3
+    assert f"**1 cal = {report['calibration']['unit_us']:.4g} us**" in page
+    for f in report["figures"]:  # in the calibration just before and after their benchmark
+        group = 1 if f["name"].startswith("control") else 2
         assert f["cal_unit"] == "cal"
-        assert f["cal_median"] == pytest.approx(f["median"] / unit_us)
+        assert f["cal_us"] == pytest.approx(0.5 * (samples[group - 1] + samples[group]), rel=1e-3)
+        assert f["cal_median"] == pytest.approx(f["median"] / f["cal_us"])
         assert f"| {f['name']} | {f['median']:.4g} | {f['low']:.4g}..{f['high']:.4g} | us | {f['cal_median']:.4g} |" \
             in page
     # the page is rendered from the JSON alone, without running anything again

@@ -23,10 +23,11 @@ Calibration units: absolute figures move by a factor of about 5 between machines
 with the other load on a shared one), so every run also times a fixed pure-Python workload,
 CALIBRATION_WORKLOAD (`sum(range(1000))`), the way `python3 -m timeit` does (the best of 5
 repeats of an auto-ranged loop), before the first benchmark, between benchmarks and after the
-last. The median of those timings is the run's calibration unit, 1 cal; every figure is reported
-in it as well, next to its absolute value (`calibrated`): a time in cal (multiples of the
-workload's time), a rate per cal (what gets done in the time of one workload), a count or ratio
-unchanged (it has no time in it).
+last. The figures of a benchmark are reported in the mean of the timings just before and just
+after it (the load of a shared machine changes during a run), 1 cal, next to their absolute
+values (`calibrated`, `cal_us`): a time in cal (multiples of the workload's time), a rate per cal
+(what gets done in the time of one workload), a count or ratio unchanged (no time in it). The
+median of all the timings is the run's unit as a whole.
 """
 
 from __future__ import annotations
@@ -71,6 +72,7 @@ class Figure:
     cal_low: float | None = None
     cal_high: float | None = None
     cal_unit: str = ""
+    cal_us: float | None = None  # the calibration unit these cal figures are in [us]
 
 
 CALIBRATION_WORKLOAD = "sum(range(1000))"
@@ -110,7 +112,7 @@ def calibrated(figure: Figure, unit_s: float) -> Figure:
     to_seconds, exponent, unit = CALIBRATED_UNITS[figure.unit]
     scale = (to_seconds / unit_s) ** exponent
     return replace(figure, cal_median=figure.median * scale, cal_low=figure.low * scale,
-                   cal_high=figure.high * scale, cal_unit=unit)
+                   cal_high=figure.high * scale, cal_unit=unit, cal_us=unit_s * 1e6)
 
 
 class BenchmarkSkipped(Exception):
@@ -215,8 +217,9 @@ def bench_sweep_scaling(repeats: int, runs: int = 1000, duration: float = 62.0, 
     60 s) over sigma x lambda, in chunks of `chunk` vehicles, on local Dask clusters (127.0.0.1)
     of each worker count: runs per wall-second (cluster start-up and worker imports excluded),
     and the scaling of the largest worker count over the smallest. The clusters are started
-    together and the sweeps alternate between them (repeats // 3 rounds), so a change of the
-    machine's other load while the benchmark runs biases no worker count."""
+    together and the sweeps alternate between them (repeats // 7 rounds: one at the default 7
+    repeats, the sweeps being the longest part of `auv-bench`), so a change of the machine's other
+    load while the benchmark runs biases no worker count."""
     require("distributed", "the Dask cluster")
     from contextlib import ExitStack
 
@@ -230,7 +233,7 @@ def bench_sweep_scaling(repeats: int, runs: int = 1000, duration: float = 62.0, 
         clients = {n: stack.enter_context(dask_client(workers=n)) for n in workers}
         for client in clients.values():
             client.run(importlib.import_module, "tools.sweep")  # imports done before the clock starts
-        for _ in range(max(1, repeats // 3)):
+        for _ in range(max(1, repeats // 7)):
             for n, client in clients.items():
                 result = run_sweep(client, plan, settings, chunk_size=chunk, progress=False)
                 if result.missing or result.errors:
@@ -410,7 +413,7 @@ def _node_costs(calls: int = 2000) -> dict[str, float]:
     }
 
 
-def bench_can_path(repeats: int, round_trips: int = 2000, duration: float = 30.0) -> list[Figure]:
+def bench_can_path(repeats: int, round_trips: int = 2000, duration: float = 20.0) -> list[Figure]:
     """Where the time of one lockstep step over CAN goes (docs/benchmarks.md, "CAN lockstep
     path"): the transport alone (a round trip through the hub process with no work at either
     end, and the CPU the hub spends per round trip), the in-process cost of each piece of node
@@ -517,7 +520,7 @@ def bench_realtime_jitter(repeats: int) -> list[Figure]:
     and missed deadlines per flight, and the autopilot's plant-lost events (commands it replaced by zero
     forces); under normal scheduling, then with hub, plant and autopilot under SCHED_FIFO
     RT_PRIORITY (where the machine permits it)."""
-    figures = _timer_floor(max(1, repeats // 3))
+    figures = _timer_floor(max(1, repeats // 7))
     for priority in (0, RT_PRIORITY):
         flights = _realtime_flights(max(1, repeats // 3), rt_priority=priority)
         applied = {f[role].get("rt_priority", 0) for f in flights for role in ("autopilot", "plant")}
@@ -695,18 +698,24 @@ def run_benchmarks(names: list[str], repeats: int) -> dict[str, Any]:
     started = time.monotonic()
     calibrations = [calibration_seconds()]
     seconds: dict[str, float] = {}
+    units: dict[str, float] = {}  # figure name -> the calibration of its benchmark
     for name in names:
         t0 = time.monotonic()
+        group: list[Figure] = []
         try:
-            figures.extend(BENCHMARKS[name](repeats))
+            group = BENCHMARKS[name](repeats)
         except BenchmarkSkipped as exc:
             skipped.append({"benchmark": name, "reason": str(exc)})
         except Exception as exc:  # report it and carry on with the others
             failed.append({"benchmark": name, "error": f"{type(exc).__name__}: {exc}"})
         seconds[name] = round(time.monotonic() - t0, 2)
         calibrations.append(calibration_seconds())
+        figures.extend(group)
+        # the load of a shared machine changes during a run: each benchmark's figures are in the
+        # mean of the timings just before and just after it
+        units.update({f.name: 0.5 * (calibrations[-2] + calibrations[-1]) for f in group})
     unit = statistics.median(calibrations)
-    figures = [calibrated(f, unit) for f in figures]
+    figures = [calibrated(f, units.get(f.name, unit)) for f in figures]
     info = machine()
     info["load_average_at_start"] = load_start  # other work on the machine skews the figures
     info["load_average_at_end"] = info.pop("load_average", None)
@@ -734,10 +743,11 @@ CALIBRATION_TEXT = (
     "Calibration unit (cal): absolute figures move by a factor of about 5 between machines of one kind, and "
     "with the other load on a shared machine, so each run also times the fixed pure-Python workload "
     "`{workload}` as `python3 -m timeit` does (best of 5 repeats of an auto-ranged loop), before the first "
-    "benchmark, between benchmarks and after the last; 1 cal is the median of those timings. Every figure is "
-    "also given in cal: a time as a multiple of the workload's time (a control step of 0.5 cal costs half a "
-    "`{workload}`), a rate per cal (vehicle-seconds, runs, simulated seconds done in the time of one "
-    "workload); counts and ratios have no time in them and stay as they are. Compare figures across "
+    "benchmark, between benchmarks and after the last; a benchmark's figures are in 1 cal = the mean of the "
+    "timings just before and just after it (the `cal us` column: the load of a shared machine changes during a "
+    "run). Every figure is also given in cal: a time as a multiple of the workload's time (a control step of "
+    "0.5 cal costs half a `{workload}`), a rate per cal (vehicle-seconds, runs, simulated seconds done in "
+    "the time of one workload); counts and ratios have no time in them and stay as they are. Compare figures across "
     "machines in cal, within one run in either.")
 
 
@@ -779,32 +789,48 @@ def can_path_breakdown(report: dict[str, Any]) -> list[str]:
             "CAN path: lockstep wall time per step, no Rerun"]
     if not all(n in by_name for n in need):
         return []
-    unit_us = (report.get("calibration") or {}).get("unit_us")
-    median = {n: f["median"] for n, f in by_name.items()}
-    step = median["lockstep helix over CAN, wall time per step"]
-    quiet = median["CAN path: lockstep wall time per step, no Rerun"]
-    transport = median["CAN path: transport round trip"]
-    plant = sum(median.get(f"CAN path: {k}", 0.0) for k in (
-        "plant: decode ActuatorCommand (cantools)", "plant: RK4 over 20 ms + state checks",
-        "plant: encode NavigationState (cantools)"))
-    autopilot = sum(median.get(f"CAN path: {k}", 0.0) for k in (
-        "autopilot: decode NavigationState (cantools)", "autopilot: control step",
-        "autopilot: clamp + encode ActuatorCommand (cantools)"))
+    unit_us = (report.get("calibration") or {}).get("unit_us") or math.nan
+
+    def value(name: str) -> tuple[float, float]:
+        """(us, cal) of the figure `name`: in its own benchmark's calibration; (0, 0) if absent."""
+        f = by_name.get(name)
+        if f is None:
+            return 0.0, 0.0
+        cal = f.get("cal_median")
+        return f["median"], cal if cal is not None else f["median"] / unit_us
+
+    def total(*names: str) -> tuple[float, float]:
+        parts = [value(n) for n in names]
+        return sum(p[0] for p in parts), sum(p[1] for p in parts)
+
+    def minus(a: tuple[float, float], *others: tuple[float, float]) -> tuple[float, float]:
+        return a[0] - sum(o[0] for o in others), a[1] - sum(o[1] for o in others)
+
+    step = value("lockstep helix over CAN, wall time per step")
+    quiet = value("CAN path: lockstep wall time per step, no Rerun")
+    transport = value("CAN path: transport round trip")
+    clients = value("CAN path: each client's CPU per round trip")
+    plant = total(*(f"CAN path: {k}" for k in ("plant: decode ActuatorCommand (cantools)",
+                                               "plant: RK4 over 20 ms + state checks",
+                                               "plant: encode NavigationState (cantools)")))
+    autopilot = total(*(f"CAN path: {k}" for k in ("autopilot: decode NavigationState (cantools)",
+                                                   "autopilot: control step",
+                                                   "autopilot: clamp + encode ActuatorCommand (cantools)")))
     rows = [
         ("transport: 4 websocket hops through the hub, 4 wake-ups (probe round trip)", transport),
-        ("... of which the hub's CPU", median.get("CAN path: hub CPU per round trip", math.nan)),
-        ("... of which the two clients' CPU", 2 * median.get("CAN path: each client's CPU per round trip", math.nan)),
+        ("... of which the hub's CPU", value("CAN path: hub CPU per round trip")),
+        ("... of which the two clients' CPU", (2 * clients[0], 2 * clients[1])),
         ("plant: decode command + RK4 20 ms + checks + encode state", plant),
         ("autopilot: decode state + control step + clamp and encode command", autopilot),
-        ("the rest: CSV rows, loop bookkeeping, wake-ups delayed by other load", quiet - transport - plant - autopilot),
-        ("Rerun recording (step with it - step without)", step - quiet),
+        ("the rest: CSV rows, loop bookkeeping, wake-ups delayed by other load",
+         minus(quiet, transport, plant, autopilot)),
+        ("Rerun recording (step with it - step without)", minus(step, quiet)),
         ("lockstep step as `auv-run` flies it (Rerun and CSVs on)", step),
     ]
     lines = ["", CAN_PATH_TEXT, "| part of one lockstep step | us | cal | share of the step |",
              "| --- | ---: | ---: | ---: |"]
-    for label, us in rows:
-        cal = f"{us / unit_us:.3g}" if unit_us else ""
-        lines.append(f"| {label} | {us:.4g} | {cal} | {100 * us / step:.0f} % |")
+    for label, (us, cal) in rows:
+        lines.append(f"| {label} | {us:.4g} | {cal:.3g} | {100 * us / step[0]:.0f} % |")
     return lines
 
 
@@ -821,16 +847,16 @@ def markdown(report: dict[str, Any]) -> str:
     if cal:
         samples = cal.get("samples_us", [])
         lines += [CALIBRATION_TEXT.format(workload=cal["workload"]), "",
-                  f"**1 cal = {cal['unit_us']:.4g} us** in this run (`{cal['workload']}`; "
-                  f"{len(samples)} timings, {min(samples):.4g}..{max(samples):.4g} us).", ""]
+                  f"**1 cal = {cal['unit_us']:.4g} us** in this run as a whole (median of {len(samples)} timings of "
+                  f"`{cal['workload']}`, {min(samples):.4g}..{max(samples):.4g} us).", ""]
     lines += ["| machine | |", "| --- | --- |"]
     lines += [f"| {k} | {v} |" for k, v in m.items()]
     if report.get("benchmark_s"):
         lines += ["", "| benchmark group | wall s |", "| --- | ---: |"]
         lines += [f"| {k} | {v:g} |" for k, v in report["benchmark_s"].items()]
-    lines += ["", "| benchmark | median | min..max | unit | median in cal | min..max in cal | cal unit | repeats "
-              "| target | note |",
-              "| --- | ---: | ---: | --- | ---: | ---: | --- | ---: | --- | --- |"]
+    lines += ["", "| benchmark | median | min..max | unit | median in cal | min..max in cal | cal unit | cal us "
+              "| repeats | target | note |",
+              "| --- | ---: | ---: | --- | ---: | ---: | --- | ---: | ---: | --- | --- |"]
     previous = None
     for f in report["figures"]:
         note = f.get("note", "")
@@ -839,7 +865,7 @@ def markdown(report: dict[str, Any]) -> str:
         has_cal = f.get("cal_median") is not None
         cells = (f["name"], f"{f['median']:.4g}", f"{f['low']:.4g}..{f['high']:.4g}", f["unit"],
                  _cal(f.get("cal_median")), f"{f['cal_low']:.4g}..{f['cal_high']:.4g}" if has_cal else "",
-                 f.get("cal_unit", ""), str(f["repeats"]), f["target"], shown)
+                 f.get("cal_unit", ""), _cal(f.get("cal_us")), str(f["repeats"]), f["target"], shown)
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
     lines += can_path_breakdown(report)
     for title, key, field in (("Skipped", "skipped", "reason"), ("Failed", "failed", "error")):
