@@ -778,6 +778,12 @@ integer operation (`link/can_bus.py`, `link/can_hub.py`); the contract caches th
 and skips the strict re-check and the identity scaling (`link/can_contract.py`); the plant
 publishes before its bookkeeping (`plant/node.py`). python-can (`remote` interface) stays the
 interface and the frames on the wire are the same.
+
+The calibration measures how fast this machine computes, not how soon it wakes a process that
+a frame has arrived for: on a shared 2-core machine "the rest" grows with the other load (four
+wake-ups per step), and so do the lockstep figures in cal. The CPU figures (hub, clients,
+encoding, node work) compare across runs and machines in cal; the lockstep speed compares only
+at a similar load average (in the machine table).
 """
 
 
