@@ -7,7 +7,16 @@ import json
 
 import pytest
 
-from tools.bench import BENCHMARKS, BenchmarkSkipped, bench_batch_helix, bench_sweep_scaling, main, require
+from tools.bench import (
+    BENCHMARKS,
+    BenchmarkSkipped,
+    Figure,
+    bench_batch_helix,
+    bench_sweep_scaling,
+    calibrated,
+    main,
+    require,
+)
 
 
 def test_report_is_written_as_json_and_markdown_with_the_machine_and_every_figure(tmp_path, capsys):
@@ -24,6 +33,17 @@ def test_report_is_written_as_json_and_markdown_with_the_machine_and_every_figur
     for f in report["figures"]:
         assert f"| {f['name']} | {f['median']:.4g} |" in page
     assert "plant RK4 step" in capsys.readouterr().out
+    # every figure is also given in the run's calibration unit, measured in the same run
+    samples = report["calibration"]["samples_us"]
+    assert report["calibration"]["workload"] == "sum(range(1000))" and len(samples) == 3
+    assert f"**1 cal = {report['calibration']['unit_us']:.4g} us**" in page
+    for f in report["figures"]:  # in the calibration just before and after their benchmark
+        group = 1 if f["name"].startswith("control") else 2
+        assert f["cal_unit"] == "cal"
+        assert f["cal_us"] == pytest.approx(0.5 * (samples[group - 1] + samples[group]), rel=1e-3)
+        assert f["cal_median"] == pytest.approx(f["median"] / f["cal_us"])
+        assert f"| {f['name']} | {f['median']:.4g} | {f['low']:.4g}..{f['high']:.4g} | us | {f['cal_median']:.4g} |" \
+            in page
     # the page is rendered from the JSON alone, without running anything again
     again = tmp_path / "again.md"
     assert main(["--from-json", str(out), "--markdown", str(again)]) == 0
@@ -88,3 +108,45 @@ def test_the_machine_probe_counts_every_iteration_whose_work_exceeds_the_interva
     assert len(late) == 10 and overruns == 10
     late, overruns = _paced_probe(interval=0.002, seconds=0.02, work=0.0)
     assert len(late) == 10 and overruns == 0 and min(late) >= 0.0
+
+
+def test_calibration_units_divide_times_multiply_rates_and_leave_counts_alone():
+    unit = 20e-6  # 1 cal = 20 us
+    step = calibrated(Figure("step", "us", 10.0, 8.0, 12.0, 3), unit)
+    assert (step.cal_median, step.cal_low, step.cal_high) == pytest.approx((0.5, 0.4, 0.6)) and step.cal_unit == "cal"
+    assert calibrated(Figure("launch", "s", 2.0, 2.0, 2.0, 1), unit).cal_median == pytest.approx(1e5)
+    rate = calibrated(Figure("batch", "veh-s/s", 10_000.0, 5_000.0, 20_000.0, 2), unit)
+    assert (rate.cal_median, rate.cal_low, rate.cal_unit) == (pytest.approx(0.2), pytest.approx(0.1), "veh-s/cal")
+    for unitless in (Figure("overruns", "count", 3.0, 1.0, 5.0, 2), Figure("scaling", "x", 1.9, 1.8, 2.0, 2)):
+        assert calibrated(unitless, unit) == unitless and unitless.cal_median is None
+
+
+
+def test_the_page_splits_the_lockstep_step_into_transport_node_work_the_rest_and_rerun():
+    from tools.bench import markdown
+
+    def fig(name: str, us: float) -> dict:
+        return {"name": name, "unit": "us", "median": us, "low": us, "high": us, "repeats": 1, "target": "",
+                "note": ""}
+
+    figures = [fig("lockstep helix over CAN, wall time per step", 800.0),
+               fig("CAN path: lockstep wall time per step, no Rerun", 600.0),
+               fig("CAN path: transport round trip", 200.0), fig("CAN path: hub CPU per round trip", 40.0),
+               fig("CAN path: each client's CPU per round trip", 25.0),
+               fig("CAN path: plant: decode ActuatorCommand (cantools)", 10.0),
+               fig("CAN path: plant: RK4 over 20 ms + state checks", 50.0),
+               fig("CAN path: plant: encode NavigationState (cantools)", 20.0),
+               fig("CAN path: autopilot: decode NavigationState (cantools)", 10.0),
+               fig("CAN path: autopilot: control step", 20.0),
+               fig("CAN path: autopilot: clamp + encode ActuatorCommand (cantools)", 10.0)]
+    report = {"machine": {}, "figures": figures, "skipped": [], "failed": [],
+              "calibration": {"workload": "sum(range(1000))", "unit_us": 20.0, "samples_us": [20.0]}}
+    page = markdown(report)
+    assert "## CAN lockstep path" in page
+    assert "| transport: 4 websocket hops through the hub, 4 wake-ups (probe round trip) | 200 | 10 | 25 % |" in page
+    assert "| ... of which the two clients' CPU | 50 | 2.5 | 6 % |" in page
+    assert "| plant: decode command + RK4 20 ms + checks + encode state | 80 | 4 | 10 % |" in page
+    assert "| the rest: CSV rows, loop bookkeeping, wake-ups delayed by other load | 280 | 14 | 35 % |" in page
+    assert "| Rerun recording (step with it - step without) | 200 | 10 | 25 % |" in page
+    figures.pop(0)  # without the lockstep flight there is nothing to split
+    assert "## CAN lockstep path" not in markdown(report)

@@ -10,6 +10,7 @@ import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -122,6 +123,68 @@ def test_lockstep_exchange_over_the_hub_pairs_each_command_with_its_state(hub: H
     finally:
         plant.shutdown()
         autopilot.shutdown()
+
+
+def test_frames_for_a_client_that_reads_late_wait_in_the_hub_and_arrive_all_in_order(hub: Hub) -> None:
+    """The hub writes a frame on to the others at once when their sockets take it, else through
+    that client's queue (issue 15); a client that has not been reading for a while still gets
+    every frame, in the order sent."""
+    sender, late = open_bus(channel=hub.url), open_bus(channel=hub.url)
+    try:
+        late._inner.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # type: ignore[union-attr]
+        for client in hub._server.clients:  # small buffers on the hub's side too: they fill soon
+            client._ws.socket.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+        count = 3000
+        for k in range(count):
+            assert sender.send(encode_state("fd", k, k * 0.02, STATE)[0])
+        deadline = time.monotonic() + 10.0
+        while not any(c.relayed_late for c in hub._server.clients) and time.monotonic() < deadline:
+            time.sleep(0.01)  # polling the hub's state (it relays on its own thread), not timing it
+        assert any(c.relayed_late for c in hub._server.clients), "the hub's socket to the client never filled"
+        decoder = Decoder("fd")
+        counters = [decoder.feed(m).counter for m in recv_all(late, count, timeout=30.0)]  # type: ignore[union-attr]
+        assert counters == list(range(count))
+        assert sender.send(encode_state("fd", count, 0.0, STATE)[0])  # and direct again once drained
+        assert decoder.feed(recv_all(late, 1)[0]).counter == count  # type: ignore[union-attr]
+    finally:
+        sender.shutdown()
+        late.shutdown()
+
+
+@pytest.mark.parametrize("length", [0, 1, 3, 4, 79, 125, 126, 300, 65535, 70000])
+def test_the_client_websocket_masks_frames_that_python_can_remote_reads_back_unchanged(length: int) -> None:
+    from can_remote.websocket import WebSocket
+
+    from link.can_bus import _MaskingWebSocket
+
+    near, far = socket.socketpair()
+    try:
+        sender = _MaskingWebSocket(None, "can.binary+json.v1", sock=near)
+        sender.mask = True
+        reader = WebSocket(None, "can.binary+json.v1", sock=far)  # python-can-remote's own server side
+        payload = bytearray(os.urandom(length))
+        for _ in range(2):  # a fresh masking key each time, the same payload read back
+            writer = threading.Thread(target=sender.send, args=(payload,), daemon=True)  # may exceed the buffer
+            writer.start()
+            assert reader.read() == payload
+            writer.join(5.0)
+    finally:
+        near.close()
+        far.close()
+
+
+def test_a_remote_bus_sends_through_the_cheaper_masking_and_the_hub_relays_it(hub: Hub) -> None:
+    from link.can_bus import _MaskingWebSocket
+
+    sender, receiver = open_bus(channel=hub.url), open_bus(channel=hub.url)
+    try:
+        assert type(sender._inner.remote_protocol._ws) is _MaskingWebSocket  # type: ignore[union-attr]
+        (frame,) = encode_state("fd", 4, 0.08, STATE)
+        assert sender.send(frame)
+        assert bytes(recv_all(receiver, 1)[0].data) == bytes(frame.data)
+    finally:
+        sender.shutdown()
+        receiver.shutdown()
 
 
 def test_hub_restarted_on_the_same_port_and_clients_resume_without_exception(hub: Hub) -> None:
@@ -448,3 +511,50 @@ def logger_alive_or_fail(proc: subprocess.Popen[str]) -> None:
     if proc.poll() is not None:
         output = proc.stdout.read() if proc.stdout else ""
         pytest.fail(f"python -m can.logger exited with {proc.returncode}: {output}")
+
+
+def test_the_lockstep_plant_logs_each_step_with_the_state_it_was_commanded_from(tmp_path: Path) -> None:
+    """The plant publishes state k+1 before it writes the row of step k (issue 15: the row and the
+    telemetry then overlap the autopilot's work); the row still holds t_k, the state published as
+    k, the command for k and its counter."""
+    import csv
+    import threading
+
+    import numpy as np
+
+    from plant.node import PlantNode
+    from plant.plant import Plant
+    from tools.cases import helix_case
+
+    channel = f"plant-log-{os.getpid()}-{time.monotonic_ns()}"
+    plant_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    autopilot = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    case = helix_case()
+    node = PlantNode(plant_bus, Plant(case.initial, profile=case.profile), lockstep=True, duration=0.2,
+                     log_path=tmp_path / "plant.csv")
+    runner = threading.Thread(target=node.run, daemon=True)
+    runner.start()
+    decoder, published, commands = Decoder("fd"), {}, {}
+    try:
+        deadline = time.monotonic() + 20.0
+        while runner.is_alive() and time.monotonic() < deadline:
+            frame = decoder.feed(autopilot.recv(0.1))
+            if isinstance(frame, cc.StateFrame) and frame.counter not in published:
+                published[frame.counter] = frame
+                commands[frame.counter] = (100.0 + frame.counter, 1.0, -1.0)
+                for msg in encode_actuator("fd", frame.counter, frame.t, *commands[frame.counter]):
+                    autopilot.send(msg)
+        runner.join(5.0)
+    finally:
+        plant_bus.shutdown()
+        autopilot.shutdown()
+    with open(tmp_path / "plant.csv") as rows:
+        logged = list(csv.DictReader(rows))
+    assert [int(r["command_counter"]) for r in logged] == list(range(10))
+    for k, row in enumerate(logged):
+        assert float(row["t"]) == pytest.approx(k * 0.02)
+        state = [np.float32(float(row[name])) for name in ("x", "y", "z", "u", "v", "w", "q", "r")]
+        sent = published[k].as_dict()
+        assert state == [np.float32(sent[name]) for name in ("x", "y", "z", "u", "v", "w", "q", "r")]
+        assert tuple(float(row[n]) for n in ("tau_u", "tau_q", "tau_r")) == commands[k]
+    assert max(published) == 10  # the state after the last step went out too

@@ -18,6 +18,16 @@ Benchmarks (BENCHMARKS, in order):
   (`autopilot.mavlink_vehicle`) and the per-step cost of Rerun telemetry (`link.rerun_telemetry`).
 A benchmark whose module cannot be imported here is skipped with the reason; one that raises is
 reported as failed (exit status 1) and the others still run.
+
+Calibration units: absolute figures move by a factor of about 5 between machines of one kind (and
+with the other load on a shared one), so every run also times a fixed pure-Python workload,
+CALIBRATION_WORKLOAD (`sum(range(1000))`), the way `python3 -m timeit` does (the best of 5
+repeats of an auto-ranged loop), before the first benchmark, between benchmarks and after the
+last. The figures of a benchmark are reported in the mean of the timings just before and just
+after it (the load of a shared machine changes during a run), 1 cal, next to their absolute
+values (`calibrated`, `cal_us`): a time in cal (multiples of the workload's time), a rate per cal
+(what gets done in the time of one workload), a count or ratio unchanged (no time in it). The
+median of all the timings is the run's unit as a whole.
 """
 
 from __future__ import annotations
@@ -32,8 +42,9 @@ import statistics
 import sys
 import tempfile
 import time
+import timeit
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -57,6 +68,51 @@ class Figure:
     repeats: int
     target: str = ""
     note: str = ""
+    cal_median: float | None = None  # the figure in calibration units (`calibrated`), if it has a time in it
+    cal_low: float | None = None
+    cal_high: float | None = None
+    cal_unit: str = ""
+    cal_us: float | None = None  # the calibration unit these cal figures are in [us]
+
+
+CALIBRATION_WORKLOAD = "sum(range(1000))"
+"""The fixed pure-Python workload whose time is the calibration unit (1 cal) of a run."""
+
+#: how each unit converts to calibration units: (factor to seconds, exponent of time, unit in cal).
+#: A time (exponent 1) is divided by the unit, a rate (exponent -1) multiplied by it.
+CALIBRATED_UNITS: dict[str, tuple[float, int, str]] = {
+    "us": (1e-6, 1, "cal"),
+    "ms": (1e-3, 1, "cal"),
+    "s": (1.0, 1, "cal"),
+    "veh-s/s": (1.0, -1, "veh-s/cal"),
+    "runs/s": (1.0, -1, "runs/cal"),
+    "x real": (1.0, -1, "sim-s/cal"),
+}
+
+
+_CALIBRATION_LOOPS: list[int] = []  # the loop count auto-ranged by the first calibration of the process
+
+
+def calibration_seconds(repeats: int = 5) -> float:
+    """Seconds of one CALIBRATION_WORKLOAD, timed as `python3 -m timeit` does: a loop count
+    auto-ranged to >= 0.2 s (once per process; later calibrations reuse it), the best of
+    `repeats` loops."""
+    timer = timeit.Timer(CALIBRATION_WORKLOAD)
+    if not _CALIBRATION_LOOPS:
+        _CALIBRATION_LOOPS.append(timer.autorange()[0])
+    number = _CALIBRATION_LOOPS[0]
+    return min(timer.repeat(repeats, number)) / number
+
+
+def calibrated(figure: Figure, unit_s: float) -> Figure:
+    """`figure` with its value in calibration units of `unit_s` seconds (unchanged for a count
+    or a ratio, whose units have no time in them)."""
+    if figure.unit not in CALIBRATED_UNITS or not unit_s > 0:
+        return figure
+    to_seconds, exponent, unit = CALIBRATED_UNITS[figure.unit]
+    scale = (to_seconds / unit_s) ** exponent
+    return replace(figure, cal_median=figure.median * scale, cal_low=figure.low * scale,
+                   cal_high=figure.high * scale, cal_unit=unit, cal_us=unit_s * 1e6)
 
 
 class BenchmarkSkipped(Exception):
@@ -89,7 +145,7 @@ def _figure(name: str, unit: str, samples: list[float], scale: float, target: st
 def bench_control_step(repeats: int) -> list[Figure]:
     """One control step: guidance + three fuzzy channels + law, on a helix-like state."""
     figures = []
-    for kind, target in ((SINGLE_INPUT, "<= 10 us"), (DOUBLE_INPUT, "")):
+    for kind, target in ((SINGLE_INPUT, "<= 0.5 cal (issue 15: half of 1.0 cal)"), (DOUBLE_INPUT, "")):
         case = helix_case()
         ctl = Controller(case.path, controller=kind)
         state = case.initial
@@ -121,17 +177,27 @@ def bench_helix_inprocess(repeats: int) -> list[Figure]:
 def bench_batch_helix(repeats: int, vehicles: int = 1000, duration: float = 60.0) -> list[Figure]:
     """The paper helix flown by `vehicles` vehicles at once for `duration` simulated seconds, each
     vehicle with its own sigma and lambda (as in a sweep): vehicle-seconds per wall-second. The
-    batch is one process doing element-wise numpy, so this is also the figure per core."""
+    batch is one process doing element-wise numpy, so this is also the figure per core. Each
+    round also flies one vehicle in-process (`tools.simulate`, recording every step, as
+    `in-process 300 s helix`) for as long, and the ratio of the two throughputs is reported:
+    both are measured in the same round, so the machine's load cancels out of it."""
     from tools.batch import batch_gains, simulate_batch
 
     gains = batch_gains(vehicles, sigma=np.linspace(-0.15, 0.15, vehicles), lam=np.linspace(0.5, 1.5, vehicles))
-    samples = []
+    samples, single, ratio = [], [], []
     for _ in range(max(1, repeats // 3)):
         t0 = time.perf_counter()
         simulate_batch(helix_case(), vehicles, gains, duration=duration)
         samples.append(vehicles * duration / (time.perf_counter() - t0))
-    return [_figure(f"batch helix, {vehicles} vehicles", "veh-s/s", samples, 1.0, ">= 5000 per core",
-                    f"{duration:g} s of the helix per vehicle, 1 process (1 core)")]
+        t0 = time.perf_counter()
+        simulate(helix_case(), duration=duration)
+        single.append(duration / (time.perf_counter() - t0))
+        ratio.append(samples[-1] / single[-1])
+    note = f"{duration:g} s of the helix per vehicle, 1 process (1 core)"
+    return [_figure(f"batch helix, {vehicles} vehicles", "veh-s/s", samples, 1.0, ">= 5000 per core", note),
+            _figure("in-process helix, 1 vehicle", "veh-s/s", single, 1.0, "", note),
+            _figure(f"batch helix, {vehicles} vehicles vs 1 in-process", "x", ratio, 1.0,
+                    ">= 50 per core (issue 15)", "throughput ratio, same round")]
 
 
 def _sweep_plan(runs: int, duration: float) -> tuple[Any, Any]:
@@ -151,8 +217,9 @@ def bench_sweep_scaling(repeats: int, runs: int = 1000, duration: float = 62.0, 
     60 s) over sigma x lambda, in chunks of `chunk` vehicles, on local Dask clusters (127.0.0.1)
     of each worker count: runs per wall-second (cluster start-up and worker imports excluded),
     and the scaling of the largest worker count over the smallest. The clusters are started
-    together and the sweeps alternate between them (repeats // 3 rounds), so a change of the
-    machine's other load while the benchmark runs biases no worker count."""
+    together and the sweeps alternate between them (repeats // 7 rounds: one at the default 7
+    repeats, the sweeps being the longest part of `auv-bench`), so a change of the machine's other
+    load while the benchmark runs biases no worker count."""
     require("distributed", "the Dask cluster")
     from contextlib import ExitStack
 
@@ -166,7 +233,7 @@ def bench_sweep_scaling(repeats: int, runs: int = 1000, duration: float = 62.0, 
         clients = {n: stack.enter_context(dask_client(workers=n)) for n in workers}
         for client in clients.values():
             client.run(importlib.import_module, "tools.sweep")  # imports done before the clock starts
-        for _ in range(max(1, repeats // 3)):
+        for _ in range(max(1, repeats // 7)):
             for n, client in clients.items():
                 result = run_sweep(client, plan, settings, chunk_size=chunk, progress=False)
                 if result.missing or result.errors:
@@ -186,7 +253,7 @@ def bench_sweep_scaling(repeats: int, runs: int = 1000, duration: float = 62.0, 
 
 
 def _launch(lockstep: bool, speedup: float, duration: float, must_complete: bool = True,
-            rt_priority: int = 0) -> dict[str, Any]:
+            rt_priority: int = 0, no_rerun: bool = False) -> dict[str, Any]:
     """One 3-process helix flight (hub, plant, autopilot) over CAN with tools.launch:
     {"autopilot": stats, "plant": stats, "wall_s": launch wall time, "outcome": ...}.
 
@@ -200,7 +267,7 @@ def _launch(lockstep: bool, speedup: float, duration: float, must_complete: bool
         result = launch.run(argparse.Namespace(
             scenario="helix", run_dir=run_dir, lockstep=lockstep, speedup=speedup, duration=duration,
             can_fd=True, can_channel=None, log_level="WARNING", timeout=timeout, autopilot_arg=[],
-            rt_priority=rt_priority))
+            rt_priority=rt_priority, no_rerun=no_rerun))
         paths = {role: run_dir / f"{role}_stats.json" for role in ("autopilot", "plant")}
         if (must_complete and result["outcome"] != "completed") or not all(p.exists() for p in paths.values()):
             logs = {p.name: p.read_text()[-400:] for p in run_dir.glob("*.log")}
@@ -210,15 +277,177 @@ def _launch(lockstep: bool, speedup: float, duration: float, must_complete: bool
 
 
 def bench_lockstep_can(repeats: int, duration: float = 60.0) -> list[Figure]:
-    """The helix for `duration` s as 3 processes in lockstep over CAN (tools.launch): simulated
-    seconds per wall-second of the autopilot loop, and the wall time of the whole launch."""
+    """The helix for `duration` s as 3 processes in lockstep over CAN (tools.launch, as `auv-run`
+    flies it: Rerun recording and CSVs on): simulated seconds per wall-second of the autopilot
+    loop, the wall time per step, and the wall time of the whole launch."""
     flights = [_launch(True, 1.0, duration) for _ in range(max(1, repeats // 3))]
     frames = flights[0]["autopilot"]["frames_sent"]
     note = f"{duration:g} s helix, CAN FD via the embedded hub, {frames} frames sent by the autopilot"
     return [_figure("lockstep helix over CAN, speed", "x real",
-                    [f["autopilot"]["sim_time_s"] / f["autopilot"]["wall_time_s"] for f in flights], 1.0, "", note),
+                    [f["autopilot"]["sim_time_s"] / f["autopilot"]["wall_time_s"] for f in flights], 1.0,
+                    ">= 50 (issue 15)", note),
+            _figure("lockstep helix over CAN, wall time per step", "us",
+                    [f["autopilot"]["wall_time_s"] / max(1, f["autopilot"]["steps"]) for f in flights], 1e6,
+                    "<= 400 us (50 x real at 20 ms)", "as above"),
             _figure(f"lockstep helix over CAN, {duration:g} s launch", "s", [f["wall_s"] for f in flights], 1.0, "",
                     "hub + plant + autopilot, start to stop")]
+
+
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of process `pid` so far (Linux /proc; NaN elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return math.nan
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _echo_client(url: str, answer_bytes: int) -> None:
+    """The far end of the transport probe (its own process): answer every frame with one frame
+    of `answer_bytes` bytes, as the autopilot answers a state with a command, until id 0x7FF."""
+    import can
+
+    from link.can_bus import open_bus
+
+    bus = open_bus("remote", url, fd=True)
+    reply = can.Message(arbitration_id=0x101, data=bytes(answer_bytes), is_fd=True, bitrate_switch=True,
+                        is_extended_id=False)
+    try:
+        bus.wait_connected(10.0)
+        while (msg := bus.recv(10.0)) is not None and msg.arbitration_id != 0x7FF:
+            bus.send(reply)
+    finally:
+        bus.shutdown()
+
+
+def _transport_probe(round_trips: int) -> dict[str, float]:
+    """Round trips of a 64-byte FD frame (a NavigationState's size) answered by a 32-byte one (an
+    ActuatorCommand's) through a hub process, between this process and an echo process, both
+    python-can `remote` clients opened as the nodes open theirs (`link.can_bus.open_bus`), with no
+    encoding and no work at either end: the wall time per round trip, and the CPU time the hub and
+    the echo process spend per round trip (each round trip is two frames relayed by the hub)."""
+    import can
+
+    from link.can_bus import open_bus
+    launch = require("tools.launch", "the hub process")
+    with tempfile.TemporaryDirectory(prefix="auv-bench-can-") as tmp:
+        fleet = launch.Fleet(Path(tmp))
+        try:
+            url = launch.start_hub(fleet)
+            echo = fleet.start("echo", ["-c", f"from tools.bench import _echo_client; _echo_client({url!r}, 32)"])
+            bus = open_bus("remote", url, fd=True)
+            try:
+                bus.wait_connected(10.0)
+                state = can.Message(arbitration_id=0x100, data=bytes(64), is_fd=True, bitrate_switch=True,
+                                    is_extended_id=False)
+                answered = 0
+                deadline = time.monotonic() + 20.0
+                while answered < 50 and time.monotonic() < deadline:  # the echo client is up and answering
+                    bus.send(state)
+                    answered += bus.recv(0.2) is not None
+                hub_pid = fleet.children[0].pid
+                cpu0 = (_cpu_seconds(hub_pid), _cpu_seconds(echo.pid), time.process_time())
+                t0 = time.perf_counter()
+                for _ in range(round_trips):
+                    bus.send(state)
+                    if bus.recv(5.0) is None:
+                        raise RuntimeError("the echo client stopped answering through the hub")
+                wall = (time.perf_counter() - t0) / round_trips
+                cpu1 = (_cpu_seconds(hub_pid), _cpu_seconds(echo.pid), time.process_time())
+                bus.send(can.Message(arbitration_id=0x7FF, is_extended_id=False))
+            finally:
+                bus.shutdown()
+            echo.proc.wait(10.0)
+        finally:
+            fleet.stop()
+    hub, far, near = ((b - a) / round_trips for a, b in zip(cpu0, cpu1))
+    return {"wall": wall, "hub_cpu": hub, "echo_cpu": far, "near_cpu": near}
+
+
+def _node_costs(calls: int = 2000) -> dict[str, float]:
+    """In-process seconds of what the nodes do on the lockstep path per step, each timed alone
+    (best of 5 loops): the CAN contract's cantools encoding and decoding of each frame, the
+    python-can-remote client's websocket send of each frame (masking included) and read of it,
+    the plant's step (RK4 over one control period + the checks before publishing) and the
+    autopilot's control step."""
+    import socket
+
+    from can_remote.protocol import RemoteProtocolBase
+
+    from link.can_bus import client_websocket
+    from link.can_contract import Decoder, clamp_actuator, encode_actuator, encode_state
+    from link.can_hub import hub_websocket
+    from plant.node import invalid_state, published_values
+
+    def best(fn: Callable[[], object], n: int = calls) -> float:
+        return min(timeit.repeat(fn, number=n, repeat=5)) / n
+
+    case = helix_case()
+    values = published_values(case.initial)
+    state_frame = encode_state("fd", 7, 0.14, values)[0]
+    command_frame = encode_actuator("fd", 7, 0.14, 120.0, 10.0, -5.0, flags=5)[0]
+    decoder = Decoder("fd")
+    near, far = socket.socketpair()
+    try:  # the websockets of both hops as the project opens them (link.can_bus, link.can_hub)
+        client = RemoteProtocolBase(client_websocket(near))
+        hub_side = RemoteProtocolBase(hub_websocket(far))
+        ws_client = best(lambda: (client.send_msg(state_frame), hub_side.recv(1.0)))
+        ws_server = best(lambda: (hub_side.send_msg(state_frame), client.recv(1.0)))
+    finally:
+        near.close()
+        far.close()
+    plant = Plant(case.initial, profile=case.profile)
+    wrench = Wrench(120.0, 10.0, -5.0)
+    ctl = Controller(case.path)
+    ctl.step(case.initial)
+    return {
+        "encode_state": best(lambda: encode_state("fd", 7, 0.14, values)),
+        "decode_state": best(lambda: decoder.feed(state_frame)),
+        "encode_command": best(lambda: (clamp_actuator("fd", 120.0, 10.0, -5.0),
+                                        encode_actuator("fd", 7, 0.14, 120.0, 10.0, -5.0, flags=5))),
+        "decode_command": best(lambda: decoder.feed(command_frame)),
+        "ws_client_frame": ws_client,
+        "ws_hub_frame": ws_server,
+        "plant_step": best(lambda: (plant.advance(wrench, 0.02), invalid_state(plant.state)), 200),
+        "control_step": best(lambda: ctl.step(case.initial)),
+    }
+
+
+def bench_can_path(repeats: int, round_trips: int = 2000, duration: float = 20.0) -> list[Figure]:
+    """Where the time of one lockstep step over CAN goes (docs/benchmarks.md, "CAN lockstep
+    path"): the transport alone (a round trip through the hub process with no work at either
+    end, and the CPU the hub spends per round trip), the in-process cost of each piece of node
+    work on the path (`_node_costs`), and the lockstep helix flown without the Rerun recording
+    (its difference to `lockstep helix over CAN` is what the recording costs per step)."""
+    rounds = max(1, repeats // 3)
+    probes = [_transport_probe(round_trips) for _ in range(rounds)]
+    costs = [_node_costs() for _ in range(rounds)]
+    quiet = [_launch(True, 1.0, duration, no_rerun=True) for _ in range(rounds)]
+    note = f"{round_trips} round trips 64 B -> 32 B FD through the hub process, no work at either end"
+    figures = [
+        _figure("CAN path: transport round trip", "us", [p["wall"] for p in probes], 1e6, "", note),
+        _figure("CAN path: hub CPU per round trip", "us", [p["hub_cpu"] for p in probes], 1e6, "",
+                "2 frames relayed; /proc CPU time of the hub process"),
+        _figure("CAN path: each client's CPU per round trip", "us",
+                [0.5 * (p["echo_cpu"] + p["near_cpu"]) for p in probes], 1e6, "",
+                "python-can remote client: 1 frame sent, 1 received, no work"),
+    ]
+    labels = {
+        "encode_state": "plant: encode NavigationState (cantools)",
+        "decode_state": "autopilot: decode NavigationState (cantools)",
+        "encode_command": "autopilot: clamp + encode ActuatorCommand (cantools)",
+        "decode_command": "plant: decode ActuatorCommand (cantools)",
+        "ws_client_frame": "websocket client -> hub: send 64 B (masked) + read",
+        "ws_hub_frame": "websocket hub -> client: send 64 B + read",
+        "plant_step": "plant: RK4 over 20 ms + state checks",
+        "control_step": "autopilot: control step",
+    }
+    figures += [_figure(f"CAN path: {label}", "us", [c[key] for c in costs], 1e6, "",
+                        "in-process, each alone, best of 5 loops") for key, label in labels.items()]
+    figures.append(_figure("CAN path: lockstep wall time per step, no Rerun", "us",
+                           [f["autopilot"]["wall_time_s"] / max(1, f["autopilot"]["steps"]) for f in quiet], 1e6,
+                           "", f"{duration:g} s helix, --no-rerun (CSVs on)"))
+    return figures
 
 
 #: Real-time flights shared by the jitter and round-trip benchmarks:
@@ -291,7 +520,7 @@ def bench_realtime_jitter(repeats: int) -> list[Figure]:
     and missed deadlines per flight, and the autopilot's plant-lost events (commands it replaced by zero
     forces); under normal scheduling, then with hub, plant and autopilot under SCHED_FIFO
     RT_PRIORITY (where the machine permits it)."""
-    figures = _timer_floor(max(1, repeats // 3))
+    figures = _timer_floor(max(1, repeats // 7))
     for priority in (0, RT_PRIORITY):
         flights = _realtime_flights(max(1, repeats // 3), rt_priority=priority)
         applied = {f[role].get("rt_priority", 0) for f in flights for role in ("autopilot", "plant")}
@@ -427,6 +656,7 @@ BENCHMARKS: dict[str, Callable[[int], list[Figure]]] = {
     "batch": bench_batch_helix,
     "sweep": bench_sweep_scaling,
     "lockstep": bench_lockstep_can,
+    "canpath": bench_can_path,
     "jitter": bench_realtime_jitter,
     "roundtrip": bench_can_round_trip,
     "mission": bench_mission_upload,
@@ -465,47 +695,185 @@ def run_benchmarks(names: list[str], repeats: int) -> dict[str, Any]:
     skipped: list[dict[str, str]] = []
     failed: list[dict[str, str]] = []
     load_start = machine().get("load_average")
+    started = time.monotonic()
+    calibrations = [calibration_seconds()]
+    seconds: dict[str, float] = {}
+    units: dict[str, float] = {}  # figure name -> the calibration of its benchmark
     for name in names:
+        t0 = time.monotonic()
+        group: list[Figure] = []
         try:
-            figures.extend(BENCHMARKS[name](repeats))
+            group = BENCHMARKS[name](repeats)
         except BenchmarkSkipped as exc:
             skipped.append({"benchmark": name, "reason": str(exc)})
         except Exception as exc:  # report it and carry on with the others
             failed.append({"benchmark": name, "error": f"{type(exc).__name__}: {exc}"})
+        seconds[name] = round(time.monotonic() - t0, 2)
+        calibrations.append(calibration_seconds())
+        figures.extend(group)
+        # the load of a shared machine changes during a run: each benchmark's figures are in the
+        # mean of the timings just before and just after it
+        units.update({f.name: 0.5 * (calibrations[-2] + calibrations[-1]) for f in group})
+    unit = statistics.median(calibrations)
+    figures = [calibrated(f, units.get(f.name, unit)) for f in figures]
     info = machine()
     info["load_average_at_start"] = load_start  # other work on the machine skews the figures
     info["load_average_at_end"] = info.pop("load_average", None)
+    calibration = {"workload": CALIBRATION_WORKLOAD, "unit_us": unit * 1e6,
+                   "samples_us": [round(c * 1e6, 3) for c in calibrations]}
     return {"machine": info, "repeats": repeats, "date": time.strftime("%Y-%m-%d %H:%M:%S %z"),
+            "calibration": calibration, "wall_s": round(time.monotonic() - started, 1), "benchmark_s": seconds,
             "figures": [asdict(f) for f in figures], "skipped": skipped, "failed": failed}
 
 
+def _cal(value: float | None) -> str:
+    return "" if value is None else f"{value:.4g}"
+
+
 def format_table(figures: list[Figure]) -> str:
-    lines = [f"{'benchmark':<44}{'median':>12}{'min..max':>24}  {'unit':<8}{'target'}"]
+    lines = [f"{'benchmark':<44}{'median':>12}{'min..max':>24}  {'unit':<8}{'in cal':>12}  {'cal unit':<10}{'target'}"]
     for f in figures:
         spread = f"{f.low:.4g}..{f.high:.4g}"
-        lines.append(f"{f.name:<44}{f.median:>12.4g}{spread:>24}  {f.unit:<8}{f.target}")
+        lines.append(f"{f.name:<44}{f.median:>12.4g}{spread:>24}  {f.unit:<8}{_cal(f.cal_median):>12}  "
+                     f"{f.cal_unit:<10}{f.target}")
     return "\n".join(lines)
 
 
+CALIBRATION_TEXT = (
+    "Calibration unit (cal): absolute figures move by a factor of about 5 between machines of one kind, and "
+    "with the other load on a shared machine, so each run also times the fixed pure-Python workload "
+    "`{workload}` as `python3 -m timeit` does (best of 5 repeats of an auto-ranged loop), before the first "
+    "benchmark, between benchmarks and after the last; a benchmark's figures are in 1 cal = the mean of the "
+    "timings just before and just after it (the `cal us` column: the load of a shared machine changes during a "
+    "run). Every figure is also given in cal: a time as a multiple of the workload's time (a control step of "
+    "0.5 cal costs half a `{workload}`), a rate per cal (vehicle-seconds, runs, simulated seconds done in "
+    "the time of one workload); counts and ratios have no time in them and stay as they are. Compare figures across "
+    "machines in cal, within one run in either.")
+
+
+CAN_PATH_TEXT = """\
+## CAN lockstep path
+
+One lockstep step is a chain: the plant publishes NavigationState k (64-byte FD frame), the hub
+relays it, the autopilot decodes it, runs the control step and sends ActuatorCommand k (32
+bytes), the hub relays it, the plant decodes it, integrates 20 ms and publishes state k+1. Four
+websocket hops (client -> hub -> client, twice) and four process wake-ups per step, nothing in
+parallel. The table splits the step measured above (`lockstep helix over CAN`) with the
+`canpath` figures of the same run: the transport is the round trip of the probe (same frame
+sizes, no work at either end, wake-ups included); the node work is the sum of the pieces timed
+in-process; the rest is what neither contains (the CSV rows, the loop's bookkeeping, and the
+machine's other load delaying each wake-up); the Rerun recording is the difference to the flight
+without it.
+
+Before issue 15 (2026-12-16, same machine, load average 6, 1 cal = 13.9 us) a step took 1152 us
+(83 cal): transport 245 us (18 cal) with 140 us of hub CPU per round trip (10 cal: the
+`virtual` bus deep-copied each frame into the other client's queue and woke that client's sender
+thread; the hub unmasked each byte in a Python loop), 47 us per client (python-can-remote masks
+each byte it sends in a Python loop), encoding 24 us (1.7 cal) for a NavigationState and 32 us
+(2.3 cal) for an ActuatorCommand (cantools' strict re-check of values already checked, per-call
+DBC look-ups), decoding 15-22 us, the plant's RK4 59 us, the control step 22 us, and the plant
+wrote its CSV row and telemetry before publishing. Changed: the hub relays from the thread that
+read the frame, built once, without blocking (`link/can_hub.py`); both ends mask/unmask in one
+integer operation (`link/can_bus.py`, `link/can_hub.py`); the contract caches the DBC look-ups
+and skips the strict re-check and the identity scaling (`link/can_contract.py`); the plant
+publishes before its bookkeeping (`plant/node.py`). python-can (`remote` interface) stays the
+interface and the frames on the wire are the same.
+
+The calibration measures how fast this machine computes, not how soon it wakes a process that
+a frame has arrived for: on a shared 2-core machine "the rest" grows with the other load (four
+wake-ups per step), and so do the lockstep figures in cal. The CPU figures (hub, clients,
+encoding, node work) compare across runs and machines in cal; the lockstep speed compares only
+at a similar load average (in the machine table).
+"""
+
+
+def can_path_breakdown(report: dict[str, Any]) -> list[str]:
+    """The CAN_PATH_TEXT table for `report`: the lockstep step split into transport, node work,
+    the rest and the Rerun recording (absolute and in cal); [] without the figures it needs."""
+    by_name = {f["name"]: f for f in report["figures"]}
+    need = ["lockstep helix over CAN, wall time per step", "CAN path: transport round trip",
+            "CAN path: lockstep wall time per step, no Rerun"]
+    if not all(n in by_name for n in need):
+        return []
+    unit_us = (report.get("calibration") or {}).get("unit_us") or math.nan
+
+    def value(name: str) -> tuple[float, float]:
+        """(us, cal) of the figure `name`: in its own benchmark's calibration; (0, 0) if absent."""
+        f = by_name.get(name)
+        if f is None:
+            return 0.0, 0.0
+        cal = f.get("cal_median")
+        return f["median"], cal if cal is not None else f["median"] / unit_us
+
+    def total(*names: str) -> tuple[float, float]:
+        parts = [value(n) for n in names]
+        return sum(p[0] for p in parts), sum(p[1] for p in parts)
+
+    def minus(a: tuple[float, float], *others: tuple[float, float]) -> tuple[float, float]:
+        return a[0] - sum(o[0] for o in others), a[1] - sum(o[1] for o in others)
+
+    step = value("lockstep helix over CAN, wall time per step")
+    quiet = value("CAN path: lockstep wall time per step, no Rerun")
+    transport = value("CAN path: transport round trip")
+    clients = value("CAN path: each client's CPU per round trip")
+    plant = total(*(f"CAN path: {k}" for k in ("plant: decode ActuatorCommand (cantools)",
+                                               "plant: RK4 over 20 ms + state checks",
+                                               "plant: encode NavigationState (cantools)")))
+    autopilot = total(*(f"CAN path: {k}" for k in ("autopilot: decode NavigationState (cantools)",
+                                                   "autopilot: control step",
+                                                   "autopilot: clamp + encode ActuatorCommand (cantools)")))
+    rows = [
+        ("transport: 4 websocket hops through the hub, 4 wake-ups (probe round trip)", transport),
+        ("... of which the hub's CPU", value("CAN path: hub CPU per round trip")),
+        ("... of which the two clients' CPU", (2 * clients[0], 2 * clients[1])),
+        ("plant: decode command + RK4 20 ms + checks + encode state", plant),
+        ("autopilot: decode state + control step + clamp and encode command", autopilot),
+        ("the rest: CSV rows, loop bookkeeping, wake-ups delayed by other load",
+         minus(quiet, transport, plant, autopilot)),
+        ("Rerun recording (step with it - step without)", minus(step, quiet)),
+        ("lockstep step as `auv-run` flies it (Rerun and CSVs on)", step),
+    ]
+    lines = ["", CAN_PATH_TEXT, "| part of one lockstep step | us | cal | share of the step |",
+             "| --- | ---: | ---: | ---: |"]
+    for label, (us, cal) in rows:
+        lines.append(f"| {label} | {us:.4g} | {cal:.3g} | {100 * us / step[0]:.0f} % |")
+    return lines
+
+
 def markdown(report: dict[str, Any]) -> str:
-    """The report as a Markdown page: machine, figures with spread and targets, skipped/failed."""
+    """The report as a Markdown page: machine, calibration, figures with spread (absolute and in
+    calibration units) and targets, skipped/failed, and the notes on what the figures measure."""
     m = report["machine"]
+    cal = report.get("calibration")
     lines = ["# Benchmarks", "",
              "Generated by `auv-bench --markdown docs/benchmarks.md` (`tools/bench.py`) from its JSON report; "
              "do not edit by hand. Median and min..max over the repeats; targets beside them.", "",
-             f"Run {report.get('date', '')}, {report.get('repeats', '')} repeats.", "",
-             "| machine | |", "| --- | --- |"]
+             f"Run {report.get('date', '')}, {report.get('repeats', '')} repeats"
+             + (f", {report['wall_s']:g} s for the whole run." if "wall_s" in report else "."), ""]
+    if cal:
+        samples = cal.get("samples_us", [])
+        lines += [CALIBRATION_TEXT.format(workload=cal["workload"]), "",
+                  f"**1 cal = {cal['unit_us']:.4g} us** in this run as a whole (median of {len(samples)} timings of "
+                  f"`{cal['workload']}`, {min(samples):.4g}..{max(samples):.4g} us).", ""]
+    lines += ["| machine | |", "| --- | --- |"]
     lines += [f"| {k} | {v} |" for k, v in m.items()]
-    lines += ["", "| benchmark | median | min..max | unit | repeats | target | note |",
-              "| --- | ---: | ---: | --- | ---: | --- | --- |"]
+    if report.get("benchmark_s"):
+        lines += ["", "| benchmark group | wall s |", "| --- | ---: |"]
+        lines += [f"| {k} | {v:g} |" for k, v in report["benchmark_s"].items()]
+    lines += ["", "| benchmark | median | min..max | unit | median in cal | min..max in cal | cal unit | cal us "
+              "| repeats | target | note |",
+              "| --- | ---: | ---: | --- | ---: | ---: | --- | ---: | ---: | --- | --- |"]
     previous = None
     for f in report["figures"]:
         note = f.get("note", "")
         shown = "as above" if note and note == previous else note
         previous = note
-        cells = (f["name"], f"{f['median']:.4g}", f"{f['low']:.4g}..{f['high']:.4g}", f["unit"], str(f["repeats"]),
-                 f["target"], shown)
+        has_cal = f.get("cal_median") is not None
+        cells = (f["name"], f"{f['median']:.4g}", f"{f['low']:.4g}..{f['high']:.4g}", f["unit"],
+                 _cal(f.get("cal_median")), f"{f['cal_low']:.4g}..{f['cal_high']:.4g}" if has_cal else "",
+                 f.get("cal_unit", ""), _cal(f.get("cal_us")), str(f["repeats"]), f["target"], shown)
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    lines += can_path_breakdown(report)
     for title, key, field in (("Skipped", "skipped", "reason"), ("Failed", "failed", "error")):
         if report.get(key):
             lines += ["", f"## {title}", ""] + [f"- `{s['benchmark']}`: {s[field]}" for s in report[key]]
