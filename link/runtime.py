@@ -36,6 +36,11 @@ class CommandParser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
+    def _add_action(self, action: argparse.Action) -> argparse.Action:
+        if action.help is None and action.option_strings and not (action.nargs == 0 or action.default is None):
+            action.help = "default: %(default)s"  # argparse prints no help line for an option without help
+        return super()._add_action(action)
+
 
 def positive_float(text: str) -> float:
     """argparse type: a finite number > 0 (a speedup, a period, a timeout)."""

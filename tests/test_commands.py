@@ -17,9 +17,15 @@ import pytest
 from autopilot.process import parser as autopilot_parser
 from link.can_hub import main as hub_main
 from plant.process import parser as plant_parser
+from tools.bench import parser as bench_parser
 from tools.cases import case_to_scenario, helix_case
+from tools.demo import parser as demo_parser
+from tools.gcs import parser as gcs_parser
 from tools.launch import Fleet, node_args, start_hub
 from tools.launch import parser as run_parser
+from tools.paper_tables import parser as paper_parser
+from tools.run_case import case_parser
+from tools.sweep import parser as sweep_parser
 from tools.vehicle import parser as vehicle_parser
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,15 +57,26 @@ def hub_parser() -> argparse.ArgumentParser:
     return seen[0]
 
 
-@pytest.mark.parametrize("name", sorted(MODULES))
+PARSERS = {"auv-run": run_parser, "auv-plant": plant_parser, "auv-autopilot": autopilot_parser,
+           "auv-vehicle": vehicle_parser, "auv-hub": hub_parser, "auv-case": case_parser, "auv-demo": demo_parser,
+           "auv-gcs": gcs_parser, "auv-sweep": sweep_parser, "auv-paper": paper_parser, "auv-bench": bench_parser}
+
+
+def test_every_console_script_has_its_parser_checked() -> None:
+    import tomllib
+
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    assert set(scripts) == set(PARSERS)
+
+
+@pytest.mark.parametrize("name", sorted(PARSERS))
 def test_every_option_of_the_command_says_its_default_in_help(name: str) -> None:
-    p = {"auv-run": run_parser, "auv-plant": plant_parser, "auv-autopilot": autopilot_parser,
-         "auv-vehicle": vehicle_parser, "auv-hub": hub_parser}[name]()
+    p = PARSERS[name]()
     assert p.prog == name  # the usage line names the command the user typed
     formatter = p._get_formatter()
     silent = [action.option_strings[0] for action in p._actions
               if action.option_strings and action.nargs != 0 and not action.required
-              and "default" not in formatter._expand_help(action)]
+              and (action.help is None or "default" not in formatter._expand_help(action))]  # None: no line
     assert silent == []
 
 

@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from autopilot.control import DOUBLE_INPUT, SINGLE_INPUT, Controller
+from link.runtime import CommandParser
 from link.vehicle import Wrench
 from plant.plant import Plant
 from tools.cases import helix_case
@@ -880,14 +881,19 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def parser() -> CommandParser:
+    p = CommandParser(prog="auv-bench", description=__doc__)
+    p.add_argument("--only", action="append", choices=list(BENCHMARKS), help="run only these (default: all)")
+    p.add_argument("--repeats", type=int, default=7, help="repetitions of each timed benchmark")
+    p.add_argument("--json", type=Path, default=Path("runs/benchmarks.json"), help="where the report is written")
+    p.add_argument("--markdown", type=Path, default=None, help="also write the report as Markdown here (default: no)")
+    p.add_argument("--from-json", type=Path, default=None,
+                   help="render this earlier report; run nothing (default: run the benchmarks)")
+    return p
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="auv-bench", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--only", action="append", choices=list(BENCHMARKS), help="run only these")
-    p.add_argument("--repeats", type=int, default=7)
-    p.add_argument("--json", type=Path, default=Path("runs/benchmarks.json"))
-    p.add_argument("--markdown", type=Path, default=None, help="also write the report as Markdown here")
-    p.add_argument("--from-json", type=Path, default=None, help="render this earlier report; run nothing")
+    p = parser()
     args = p.parse_args(argv)
     if args.from_json is not None:
         report = json.loads(args.from_json.read_text())

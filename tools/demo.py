@@ -26,6 +26,7 @@ import numpy as np
 from autopilot.param_store import ParamRejected, ParamStore, parse_param_assignments
 from autopilot.record import COLUMNS
 from link.rerun_telemetry import new_recording_id
+from link.runtime import CommandParser
 from plant.process import add_environment_arguments
 from tools.cases import case_to_scenario, helix_case
 from tools.gcs import GcsError, GroundStation, Item, fly, read_mission
@@ -54,8 +55,7 @@ def free_udp_port() -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="auv-demo", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = CommandParser(prog="auv-demo", description=__doc__)
     p.add_argument("--mission", type=Path, default=DEFAULT_MISSION, help="QGC WPL 110 or .plan file")
     p.add_argument("--run-dir", type=Path, default=None, help="default runs/mission-<time>")
     clock = p.add_mutually_exclusive_group()
@@ -70,7 +70,7 @@ def parser() -> argparse.ArgumentParser:
                    help="set a vehicle parameter before the mission, e.g. NAV_SPEED=3 (repeatable)")
     p.add_argument("--no-rerun", action="store_true", help="no Rerun recording")
     p.add_argument("--rerun-connect", default=None, metavar="URL",
-                   help="also stream live to a viewer you started (rerun+http://127.0.0.1:9876/proxy)")
+                   help="also stream live to a viewer you started (rerun+http://127.0.0.1:9876/proxy; default: none)")
     add_environment_arguments(p)
     return p
 

@@ -38,6 +38,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.modes import Identity, Mode, custom_mode, mode_from_custom
 from link.mavlink_signing import key_from_text
+from link.runtime import CommandParser
 
 GLOBAL_FRAMES = {mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_INT,
                  mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
@@ -663,8 +664,7 @@ def _count(text: str) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="auv-gcs", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = CommandParser(prog="auv-gcs", description=__doc__)
     p.add_argument("--connect", default="udpin:127.0.0.1:14550", help="pymavlink connection string")
     p.add_argument("--sysid", type=int, default=1, help="vehicle system id")
     p.add_argument("--timeout", type=_positive, default=10.0,
@@ -672,7 +672,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--mission-timeout", type=_positive, default=600.0,
                    help="wall seconds to follow a mission (fly)")
     p.add_argument("--signing-key", default=None, metavar="PASSPHRASE",
-                   help="sign with this key (64 hex digits, or a passphrase hashed as MAVProxy does)")
+                   help="sign with this key (64 hex digits, or a passphrase hashed as MAVProxy does; "
+                        "default: unsigned)")
     sub = p.add_subparsers(dest="action", required=True)
     sub.add_parser("upload", help="upload a mission file").add_argument("mission", type=Path)
     sub.add_parser("fly", help="upload, check, arm, start and follow a mission").add_argument("mission", type=Path)

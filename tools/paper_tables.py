@@ -10,7 +10,6 @@ Last, the single- and double-input controllers are compared (response and cost p
 
 from __future__ import annotations
 
-import argparse
 import timeit
 from dataclasses import astuple
 
@@ -19,6 +18,7 @@ import numpy as np
 from autopilot.control import DOUBLE_INPUT
 from autopilot.fuzzy import double_input_output, fuzzy_surface, signed_distance, surface_output
 from autopilot.params import Gains
+from link.runtime import CommandParser
 from tools.batch import batch_gains, simulate_batch
 from tools.cases import line_case
 from tools.criteria import batch_line_criteria
@@ -141,11 +141,15 @@ def controller_comparison(lam: float = 0.5) -> list[str]:
     return lines
 
 
+def parser() -> CommandParser:
+    p = CommandParser(prog="auv-paper", description=__doc__)
+    p.add_argument("--convergence", action="store_true",
+                   help="print the convergence of the drops with the control period instead")
+    return p
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="auv-paper", description=__doc__)
-    parser.add_argument("--convergence", action="store_true",
-                        help="print the convergence of the drops with the control period instead")
-    if parser.parse_args(argv).convergence:
+    if parser().parse_args(argv).convergence:
         print("\n".join(convergence_table()))
         return 0
     out = ["Table 5 (a = 0.2)"] + fuzzy_table(0.5, TABLE5[0.5])

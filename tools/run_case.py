@@ -14,6 +14,7 @@ from autopilot.control import DOUBLE_INPUT, SINGLE_INPUT
 from autopilot.param_store import parse_param_assignments
 from autopilot.params import Gains
 from autopilot.record import COLUMNS
+from link.runtime import CommandParser
 from tools.cases import CASES
 from tools.metrics import format_steady, line_criteria, steady_figures
 from tools.simulate import Run, simulate
@@ -29,10 +30,12 @@ def write_csv(run: Run, path: Path) -> Path:
 
 
 def case_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="auv-case", description=__doc__)
+    p = CommandParser(prog="auv-case", description=__doc__)
     p.add_argument("case", choices=sorted(CASES), help="section 4 case")
-    p.add_argument("--sigma", type=float, default=None, help="asymmetry sigma (Table 2)")
-    p.add_argument("--lambda", dest="lam", type=float, default=None, help="slope lambda (eq 24)")
+    p.add_argument("--sigma", type=float, default=None,
+                   help="asymmetry sigma (Table 2; default: the case's, FUZ_SIGMA)")
+    p.add_argument("--lambda", dest="lam", type=float, default=None,
+                   help="slope lambda (eq 24; default: the case's, FUZ_LAMBDA)")
     p.add_argument("--controller", choices=(SINGLE_INPUT, DOUBLE_INPUT), default=SINGLE_INPUT)
     p.add_argument("--control-period", type=float, default=0.02, help="[s]")
     p.add_argument("--plant-step", type=float, default=0.01, help="RK4 step [s]")
@@ -45,7 +48,7 @@ def case_parser() -> argparse.ArgumentParser:
                         "--rerun-connect is given)")
     p.add_argument("--rerun-connect", default=None, metavar="URL",
                    help="stream live to a Rerun viewer you started, e.g. "
-                        "rerun+http://127.0.0.1:9876/proxy")
+                        "rerun+http://127.0.0.1:9876/proxy (default: none)")
     p.add_argument("--no-rerun", action="store_true", help="no Rerun recording")
     return p
 

@@ -47,6 +47,8 @@ from typing import Any
 
 import numpy as np
 
+from link.runtime import CommandParser
+
 try:
     import pandas as pd
 except ImportError:  # the `sweep` extra is not installed: main() says so in one line
@@ -524,12 +526,12 @@ def summary(plan: Plan, settings: SweepSettings, result: SweepResult, cluster: d
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="auv-sweep", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = CommandParser(prog="auv-sweep", description=__doc__)
     p.add_argument("case", nargs="?", default="line", choices=sorted(CASES), help="paper case (default line)")
     p.add_argument("--grid", action="append", default=[], metavar="NAME=VALUES",
                    help="swept axis: START:STOP:COUNT or A,B,C")
-    p.add_argument("--random", type=int, default=None, metavar="N", help="N runs drawn uniformly in the --range")
+    p.add_argument("--random", type=int, default=None, metavar="N",
+                   help="N runs drawn uniformly in the --range (default: the --grid)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random sample (default 0)")
     p.add_argument("--range", action="append", default=[], metavar="NAME=LOW:HIGH", help="range of --random")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="fixed setting for all runs")
@@ -540,7 +542,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--chunk", type=int, default=None, help=f"vehicles per task (default ~4 tasks per worker, "
                                                            f"<= {MAX_AUTO_CHUNK})")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: cores)")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="use this Dask scheduler instead")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="use this Dask scheduler (default: a local cluster)")
     p.add_argument("--dashboard", default="127.0.0.1:0", metavar="HOST:PORT",
                    help="local cluster dashboard address (default a free loopback port)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/sweep-<case>-<time>)")
