@@ -82,18 +82,24 @@ def add_run_arguments(parser: argparse.ArgumentParser, scenario_required: bool =
                        help="scenario JSON file (auv-run writes one) or a paper case: helix, line"
                             + ("" if scenario_required else " (default: none)"))
     group.add_argument("--run-dir", type=Path, default=Path("runs/latest"), help="where logs and figures go")
-    clock = group.add_mutually_exclusive_group()
-    clock.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
-                       help="deterministic lockstep clock (the default)")
-    clock.add_argument("--realtime", dest="lockstep", action="store_false", help="wall-clock paced")
-    group.add_argument("--speedup", type=positive_float, default=1.0, help="real time only: run N times faster")
-    group.add_argument("--duration", type=non_negative_float, default=None,
-                       help="simulated seconds (default: the scenario's; none: until stopped)")
+    add_clock_arguments(group, "none: until stopped")
     group.add_argument("--control-period", type=positive_float, default=None,
                        help="[s] (default: the scenario's, else 0.02)")
     group.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
                        help="of the process's log (stderr)")
     add_priority_argument(group)
+
+
+def add_clock_arguments(parser: Any, no_duration: str = "") -> None:
+    """--lockstep (the default) or --realtime, --speedup, --duration (`no_duration`: what none means)."""
+    clock = parser.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                       help="deterministic lockstep clock, as fast as the machine allows (the default)")
+    clock.add_argument("--realtime", dest="lockstep", action="store_false", help="wall-clock paced")
+    parser.add_argument("--speedup", type=positive_float, default=1.0, help="real time only: run N times faster")
+    after = f"; {no_duration}" if no_duration else ""
+    parser.add_argument("--duration", type=non_negative_float, default=None,
+                        help=f"simulated seconds (default: the scenario's{after})")
 
 
 def add_priority_argument(parser) -> None:

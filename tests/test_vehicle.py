@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -15,16 +14,13 @@ import pytest
 from pymavlink import mavutil
 
 from autopilot.param_store import ParamStore
+from tools.demo import free_udp_port
 from tools.gcs import GroundStation, read_mission, same_item
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "examples" / "helix.waypoints"
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def child_env() -> dict[str, str]:

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from link.can_bus import IN_PROCESS_INTERFACES
-from link.runtime import CommandParser, make_run_dir, non_negative_float, positive_float
+from link.runtime import CommandParser, add_clock_arguments, make_run_dir, positive_float
 from plant.environment import environment_from_options
 from plant.process import add_environment_arguments
 from tools.cases import load_scenario
@@ -267,13 +267,7 @@ def parser() -> argparse.ArgumentParser:
     p = CommandParser(prog="auv-run", description=__doc__)
     p.add_argument("scenario", nargs="?", default="helix", help="scenario file or paper case (helix, line)")
     p.add_argument("--run-dir", type=Path, default=None, help="default runs/<scenario>-<time>")
-    clock = p.add_mutually_exclusive_group()
-    clock.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
-                       help="deterministic lockstep clock, as fast as the machine allows (the default)")
-    clock.add_argument("--realtime", dest="lockstep", action="store_false", help="wall-clock paced")
-    p.add_argument("--speedup", type=positive_float, default=1.0, help="real time only: run N times faster")
-    p.add_argument("--duration", type=non_negative_float, default=None,
-                   help="simulated seconds (default: the scenario's)")
+    add_clock_arguments(p)
     add_can_choice(p)
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
                    help="of the processes' logs (RUN_DIR/<process>.log)")
