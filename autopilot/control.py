@@ -28,11 +28,12 @@ Angle differences are wrapped so psi_d crossing +-pi does not kick the derivativ
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
+from autopilot.elementwise import ARRAY, SCALAR, Elementary, saturate_float
 from autopilot.fuzzy import (
     FuzzySurface,
     SurfaceTable,
@@ -40,7 +41,6 @@ from autopilot.fuzzy import (
     fuzzy_surface,
     signed_distance,
     surface_output,
-    surface_output_array,
 )
 from autopilot.geometry import wrap_angle
 from autopilot.guidance import Guidance, guidance
@@ -74,14 +74,8 @@ def desired_rates(theta_d_dot: float, psi_d_dot: float, e_theta: float, e_psi: f
             psi_d_dot + k_psi * e_psi + (1.0 - 1.0 / cos(theta)) * r)
 
 
-def saturate(value: float, limit: float) -> float:
-    """value clamped to [-limit, limit]; a non-finite value becomes 0 (never reaches a wire).
-    Element-wise for numpy arrays."""
-    if isinstance(value, np.ndarray):
-        return np.where(np.isfinite(value), np.clip(value, -limit, limit), 0.0)
-    if not math.isfinite(value):
-        return 0.0
-    return -limit if value < -limit else (limit if value > limit else value)
+#: value clamped to [-limit, limit], a non-finite value 0 (floats; `ARRAY.saturate` for arrays).
+saturate = saturate_float
 
 
 NAN_GUIDANCE = Guidance(*(math.nan,) * len(Guidance._fields))
@@ -109,41 +103,19 @@ class ControlOutput(NamedTuple):
     wrench: Wrench
 
 
-class FilteredRate:
-    """Filtered derivative of one sampled signal (see module docstring), with its memory."""
-
-    __slots__ = ("previous", "rate", "angle")
-
-    def __init__(self, angle: bool = False) -> None:
-        self.previous = 0.0
-        self.rate = 0.0
-        self.angle = angle
-
-    def start(self, value: float) -> float:
-        """First sample: remember it, rate 0."""
-        self.previous, self.rate = value, 0.0
-        return 0.0
-
-    def update(self, value: float, keep: float, gain: float) -> float:
-        """D_k = keep D_k-1 + gain (x_k - x_k-1) with keep, gain = filter_coefficients(T, dt)."""
-        change = value - self.previous
-        if self.angle:
-            change = wrap_angle(change)
-        self.previous = value
-        self.rate = keep * self.rate + gain * change
-        return self.rate
+def filtered_rate(rate: float, change: float, keep: float, gain: float) -> float:
+    """The filtered derivative of a sampled signal (see module docstring):
+    D_k = keep D_k-1 + gain (x_k - x_k-1), with `change` = x_k - x_k-1 (wrapped for an angle)
+    and keep, gain = filter_coefficients(T, dt)."""
+    return keep * rate + gain * change
 
 
-def filter_coefficients(tau: float, span: float, xp=math) -> tuple[float, float]:
+def filter_coefficients(tau: float, span: float, xp: type[Elementary] = SCALAR) -> tuple[float, float]:
     """(keep, gain) of the filtered derivative D_k = keep D_k-1 + gain (x_k - x_k-1) over a
     sampling interval `span` [s]: the exact solution of T D' + D = x' for x linear between the
     samples, keep = e^(-span/T), gain = (1 - keep) / span (T = 0: keep 0, the pure difference).
-    `tau` may be an array (a batch)."""
-    if xp is math:
-        keep = math.exp(-span / tau) if tau > 0.0 else 0.0
-    else:
-        with np.errstate(divide="ignore"):
-            keep = np.exp(-span / np.asarray(tau, dtype=float))
+    `tau` may be an array (a batch, `xp=ARRAY`)."""
+    keep = xp.exp(-span / xp.maximum(tau, 1e-300))  # T = 0: e^-inf = 0
     return keep, (1.0 - keep) / span
 
 
@@ -166,18 +138,15 @@ def law_mean_over_hold(law: tuple, previous: tuple[tuple, ...], periods: int = 1
 
 #: Filtered signals, in the order the controller differentiates them.
 FILTERED = ("theta_d", "psi_d", "e_u", "e_q", "e_r", "u_d", "q_d", "r_d")
-
-
-def _new_filters() -> tuple[FilteredRate, ...]:
-    return tuple(FilteredRate(angle=name in ("theta_d", "psi_d")) for name in FILTERED)
+NO_RATES = (0.0,) * len(FILTERED)
 
 
 @dataclass
 class ControllerState:
     """Mutable state of the discrete controller: path position and the per-channel memories
-    (integrals of eq 26 with the fuzzy outputs they last added, the filtered derivatives in
-    FILTERED order, and the unsaturated law of up to the last two steps one period apart,
-    newest first, from which the held wrench is predicted)."""
+    (integrals of eq 26 with the fuzzy outputs they last added, the last samples and filtered
+    derivatives of the FILTERED signals in that order, and the unsaturated law of up to the last
+    two steps one period apart, newest first, from which the held wrench is predicted)."""
 
     path_index: int = 0
     w: float = 0.0
@@ -185,7 +154,8 @@ class ControllerState:
     integral_q: float = 0.0
     integral_r: float = 0.0
     started: bool = False
-    filters: tuple[FilteredRate, ...] = field(default_factory=_new_filters)
+    samples: tuple[float, ...] = (0.0,) * len(FILTERED)
+    rates: tuple[float, ...] = (0.0,) * len(FILTERED)
     fuzzy_previous: tuple[float, float, float] = (0.0, 0.0, 0.0)
     law_previous: tuple[tuple[float, float, float], ...] = ()
 
@@ -199,6 +169,7 @@ class Controller:
 
     With `batch=N` the same step runs on numpy arrays of N vehicles at once (state elements and
     any gain may be arrays of shape (N,)): single-input controller and one-segment paths only.
+    Every equation is the same function either way, given `autopilot.elementwise.SCALAR` or `ARRAY`.
     """
 
     def __init__(self, path: PathSequence, gains: Gains | None = None, dt: float = 0.02,
@@ -214,15 +185,14 @@ class Controller:
         self.model = model
         self.kind = controller
         self.batch = batch
-        self._xp = math if batch is None else np
+        self._xp = SCALAR if batch is None else ARRAY
         self.state = ControllerState()
         self.set_gains(gains or Gains())
 
     def set_gains(self, gains: Gains) -> None:
         self.gains = gains
         self.surface: FuzzySurface = fuzzy_surface(gains.sigma, gains.lam, gains.a)
-        if self.batch is not None:
-            self._table = SurfaceTable.of(self.surface, self.batch)
+        self._table = self.surface if self.batch is None else SurfaceTable.of(self.surface, self.batch)
         self._keep, self._gain = filter_coefficients(gains.deriv_tau, self.dt, self._xp)
 
     def set_path(self, path: PathSequence, index: int = 0, w: float = 0.0) -> None:
@@ -252,90 +222,97 @@ class Controller:
 
         On the first sample after a (re)start there is no previous sample: the derivatives are
         0, the integrals advance by k_f f dt and the wrench is not extrapolated."""
-        g = self.gains
-        cs = self.state
-        xp = self._xp
-        if xp is math and not math.isfinite(sum(state)):
+        g, cs, xp = self.gains, self.state, self._xp
+        if self.batch is None and not math.isfinite(sum(state)):
             # a non-finite sample: command nothing and keep every memory as it was
             return ControlOutput(NAN_GUIDANCE, cs.path_index, cs.w, *(math.nan,) * 13, ZERO_WRENCH)
-        speed = g.speed if speed_d is None else speed_d
         segment = self.path.segments[cs.path_index]
-        gd = guidance((state.x, state.y, state.z), state.u, state.v, state.w,
-                      segment.position(cs.w, xp), segment.derivative(cs.w, xp), g, speed, xp)
-        if xp is math:
-            if not -g.pitch_max <= gd.theta_d <= g.pitch_max:  # safety limit, not in the paper
-                gd = gd._replace(theta_d=g.pitch_max if gd.theta_d > 0 else -g.pitch_max)
+        gd = guidance((state.x, state.y, state.z), state.u, state.v, state.w, segment.position(cs.w, xp),
+                      segment.derivative(cs.w, xp), g, g.speed if speed_d is None else speed_d, xp)
+        theta_d, psi_d, u_d = gd.theta_d, gd.psi_d, gd.u_d
+        e_theta = wrap_angle(theta_d - state.theta)                                 # eq (20)
+        e_psi = wrap_angle(psi_d - state.psi)
+        started = cs.started
+        if started:
+            keep, gain = (self._keep, self._gain) if periods == 1 else \
+                filter_coefficients(g.deriv_tau, periods * self.dt, xp)
+            x0, d0 = cs.samples, cs.rates
+            theta_d_dot = filtered_rate(d0[0], wrap_angle(theta_d - x0[0]), keep, gain)
+            psi_d_dot = filtered_rate(d0[1], wrap_angle(psi_d - x0[1]), keep, gain)
         else:
-            gd = gd._replace(theta_d=np.clip(gd.theta_d, -g.pitch_max, g.pitch_max))
-        e_theta = wrap_angle(gd.theta_d - state.theta)                              # eq (20)
-        e_psi = wrap_angle(gd.psi_d - state.psi)
-        f_theta, f_psi, f_eu, f_eq, f_er, f_ud, f_qd, f_rd = cs.filters
-        if cs.started:
-            keep, gain = self._keep, self._gain
-            if periods != 1:
-                keep, gain = filter_coefficients(g.deriv_tau, periods * self.dt, xp)
-            theta_d_dot = f_theta.update(gd.theta_d, keep, gain)
-            psi_d_dot = f_psi.update(gd.psi_d, keep, gain)
-        else:
-            theta_d_dot = f_theta.start(gd.theta_d)
-            psi_d_dot = f_psi.start(gd.psi_d)
+            theta_d_dot = psi_d_dot = 0.0
         q_d, r_d = desired_rates(theta_d_dot, psi_d_dot, e_theta, e_psi, state.theta,
                                  state.r, g.k_theta, g.k_psi, xp.cos)               # eq (21)
         # not in the paper: a turn-back (e_psi near pi) asks for a yaw rate the vehicle cannot
         # follow without sliding sideways into the flow limits; the paper's cases stay inside
-        q_d, r_d = saturate(q_d, g.rate_max), saturate(r_d, g.rate_max)
-        e_u = gd.u_d - state.u                                                      # eq (22)
-        e_q = q_d - state.q
-        e_r = r_d - state.r
-        if cs.started:
-            rates = (f_eu.update(e_u, keep, gain), f_eq.update(e_q, keep, gain),
-                     f_er.update(e_r, keep, gain), f_ud.update(gd.u_d, keep, gain),
-                     f_qd.update(q_d, keep, gain), f_rd.update(r_d, keep, gain))
+        q_d, r_d = xp.saturate(q_d, g.rate_max), xp.saturate(r_d, g.rate_max)
+        e_u, e_q, e_r = u_d - state.u, q_d - state.q, r_d - state.r                 # eq (22)
+        samples = (theta_d, psi_d, e_u, e_q, e_r, u_d, q_d, r_d)
+        if started:
+            rates = (theta_d_dot, psi_d_dot, filtered_rate(d0[2], e_u - x0[2], keep, gain),
+                     filtered_rate(d0[3], e_q - x0[3], keep, gain), filtered_rate(d0[4], e_r - x0[4], keep, gain),
+                     filtered_rate(d0[5], u_d - x0[5], keep, gain), filtered_rate(d0[6], q_d - x0[6], keep, gain),
+                     filtered_rate(d0[7], r_d - x0[7], keep, gain))
         else:
-            rates = (f_eu.start(e_u), f_eq.start(e_q), f_er.start(e_r), f_ud.start(gd.u_d),
-                     f_qd.start(q_d), f_rd.start(r_d))
-        e_u_dot, e_q_dot, e_r_dot, u_d_dot, q_d_dot, r_d_dot = rates
-        if self.kind == SINGLE_INPUT:                                               # eq (25), (32)
-            surface, lam = self.surface, g.lam
-            d_u = signed_distance(g.k_e_u * e_u, g.k_edot_u * e_u_dot, lam)
-            d_q = signed_distance(g.k_e_q * e_q, g.k_edot_q * e_q_dot, lam)
-            d_r = signed_distance(g.k_e_r * e_r, g.k_edot_r * e_r_dot, lam)
-            if xp is math:
-                f_u = surface_output(surface, d_u)
-                f_q = surface_output(surface, d_q)
-                f_r = surface_output(surface, d_r)
-            else:
-                f_u, f_q, f_r = (surface_output_array(self._table, d) for d in (d_u, d_q, d_r))
-        else:                                                                       # Fig. 3
-            lam = g.lam
-            inputs = ((g.k_e_u * e_u, g.k_edot_u * e_u_dot), (g.k_e_q * e_q, g.k_edot_q * e_q_dot),
-                      (g.k_e_r * e_r, g.k_edot_r * e_r_dot))
-            d_u, d_q, d_r = (e for e, _ in inputs)          # recorded: the scaled errors
-            f_u, f_q, f_r = (double_input_output(e, e_dot, g.a, lam) for e, e_dot in inputs)
+            rates = NO_RATES
+        cs.samples, cs.rates = samples, rates
         dt = self.dt * periods
-        f_u0, f_q0, f_r0 = cs.fuzzy_previous if cs.started else (f_u, f_q, f_r)
-        cs.fuzzy_previous = (f_u, f_q, f_r)
-        cs.integral_u = cs.integral_u + g.k_f_u * (f_u + f_u0) * (0.5 * dt)       # eq (26)
-        cs.integral_q = cs.integral_q + g.k_f_q * (f_q + f_q0) * (0.5 * dt)
-        cs.integral_r = cs.integral_r + g.k_f_r * (f_r + f_r0) * (0.5 * dt)
-        tau_u0, tau_q0, tau_r0 = feedforward_terms(self.model, state.theta, state.u, state.v,
-                                                   state.w, state.q, state.r, xp.sin)
-        m = self.model
-        law = (tau_u0 + m.m11 * (u_d_dot + cs.integral_u),                         # eq (26)
-               tau_q0 + m.m55 * (q_d_dot + cs.integral_q),
-               tau_r0 + m.m66 * (r_d_dot + cs.integral_r))
-        held = law_mean_over_hold(law, cs.law_previous if cs.started else (), periods)
-        cs.law_previous = (law, cs.law_previous[0]) if cs.started and cs.law_previous and periods == 1 else (law,)
-        wrench = Wrench(saturate(held[0], g.tau_u_max), saturate(held[1], g.tau_q_max),
-                        saturate(held[2], g.tau_r_max))
+        d_u, d_q, d_r, f_u, f_q, f_r = self._fuzzy(e_u, e_q, e_r, rates[2], rates[3], rates[4])
+        wrench = self._law(state, (f_u, f_q, f_r), rates[5], rates[6], rates[7], dt, periods)
         index, w = cs.path_index, cs.w
-        if xp is math:
-            cs.path_index, cs.w = self.path.advance(index, w + gd.w_dot * dt)      # eq (10)
-        else:
-            cs.w = clamp_to_domain_start(w + gd.w_dot * dt, xp)
+        cs.path_index, cs.w = self._advance(index, w + gd.w_dot * dt)               # eq (10)
         cs.started = True
         return ControlOutput(gd, index, w, e_theta, e_psi, q_d, r_d, e_u, e_q, e_r,
                              d_u, d_q, d_r, f_u, f_q, f_r, wrench)
+
+    def _fuzzy(self, e_u: float, e_q: float, e_r: float, e_u_dot: float, e_q_dot: float,
+               e_r_dot: float) -> tuple[float, ...]:
+        """The three channels' fuzzy inputs and outputs (d_u, d_q, d_r, f_u, f_q, f_r): the signed
+        distances of eq (25) and the surface of eq (32), or for the double-input controller the
+        scaled errors and Fig. 3's output."""
+        g = self.gains
+        lam = g.lam
+        if self.kind == SINGLE_INPUT:                                               # eq (25), (32)
+            table, xp = self._table, self._xp
+            d_u = signed_distance(g.k_e_u * e_u, g.k_edot_u * e_u_dot, lam)
+            d_q = signed_distance(g.k_e_q * e_q, g.k_edot_q * e_q_dot, lam)
+            d_r = signed_distance(g.k_e_r * e_r, g.k_edot_r * e_r_dot, lam)
+            return (d_u, d_q, d_r, surface_output(table, d_u, xp), surface_output(table, d_q, xp),
+                    surface_output(table, d_r, xp))
+        scaled = ((g.k_e_u * e_u, g.k_edot_u * e_u_dot), (g.k_e_q * e_q, g.k_edot_q * e_q_dot),
+                  (g.k_e_r * e_r, g.k_edot_r * e_r_dot))
+        return (scaled[0][0], scaled[1][0], scaled[2][0],                           # Fig. 3
+                *(double_input_output(e, e_dot, g.a, lam) for e, e_dot in scaled))
+
+    def _law(self, state: VehicleState, fuzzy: tuple[float, float, float], u_d_dot: float,
+             q_d_dot: float, r_d_dot: float, dt: float, periods: int) -> Wrench:
+        """Eq (26): integrate the fuzzy outputs, add the feedforward terms and the desired
+        rates' derivatives, and hold the law's predicted mean over the next period, saturated."""
+        g, cs, m, xp = self.gains, self.state, self.model, self._xp
+        f_u, f_q, f_r = fuzzy
+        f_u0, f_q0, f_r0 = cs.fuzzy_previous if cs.started else fuzzy
+        cs.fuzzy_previous = fuzzy
+        cs.integral_u = cs.integral_u + g.k_f_u * (f_u + f_u0) * (0.5 * dt)       # eq (26)
+        cs.integral_q = cs.integral_q + g.k_f_q * (f_q + f_q0) * (0.5 * dt)
+        cs.integral_r = cs.integral_r + g.k_f_r * (f_r + f_r0) * (0.5 * dt)
+        tau_u0, tau_q0, tau_r0 = feedforward_terms(m, state.theta, state.u, state.v,
+                                                   state.w, state.q, state.r, xp.sin)
+        law = (tau_u0 + m.m11 * (u_d_dot + cs.integral_u),                         # eq (26)
+               tau_q0 + m.m55 * (q_d_dot + cs.integral_q),
+               tau_r0 + m.m66 * (r_d_dot + cs.integral_r))
+        previous = cs.law_previous if cs.started else ()
+        held = law_mean_over_hold(law, previous, periods)
+        cs.law_previous = (law, previous[0]) if previous and periods == 1 else (law,)
+        saturate_ = xp.saturate
+        return Wrench(saturate_(held[0], g.tau_u_max), saturate_(held[1], g.tau_q_max),
+                      saturate_(held[2], g.tau_r_max))
+
+    def _advance(self, index: int, w: float) -> tuple[int, float]:
+        """The path position after the virtual target moved to parameter `w` (eq 10): along the
+        path's segments, or for a batch (one segment) clamped to its domain start."""
+        if self.batch is None:
+            return self.path.advance(index, w)
+        return index, clamp_to_domain_start(w, np)
 
     @property
     def finished(self) -> bool:

@@ -11,11 +11,11 @@ misprints in gamma_2 and gamma_5.
 from __future__ import annotations
 
 import math
-from bisect import bisect_left
 from dataclasses import dataclass
 
 import numpy as np
 
+from autopilot.elementwise import SCALAR, Elementary
 from autopilot.params import sigma_limit
 
 RULE_INTERCEPTS: tuple[float, ...] = (-1.0, -2.0 / 3.0, -1.0 / 3.0, 0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0)
@@ -74,10 +74,11 @@ def fuzzy_surface(sigma: float, lam: float, a: float = 0.2) -> FuzzySurface:
     return FuzzySurface(sigma, lam, a, x, tuple(kappa), tuple(gamma))
 
 
-def surface_output(surface: FuzzySurface, d: float) -> float:
-    """Eq (32): f(d) = kappa_k d + gamma_k on the interval k that contains d."""
-    k = bisect_left(surface.x, d)
-    return surface.kappa[k] * d + surface.gamma[k]
+def surface_output(surface: FuzzySurface | SurfaceTable, d: float, xp: type[Elementary] = SCALAR) -> float:
+    """Eq (32): f(d) = kappa_k d + gamma_k on the interval k that contains d (k = the number of
+    breakpoints below d). For a batch: a SurfaceTable, d an array and `xp=ARRAY`."""
+    k = xp.count_below(surface.x, d)
+    return xp.pick(surface.kappa, k) * d + xp.pick(surface.gamma, k)
 
 
 def memberships(x: tuple[float, ...], d: float) -> tuple[float, ...]:
@@ -116,13 +117,6 @@ class SurfaceTable:
             return np.stack([np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in values])
 
         return cls(table(surface.x), table(surface.kappa), table(surface.gamma))
-
-
-def surface_output_array(table: SurfaceTable, d: np.ndarray) -> np.ndarray:
-    """Eq (32) for a batch: f = kappa_k d + gamma_k with each vehicle's own interval k."""
-    k = (d[None, :] > table.x).sum(axis=0)
-    columns = np.arange(d.shape[0])
-    return table.kappa[k, columns] * d + table.gamma[k, columns]
 
 
 # Double-input controller (section 3.2.1, Fig. 3): 7 triangular sets per input, centred at

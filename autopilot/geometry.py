@@ -1,13 +1,15 @@
 """Rotations and angles shared by guidance and control (docs/paper-notes.md "Frames and signs").
 
 R_z(a) = [[c,-s,0],[s,c,0],[0,0,1]], R_y(a) = [[c,0,s],[0,1,0],[-s,0,c]] in NED.
-Functions take floats, or numpy arrays with `xp=numpy`.
+Functions take floats, or numpy arrays with `xp=ARRAY` (`autopilot.elementwise`) or `xp=numpy`.
 """
 
 from __future__ import annotations
 
 import math
 from types import ModuleType
+
+from autopilot.elementwise import SCALAR, Elementary
 
 TWO_PI = 2.0 * math.pi
 
@@ -17,7 +19,8 @@ def wrap_angle(angle: float) -> float:
     return math.pi - (math.pi - angle) % TWO_PI
 
 
-def azimuth_elevation(dx: float, dy: float, dz: float, xp: ModuleType = math) -> tuple[float, float]:
+def azimuth_elevation(dx: float, dy: float, dz: float,
+                      xp: type[Elementary] | ModuleType = SCALAR) -> tuple[float, float]:
     """Eqs (4) and (19): azimuth chi = atan2(dy, dx), elevation ups = atan(-dz / sqrt(dx^2+dy^2)).
 
     (dx, dy, dz) is a NED velocity or path tangent; ups > 0 climbs (depth decreasing).
@@ -26,7 +29,7 @@ def azimuth_elevation(dx: float, dy: float, dz: float, xp: ModuleType = math) ->
     return xp.atan2(dy, dx), xp.atan2(-dz, xp.sqrt(dx * dx + dy * dy))
 
 
-def rotate_zy(chi: float, ups: float, vec: tuple[float, float, float], xp: ModuleType = math
+def rotate_zy(chi: float, ups: float, vec: tuple[float, float, float], xp: type[Elementary] | ModuleType = SCALAR
               ) -> tuple[float, float, float]:
     """R_z(chi) R_y(ups) vec, the rotation of eqs (5), (12): path or flow frame to {I}."""
     cc, sc, cu, su = xp.cos(chi), xp.sin(chi), xp.cos(ups), xp.sin(ups)
@@ -37,7 +40,7 @@ def rotate_zy(chi: float, ups: float, vec: tuple[float, float, float], xp: Modul
 
 
 def rotate_zy_transposed(chi: float, ups: float, vec: tuple[float, float, float],
-                         xp: ModuleType = math) -> tuple[float, float, float]:
+                         xp: type[Elementary] | ModuleType = SCALAR) -> tuple[float, float, float]:
     """(R_z(chi) R_y(ups))^T vec: {I} to path frame, as in eq (6)."""
     cc, sc, cu, su = xp.cos(chi), xp.sin(chi), xp.cos(ups), xp.sin(ups)
     x, y, z = vec

@@ -6,10 +6,10 @@ from hypothesis import strategies as st
 
 from autopilot.control import (
     Controller,
-    FilteredRate,
     desired_rates,
     feedforward_terms,
     filter_coefficients,
+    filtered_rate,
     law_mean_over_hold,
     saturate,
 )
@@ -44,16 +44,19 @@ def test_saturate_clamps_and_never_passes_a_non_finite_value():
 
 
 def test_filtered_rate_follows_a_ramp_and_ignores_angle_wrap():
-    f = FilteredRate()
-    f.start(0.0)
     dt, tau = 0.02, 0.05
     keep, gain = filter_coefficients(tau, dt)
-    for k in range(1, 200):
-        rate = f.update(0.5 * k * dt, keep, gain)
+    rate = 0.0
+    for _ in range(1, 200):
+        rate = filtered_rate(rate, 0.5 * dt, keep, gain)
     assert rate == pytest.approx(0.5)
-    a = FilteredRate(angle=True)
-    a.start(math.pi - 0.01)
-    assert a.update(-math.pi + 0.01, keep, gain) == pytest.approx(0.02 * gain)
+    # psi_d crossing +-pi: the controller differentiates the wrapped change
+    path = PathSequence((Line((0, 0, 10), (-100, 0.001, 10)),))   # heading near pi
+    ctl = Controller(path, Gains(deriv_tau=tau), dt)
+    state = VehicleState(0, 0, 10, 0, math.pi, 3, 0, 0, 0, 0)
+    first, second = ctl.step(state), ctl.step(state._replace(y=0.02))
+    assert abs(first.guidance.psi_d - second.guidance.psi_d) > math.pi       # it crossed
+    assert abs(ctl.state.rates[1]) < 1.0                                      # a small rate, not 2 pi / dt
 
 
 def test_filtered_derivative_of_a_sampled_ramp_equals_the_continuous_filter_at_every_sample():
@@ -61,11 +64,10 @@ def test_filtered_derivative_of_a_sampled_ramp_equals_the_continuous_filter_at_e
     # filter lags it (at t = dt by 11 %), the exact one matches it sample by sample
     dt, tau, slope = 0.02, 0.05, 0.7
     keep, gain = filter_coefficients(tau, dt)
-    f = FilteredRate()
-    f.start(0.0)
+    rate = 0.0
     for k in range(1, 40):
-        assert f.update(slope * k * dt, keep, gain) == pytest.approx(slope * (1 - math.exp(-k * dt / tau)),
-                                                                     rel=1e-12)
+        rate = filtered_rate(rate, slope * dt, keep, gain)
+        assert rate == pytest.approx(slope * (1 - math.exp(-k * dt / tau)), rel=1e-12)
 
 
 @settings(max_examples=60, deadline=None)
@@ -75,11 +77,10 @@ def test_discretisation_is_exact_for_ramps_and_parabolas(tau, dt, slope, coeffic
     # the filter from rest on a ramp equals s / (T s + 1) at every sample; the held value of a
     # law that is a parabola in time is its mean over the next period
     keep, gain = filter_coefficients(tau, dt)
-    f = FilteredRate()
-    f.start(0.0)
+    rate = 0.0
     for k in range(1, 6):
-        assert f.update(slope * k * dt, keep, gain) == pytest.approx(slope * -math.expm1(-k * dt / tau),
-                                                                     rel=1e-9, abs=1e-9)
+        rate = filtered_rate(rate, slope * dt, keep, gain)
+        assert rate == pytest.approx(slope * -math.expm1(-k * dt / tau), rel=1e-9, abs=1e-9)
     c0, c1, c2 = coefficients
 
     def law(time):
