@@ -72,7 +72,7 @@ def count_below_array(breakpoints: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 def pick_array(values: np.ndarray, k: np.ndarray) -> np.ndarray:
     """For values of shape (K, N): values[k[column], column] for each column."""
-    return np.take_along_axis(values, k[None, :], axis=0)[0]
+    return values[k, np.arange(k.shape[0])]
 
 
 class SCALAR(Elementary):
