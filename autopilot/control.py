@@ -51,6 +51,8 @@ from link.vehicle import TABLE7, ZERO_WRENCH, VehicleParams, VehicleState, Wrenc
 SINGLE_INPUT = "single"
 DOUBLE_INPUT = "double"
 
+_new_tuple = tuple.__new__  # _new_tuple(ControlOutput, fields) is ControlOutput(*fields) without a Python call
+
 
 def feedforward_terms(model: VehicleParams, theta: float, u: float, v: float, w: float,
                       q: float, r: float, sin=math.sin) -> tuple[float, float, float]:
@@ -141,7 +143,7 @@ FILTERED = ("theta_d", "psi_d", "e_u", "e_q", "e_r", "u_d", "q_d", "r_d")
 NO_RATES = (0.0,) * len(FILTERED)
 
 
-@dataclass
+@dataclass(slots=True)
 class ControllerState:
     """Mutable state of the discrete controller: path position and the per-channel memories
     (integrals of eq 26 with the fuzzy outputs they last added, the last samples and filtered
@@ -262,8 +264,8 @@ class Controller:
         index, w = cs.path_index, cs.w
         cs.path_index, cs.w = self._advance(index, w + gd.w_dot * dt)               # eq (10)
         cs.started = True
-        return ControlOutput(gd, index, w, e_theta, e_psi, q_d, r_d, e_u, e_q, e_r,
-                             d_u, d_q, d_r, f_u, f_q, f_r, wrench)
+        return _new_tuple(ControlOutput, (gd, index, w, e_theta, e_psi, q_d, r_d, e_u, e_q, e_r,  # = ControlOutput(...)
+                                          d_u, d_q, d_r, f_u, f_q, f_r, wrench))
 
     def _fuzzy(self, e_u: float, e_q: float, e_r: float, e_u_dot: float, e_q_dot: float,
                e_r_dot: float) -> tuple[float, ...]:
@@ -304,8 +306,8 @@ class Controller:
         held = law_mean_over_hold(law, previous, periods)
         cs.law_previous = (law, previous[0]) if previous and periods == 1 else (law,)
         saturate_ = xp.saturate
-        return Wrench(saturate_(held[0], g.tau_u_max), saturate_(held[1], g.tau_q_max),
-                      saturate_(held[2], g.tau_r_max))
+        return _new_tuple(Wrench, (saturate_(held[0], g.tau_u_max), saturate_(held[1], g.tau_q_max),
+                                   saturate_(held[2], g.tau_r_max)))
 
     def _advance(self, index: int, w: float) -> tuple[int, float]:
         """The path position after the virtual target moved to parameter `w` (eq 10): along the

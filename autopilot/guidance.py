@@ -88,6 +88,9 @@ def desired_pitch_yaw(chi_d: float, ups_d: float, alpha: float, beta: float,
     return theta_d, psi_d
 
 
+_new_tuple = tuple.__new__
+
+
 class Guidance(NamedTuple):
     """Output of one guidance evaluation (angles rad, distances m, speeds m/s)."""
 
@@ -132,5 +135,6 @@ def guidance(position: tuple[float, float, float], u: float, v: float, w: float,
     theta_d, psi_d = desired_pitch_yaw(chi_d, ups_d, alpha_c, beta_c, xp)           # eq (18)
     # not in the paper: a safety limit on the desired pitch (psi_d is that of the unlimited one)
     theta_d = xp.clip(theta_d, -gains.pitch_max, gains.pitch_max)
-    return Guidance(x_e, y_e, z_e, chi_p, ups_p, chi_r, ups_r, chi_d, ups_d, w_dot, speed,
-                    alpha, beta, u_d, theta_d, psi_d)
+    # tuple.__new__ with the fields in order is Guidance(...) without its Python-level __new__
+    return _new_tuple(Guidance, (x_e, y_e, z_e, chi_p, ups_p, chi_r, ups_r, chi_d, ups_d, w_dot, speed,
+                                 alpha, beta, u_d, theta_d, psi_d))
