@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from autopilot.control import Controller
+from autopilot.elementwise import ARRAY
 from autopilot.geometry import azimuth_elevation, wrap_angle
 from autopilot.params import Gains
 from link.vehicle import TABLE7, VehicleParams, VehicleState, kinematics
@@ -58,7 +59,7 @@ def simulate_batch(case: Case, n: int, gains: Gains | None = None, control_perio
         out = ctl.step(plant.state)
         g = out.guidance
         off[k] = np.sqrt(g.x_e * g.x_e + g.y_e * g.y_e + g.z_e * g.z_e)
-        chi, ups = azimuth_elevation(*kinematics(plant.state)[:3], xp=np)                 # eq (19)
+        chi, ups = azimuth_elevation(*kinematics(plant.state)[:3], xp=ARRAY)                 # eq (19)
         ele[k] = g.ups_p - ups
         azi[k] = wrap_angle(g.chi_p - chi)
         spd[k] = g.speed
