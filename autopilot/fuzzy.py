@@ -34,11 +34,12 @@ def breakpoints(sigma: float, lam: float) -> tuple[float, ...]:
     c/6 - sigma, c/3 - sigma, c/2); sigma must lie in (-c/6, c/6).
     """
     limit = sigma_limit(lam)
-    if isinstance(sigma, np.ndarray) or isinstance(lam, np.ndarray):
-        if not np.all(np.abs(sigma) < limit):
-            raise ValueError("sigma outside (-c/6, c/6) for some vehicles of the batch")
-    elif not -limit < sigma < limit:
-        raise ValueError(f"sigma {sigma:g} outside (-{limit:.4f}, {limit:.4f}) for lambda {lam:g}")
+    inside = np.abs(sigma) < limit  # floats, or arrays of a batch
+    if not np.all(inside):
+        first = int(np.argmin(np.broadcast_to(inside, np.shape(inside)).ravel()))
+        bad = [float(np.ravel(np.broadcast_to(v, np.shape(inside)))[first]) for v in (sigma, limit, lam)]
+        where = f" (vehicle {first} of the batch)" if np.ndim(inside) else ""
+        raise ValueError(f"sigma {bad[0]:g} outside (-{bad[1]:.4f}, {bad[1]:.4f}) for lambda {bad[2]:g}{where}")
     c = 6.0 * limit
     return (-c / 2, -c / 3 + sigma, -c / 6 + sigma, 0.0, c / 6 - sigma, c / 3 - sigma, c / 2)
 

@@ -1,6 +1,7 @@
 import math
 import random
 
+import numpy as np
 import pytest
 
 from autopilot.fuzzy import (
@@ -80,6 +81,13 @@ def test_breakpoints_reject_sigma_outside_its_open_interval():
     with pytest.raises(ValueError, match="sigma"):
         breakpoints(limit, 1.0)
     assert breakpoints(0.0, 1.0)[3] == 0.0
+
+
+def test_breakpoints_of_a_batch_name_the_first_vehicle_whose_sigma_is_outside():
+    with pytest.raises(ValueError, match=r"sigma 0.5 outside .* for lambda 1 \(vehicle 2 of the batch\)"):
+        breakpoints(np.array([0.0, 0.1, 0.5, 0.6]), 1.0)
+    x = breakpoints(np.array([0.1, 0.0]), np.array([1.0, 0.5]))
+    assert x[1][0] == breakpoints(0.1, 1.0)[1] and x[1][1] == breakpoints(0.0, 0.5)[1]
 
 
 def test_signed_distance_weighs_derivative_by_lambda():
