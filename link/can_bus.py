@@ -17,7 +17,8 @@ The control loops never see an exception from a dead hub.
 
 On the embedded hub's ``remote`` interface the client's websocket masks what it sends (RFC 6455)
 with one integer operation per frame (:class:`_MaskingWebSocket`) instead of python-can-remote
-0.3.0's loop over every byte: the same frames, a quarter of the cost (issue 15,
+0.3.0's loop over every byte: the same frames, a quarter of the cost; and it reads through a
+buffer, one ``recv`` for the frames that have arrived instead of two per frame (issue 15,
 docs/benchmarks.md "CAN lockstep path").
 """
 
@@ -40,7 +41,7 @@ from can_remote import RemoteBus
 from can_remote.websocket import WebSocket, WebsocketClosed
 
 from link.can_contract import Profile
-from link.can_hub import DEFAULT_HUB_PORT, hub_url
+from link.can_hub import DEFAULT_HUB_PORT, BufferedReading, hub_url
 
 DEFAULT_INTERFACE = "remote"
 DEFAULT_CHANNEL = hub_url(DEFAULT_HUB_PORT)
@@ -105,10 +106,12 @@ def resolve_config(
 # ----------------------------------------------------------------------------- the bus
 
 
-class _MaskingWebSocket(WebSocket):
+class _MaskingWebSocket(BufferedReading, WebSocket):
     """python-can-remote's client websocket whose ``send_frame`` builds the masked frame in one
     integer XOR (python-can-remote 0.3.0 XORs byte by byte in Python): the frame is the one RFC
-    6455 defines, with a fresh random 4-byte masking key per frame, written in one ``sendall``."""
+    6455 defines, with a fresh random 4-byte masking key per frame, written in one ``sendall``.
+    It reads through a buffer (``link.can_hub.BufferedReading``: one ``recv`` for whatever frames
+    have arrived, not two or three per frame)."""
 
     def send_frame(self, opcode: int, data: bytes | bytearray = b"") -> None:
         length = len(data)

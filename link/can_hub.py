@@ -112,10 +112,43 @@ MIN_PERIODIC_S = 0.005  # the shortest periodic task a client may start on the h
 MAX_PERIODIC_TASKS = 16  # per client
 
 
-class _HubWebSocket(WebSocket):
-    """python-can-remote's websocket with the server's reading made cheaper: the mask key and the
-    payload are read in one call and unmasked in one integer operation (python-can-remote 0.3.0
-    XORs byte by byte in Python); the frames are the same."""
+#: bytes a buffered websocket asks its socket for at a time (BufferedReading)
+READ_CHUNK = 16384
+
+
+class BufferedReading:
+    """Websocket reading through a buffer, for python-can-remote's ``WebSocket`` (a mix-in placed
+    before it): python-can-remote 0.3.0 asks the socket for exactly the bytes it needs next, two
+    or three ``recv`` calls per frame (header, mask, payload); here one ``recv`` of up to
+    READ_CHUNK bytes takes whatever has arrived (often several frames at once: a state and a
+    status frame, a burst), and the frames are cut from the buffer (issue 15, docs/benchmarks.md
+    "CAN lockstep path"). ``wait`` is True at once while a buffered frame is unread (the socket
+    is then empty and ``select`` would say so). The bytes read and the frames are the same. A
+    websocket whose class is swapped for one with this mix-in after it has read (the client's,
+    after the bus request) starts with an empty buffer: the base class never reads ahead."""
+
+    _buffer: bytes = b""  # the unread bytes (class default: an instance starts with none)
+
+    def wait(self, timeout: float | None = None) -> bool:
+        return bool(self._buffer) or super().wait(timeout)  # type: ignore[misc]
+
+    def _read_exactly(self, n: int) -> bytearray:
+        buffer = self._buffer
+        while len(buffer) < n:
+            received = self.socket.recv(max(READ_CHUNK, n - len(buffer)))  # type: ignore[attr-defined]
+            if not received:
+                self._buffer = buffer
+                raise WebsocketClosed(1006, "Socket closed unexpectedly")
+            buffer = buffer + received if buffer else received
+        self._buffer = buffer[n:]
+        return bytearray(buffer[:n])
+
+
+class _HubWebSocket(BufferedReading, WebSocket):
+    """python-can-remote's websocket with the server's reading made cheaper: buffered
+    (BufferedReading), and the mask key and the payload are read in one call and unmasked in one
+    integer operation (python-can-remote 0.3.0 XORs byte by byte in Python); the frames are the
+    same."""
 
     def read_frame(self) -> tuple[int, bytearray]:
         b1, b2 = self._read_exactly(2)
