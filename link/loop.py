@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import logging
 import math
@@ -230,33 +231,54 @@ class SpeedupMeter:
 class CsvLog:
     """A CSV file written a row at a time and flushed every `block` rows (a kill loses at most
     one block). Rows are formatted as they come, never `block` at once: formatting 500 rows in
-    one step took 10-35 ms, an overrun of a 2 ms real-time period once per 500 steps."""
+    one step took 10-35 ms, an overrun of a 2 ms real-time period once per 500 steps. A row of
+    numbers (int, float) only, one per column, is formatted by one `%` of a `%r,%r,...\\r\\n`
+    template, a third cheaper than `csv.writer.writerow` (issue 15, docs/benchmarks.md "CAN
+    lockstep path") and the same text: csv writes a number as its `repr` (`str` of a float is
+    its `repr`), never quoted, and ends lines with `\\r\\n`; any other row goes through
+    `csv.writer`. The lines of a block are written to the file in one call at its flush."""
 
     def __init__(self, path: Path | None, columns: tuple[str, ...], block: int = 500) -> None:
         self.block = block
-        self._pending = 0
+        self._lines: list[str] = []
         self._file = None
+        self._width = len(columns)
+        self._template = ",".join(["%r"] * len(columns)) + "\r\n"
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._file = path.open("w", newline="", buffering=1 << 16)
-            self._writer = csv.writer(self._file)
-            self._writer.writerow(columns)
+            self._text = io.StringIO()
+            self._writer = csv.writer(self._text)
+            self._file.write(self._line(columns))
 
     @property
     def enabled(self) -> bool:
         return self._file is not None
 
+    def _line(self, row: tuple) -> str:
+        """`row` as csv.writer writes it."""
+        if len(row) == self._width and _NUMBERS.issuperset(map(type, row)):
+            return self._template % row
+        self._writer.writerow(row)
+        line = self._text.getvalue()
+        self._text.seek(0)
+        self._text.truncate()
+        return line
+
     def append(self, row: tuple) -> None:
         if self._file is not None:
-            self._writer.writerow(row)
-            self._pending += 1
-            if self._pending >= self.block:
+            self._lines.append(self._line(row))
+            if len(self._lines) >= self.block:
                 self.flush()
 
     def flush(self) -> None:
-        if self._file is not None and self._pending:
+        if self._file is not None and self._lines:
+            self._file.write("".join(self._lines))
+            self._lines.clear()
             self._file.flush()
-            self._pending = 0
+
+
+_NUMBERS = frozenset((int, float))  # what the `%r` template writes as csv.writer does (not bool)
 
 
 class CanEndpoint:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import logging
 import math
 
@@ -101,6 +102,25 @@ def test_csv_log_is_readable_after_each_block_without_closing(tmp_path) -> None:
     assert rows == [["t", "x"], ["0.0", "0.0"], ["0.1", "1.0"], ["0.2", "2.0"]]  # one full block
     log.flush()
     assert len(list(csv.reader(path.open()))) == 6
+
+
+def test_csv_log_writes_the_bytes_csv_writer_writes(tmp_path) -> None:
+    """Rows of numbers take a cheaper path than csv.writer (link/loop.py, CsvLog): the file is
+    the same, special floats and ints included, and so are rows that are not all numbers."""
+    columns = ("t", "a", "b", "c", "d", "k")
+    rows = [(0.1 * k, -0.0, math.nan, math.inf, 1e-300 * k, k) for k in range(7)]
+    rows += [(1.0, -math.inf, 123456789.123456789, 5e22, 2.5, -1),
+             (1.5, "a,b", None, True, "x\"y", 3), (2.0, 1.0)]
+    path = tmp_path / "log.csv"
+    log = CsvLog(path, columns, block=4)
+    for row in rows:
+        log.append(row)
+    log.flush()
+    expected = io.StringIO()
+    writer = csv.writer(expected)
+    writer.writerow(columns)
+    writer.writerows(rows)
+    assert path.read_bytes() == expected.getvalue().encode()
 
 
 def test_csv_log_without_a_path_writes_nothing(tmp_path) -> None:
