@@ -42,9 +42,14 @@ Entity tree (who logs it; rows per call)::
                                  (events/autopilot, events/plant, events/inprocess)
 
 Cost to the caller: `autopilot_step` and `plant_step` only append a tuple of references to a
-list (the derived row is `autopilot.record.record_row`, computed later); every `flush_every`
-steps the list is handed to a background thread that builds the columns with numpy and sends
-them in one Arrow record batch (`RecordingStream.send_record_batch`). For the process roles
+list (the derived row is `autopilot.record.record_row`, computed later); once the list holds
+`flush_every` steps and `batch_wall` wall seconds have passed since the last hand-off (or it
+holds `max_batch` steps), it is handed to a background thread that builds the columns with numpy
+and sends them in one Arrow record batch (`RecordingStream.send_record_batch`). A batch costs
+about 1.5 ms whatever its length (Arrow arrays, rerun's chunk, its file writer), so a loop
+faster than real time (lockstep: 20 steps per wall millisecond would otherwise be 40 batches a
+second) sends longer batches rather than more of them: in real time at 50 Hz, 50 steps take a
+second and the batches are as before (issue 15, docs/benchmarks.md "CAN lockstep path"). For the process roles
 the hand-off never blocks: if the sender falls `max_pending` batches behind (a stuck sink),
 further batches are dropped and counted (`dropped_batches`); the in-process runner waits
 instead, so an offline run keeps every sample. Rerun's own sinks (file, gRPC client) run on Rust
@@ -65,6 +70,7 @@ import atexit
 import math
 import queue
 import threading
+import time
 import uuid
 import warnings
 from collections.abc import Callable, Sequence
@@ -282,8 +288,11 @@ class RerunTelemetry:
     (ground truth pose, speeds, disturbance, applied wrench) or "inprocess" (both).
     rrd_path: write this process's `.rrd` there; connect_url: stream to a viewer the user
     started (e.g. DEFAULT_CONNECT_URL); both: tee. enabled=False makes every call a no-op
-    (rerun is then not even imported). flush_every: steps per batch; threaded=False sends the
-    batches inline (deterministic timing for debugging, not for a control loop).
+    (rerun is then not even imported). flush_every: steps per batch at least; batch_wall: wall
+    seconds since the last batch before the next (a faster loop sends longer batches);
+    max_batch: steps per batch at most (default 20 x flush_every); clock: the wall clock of
+    batch_wall; threaded=False sends the batches inline (deterministic timing for debugging, not
+    for a control loop).
     drop_when_behind: when `max_pending` batches wait for the sender, drop new ones (the
     default for the real-time "autopilot" and "plant" roles: the loop never waits) or wait for
     room (the default for "inprocess": an offline run wants every sample).
@@ -296,16 +305,27 @@ class RerunTelemetry:
                  connect_url: str | None = None, enabled: bool = True, *,
                  flush_every: int = 50, threaded: bool = True, max_pending: int = 256,
                  drop_when_behind: bool | None = None,
-                 recording_name: str | None = None) -> None:
+                 recording_name: str | None = None, batch_wall: float = 0.25,
+                 max_batch: int | None = None, clock: Callable[[], float] = time.monotonic) -> None:
         if role not in ROLES:
             raise ValueError(f"role must be one of {ROLES}, got {role!r}")
         if flush_every < 1:
             raise ValueError(f"flush_every must be >= 1 step, got {flush_every}")
+        max_batch = 20 * flush_every if max_batch is None else max_batch
+        if max_batch < flush_every:
+            raise ValueError(f"max_batch must be >= flush_every ({flush_every}), got {max_batch}")
+        if not batch_wall >= 0.0:
+            raise ValueError(f"batch_wall must be >= 0 s, got {batch_wall}")
         self.role = role
         self.enabled = enabled
         self.rrd_path = Path(rrd_path) if rrd_path is not None else None
         self.connect_url = connect_url
         self.flush_every = flush_every
+        self.max_batch = max_batch
+        self.batch_wall = batch_wall
+        self.batches = 0  # batches of steps handed to the sender
+        self._clock = clock
+        self._handed = {"autopilot": clock(), "plant": clock()}  # wall time of the last hand-off
         self._autopilot_rows: list[tuple] = []
         self._plant_rows: list[tuple] = []
         self._path: PathSequence | None = None
@@ -382,10 +402,11 @@ class RerunTelemetry:
         if self._path is None:
             self._require("autopilot")
             raise RuntimeError("call log_path(path) before autopilot_step()")
-        self._autopilot_rows.append((t, state, output, self._path, speed_d))
-        if len(self._autopilot_rows) >= self.flush_every:
-            rows, self._autopilot_rows = self._autopilot_rows, []
-            self._sender.submit(partial(self._send_autopilot, rows))
+        rows = self._autopilot_rows
+        rows.append((t, state, output, self._path, speed_d))
+        if len(rows) >= self.flush_every and self._due("autopilot", len(rows)):
+            self._autopilot_rows = []
+            self._hand_over(self._send_autopilot, rows)
 
     def plant_step(self, t: float, state: VehicleState, wrench: Wrench,
                    disturbance: Sequence[float]) -> None:
@@ -393,10 +414,11 @@ class RerunTelemetry:
         disturbance tau_E(t) = (tau_Eu, tau_Ev, tau_Ew, tau_Eq, tau_Er) [N, N m]."""
         if not self._active:
             return
-        self._plant_rows.append((t, *state, *wrench, *disturbance))
-        if len(self._plant_rows) >= self.flush_every:
-            rows, self._plant_rows = self._plant_rows, []
-            self._sender.submit(partial(self._send_plant, rows))
+        rows = self._plant_rows
+        rows.append((t, *state, *wrench, *disturbance))
+        if len(rows) >= self.flush_every and self._due("plant", len(rows)):
+            self._plant_rows = []
+            self._hand_over(self._send_plant, rows)
 
     def event(self, t: float, text: str, level: str = "INFO") -> None:
         """A line in the event log (`events/<role>`): mode change, mission item reached,
@@ -463,13 +485,25 @@ class RerunTelemetry:
             raise RuntimeError(f"rerun telemetry: {s.failures} batch(es) failed to send; "
                                f"first error: {error!r}") from error
 
+    def _due(self, side: str, buffered: int) -> bool:
+        """`flush_every` steps of `side` are buffered: is their batch due (module docstring)?"""
+        now = self._clock()
+        if buffered < self.max_batch and now - self._handed[side] < self.batch_wall:
+            return False
+        self._handed[side] = now
+        return True
+
+    def _hand_over(self, send: Callable[[list[tuple]], None], rows: list[tuple]) -> None:
+        self.batches += 1
+        self._sender.submit(partial(send, rows))
+
     def _flush_rows(self) -> None:
         if self._autopilot_rows:
             rows, self._autopilot_rows = self._autopilot_rows, []
-            self._sender.submit(partial(self._send_autopilot, rows))
+            self._hand_over(self._send_autopilot, rows)
         if self._plant_rows:
             rows, self._plant_rows = self._plant_rows, []
-            self._sender.submit(partial(self._send_plant, rows))
+            self._hand_over(self._send_plant, rows)
 
     def _open(self, sinks: list, recording_name: str | None) -> None:
         self.rec.set_sinks(*sinks)

@@ -327,3 +327,36 @@ def test_a_corrupt_state_file_is_an_event_in_the_recording(tmp_path):
         tel.close()
     assert summarize_rrd(tmp_path / "a.rrd").rows["events/autopilot"] == 1
     assert list(state.glob("params.json.corrupt-*"))
+
+
+def test_a_loop_faster_than_the_batch_wall_time_sends_longer_batches_with_every_step(tmp_path):
+    """flush_every is a floor: while the wall clock has not moved on by batch_wall since the last
+    batch, steps are kept for the next one (a lockstep loop would otherwise pay a batch's fixed
+    cost 40 times a second); max_batch bounds a batch; every step reaches the file."""
+    case = helix_case()
+    from autopilot.control import Controller
+
+    ctl = Controller(case.path)
+    now = [0.0]
+    tel = RerunTelemetry(role="autopilot", rrd_path=tmp_path / "a.rrd", threaded=False, flush_every=10,
+                         batch_wall=1.0, max_batch=60, clock=lambda: now[0])
+    tel.log_path(case.path)
+    state = case.initial
+    for k in range(100):  # no wall time passes: a batch only when 60 steps are kept
+        tel.autopilot_step(0.02 * k, ctl.step(state), 4.5, state)
+    assert tel.batches == 1
+    now[0] = 1.0  # a second later: the 40 kept steps are due at the next step
+    for k in range(100, 110):
+        tel.autopilot_step(0.02 * k, ctl.step(state), 4.5, state)
+    assert tel.batches == 2
+    tel.close()
+    assert tel.batches == 3  # the last 9 steps, at close
+    rows = summarize_rrd(tmp_path / "a.rrd").rows
+    assert rows["errors/track/off_track"] == 110 and rows["world/target"] == 110
+
+
+def test_batch_bounds_that_cannot_work_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="max_batch"):
+        RerunTelemetry(role="plant", rrd_path=tmp_path / "p.rrd", flush_every=50, max_batch=10)
+    with pytest.raises(ValueError, match="batch_wall"):
+        RerunTelemetry(role="plant", rrd_path=tmp_path / "p.rrd", batch_wall=-1.0)
