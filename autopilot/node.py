@@ -62,7 +62,8 @@ from link.can_contract import (
     encode_actuator,
     encode_status,
 )
-from link.loop import CanEndpoint, CsvLog, Every, LoopStats, Pacer, percentile
+from link.loop import LOCKSTEP_GIL_WAIT, CanEndpoint, CsvLog, Every, LoopStats, Pacer, percentile
+from link.runtime import favour_the_control_thread
 from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
 
 log = logging.getLogger("autopilot")
@@ -440,6 +441,11 @@ class AutopilotNode:
 
     # ------------------------------------------------------------------ loops
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> LoopStats:
+        if self.lockstep and self.telemetry is not None:
+            # the Rerun sender thread builds a batch in Python for a few ms now and then: a frame
+            # arriving meanwhile would wait for the GIL up to the default 5 ms switch interval, on
+            # the lockstep chain (issue 15); real time gets the same from link.runtime.run_node
+            favour_the_control_thread(LOCKSTEP_GIL_WAIT * 20)
         start = self.clock()
         try:
             if self.lockstep:

@@ -13,6 +13,10 @@ from collections import deque
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+#: lockstep: the longest a node's loop waits for the GIL while its Rerun sender thread runs Python
+#: (the switch interval it sets, link.runtime.favour_the_control_thread); the default is 5 ms
+LOCKSTEP_GIL_WAIT = 1e-4
+
 
 def percentile(values: list[float], q: float) -> float:
     """The q-quantile (0..1) of `values` by nearest rank; NaN when empty."""

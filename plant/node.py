@@ -48,7 +48,8 @@ from link.can_contract import (
     encode_state,
     encode_status,
 )
-from link.loop import CanEndpoint, CsvLog, Every, LoopStats, Pacer, SpeedupMeter, percentile
+from link.loop import LOCKSTEP_GIL_WAIT, CanEndpoint, CsvLog, Every, LoopStats, Pacer, SpeedupMeter, percentile
+from link.runtime import favour_the_control_thread
 from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
 from plant.actuators import VEHICLE_ACTUATORS, ActuatorLimits
 from plant.plant import Plant
@@ -244,6 +245,11 @@ class PlantNode:
                 log.warning("%s", warning)
 
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> LoopStats:
+        if self.lockstep and self.telemetry is not None:
+            # the Rerun sender thread builds a batch in Python for a few ms now and then: a frame
+            # arriving meanwhile would wait for the GIL up to the default 5 ms switch interval, on
+            # the lockstep chain (issue 15); real time gets the same from link.runtime.run_node
+            favour_the_control_thread(LOCKSTEP_GIL_WAIT * 20)
         start = self.clock()
         if self.lockstep:
             self.meter = SpeedupMeter(None, start, self.plant.t)
