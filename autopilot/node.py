@@ -447,6 +447,7 @@ class AutopilotNode:
             # the lockstep chain (issue 15); real time gets the same from link.runtime.run_node
             favour_the_control_thread(LOCKSTEP_GIL_WAIT * 20)
         start = self.clock()
+        cpu_start = time.process_time()
         try:
             if self.lockstep:
                 self._run_lockstep(should_stop)
@@ -457,6 +458,7 @@ class AutopilotNode:
             self.stats.wall_time_s = self.clock() - start
             self.stats.sim_time_s = self.last_t
             self.stats.extra = {
+                "loop_cpu_s": time.process_time() - cpu_start,  # the process's, every thread
                 "plant_lost_events": self.lost_events,
                 "zero_force_commands": self.zero_commands,
                 "plant_restarts": self.restarts,

@@ -251,6 +251,7 @@ class PlantNode:
             # the lockstep chain (issue 15); real time gets the same from link.runtime.run_node
             favour_the_control_thread(LOCKSTEP_GIL_WAIT * 20)
         start = self.clock()
+        cpu_start = time.process_time()
         if self.lockstep:
             self.meter = SpeedupMeter(None, start, self.plant.t)
         try:
@@ -266,6 +267,7 @@ class PlantNode:
                 self.meter.record(self.clock(), self.plant.t)
                 self.stats.take_speedup(self.meter)
             self.stats.extra = {
+                "loop_cpu_s": time.process_time() - cpu_start,  # the process's, every thread
                 "stale_commands": self.stale_commands,
                 "saturated_commands": self.saturated_commands,
                 "conflicting_commands": self.conflicting_commands,

@@ -148,5 +148,11 @@ def test_the_page_splits_the_lockstep_step_into_transport_node_work_the_rest_and
     assert "| plant: decode command + RK4 20 ms + checks + encode state | 80 | 4 | 10 % |" in page
     assert "| the rest: CSV rows, loop bookkeeping, wake-ups delayed by other load | 280 | 14 | 35 % |" in page
     assert "| Rerun recording (step with it - step without) | 200 | 10 | 25 % |" in page
+    assert "CPU per step" not in page  # only with the processes' figures
+    figures += [fig("lockstep helix over CAN, plant CPU per step", 300.0),
+                fig("lockstep helix over CAN, autopilot CPU per step", 400.0)]
+    page = markdown(report)
+    assert "| CPU per step of the plant process, every thread (not a part: they overlap) | 300 | 15 | 38 % |" in page
+    assert "| CPU per step of the autopilot process, every thread (not a part: they overlap) | 400 | 20 | 50 % |" in page
     figures.pop(0)  # without the lockstep flight there is nothing to split
     assert "## CAN lockstep path" not in markdown(report)

@@ -54,6 +54,9 @@ def test_lockstep_over_can_flies_the_in_process_trajectory_bit_for_bit(tmp_path,
     for column in ("x", "y", "z"):
         assert np.max(np.abs(flown[column] - plain[column])) < 1e-4
     assert np.max(np.abs(flown["theta"] - plain["theta"])) < 1e-5
+    for role in ("autopilot", "plant"):  # what the benchmark's CPU per step is made of
+        stats = json.loads((tmp_path / f"{role}_stats.json").read_text())
+        assert 0.0 < stats["extra"]["loop_cpu_s"]
     for pid in result["pids"].values():  # every process stopped
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)

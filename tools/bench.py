@@ -291,7 +291,11 @@ def bench_lockstep_can(repeats: int, duration: float = 60.0) -> list[Figure]:
                     [f["autopilot"]["wall_time_s"] / max(1, f["autopilot"]["steps"]) for f in flights], 1e6,
                     "<= 400 us (50 x real at 20 ms)", "as above"),
             _figure(f"lockstep helix over CAN, {duration:g} s launch", "s", [f["wall_s"] for f in flights], 1.0, "",
-                    "hub + plant + autopilot, start to stop")]
+                    "hub + plant + autopilot, start to stop"),
+            *(_figure(f"lockstep helix over CAN, {role} CPU per step", "us",
+                      [f[role]["extra"]["loop_cpu_s"] / max(1, f[role]["steps"]) for f in flights], 1e6, "",
+                      "the process's CPU time (every thread: Rerun's too) over its loop, per step")
+              for role in ("plant", "autopilot") if "loop_cpu_s" in (flights[0][role].get("extra") or {}))]
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -834,6 +838,9 @@ def can_path_breakdown(report: dict[str, Any]) -> list[str]:
         ("Rerun recording (step with it - step without)", minus(step, quiet)),
         ("lockstep step as `auv-run` flies it (Rerun and CSVs on)", step),
     ]
+    rows += [(f"CPU per step of the {role} process, every thread (not a part: they overlap)",
+              value(f"lockstep helix over CAN, {role} CPU per step"))
+             for role in ("plant", "autopilot") if f"lockstep helix over CAN, {role} CPU per step" in by_name]
     lines = ["", CAN_PATH_TEXT, "| part of one lockstep step | us | cal | share of the step |",
              "| --- | ---: | ---: | ---: |"]
     for label, (us, cal) in rows:
