@@ -152,7 +152,8 @@ def test_the_page_splits_the_lockstep_step_into_transport_node_work_the_rest_and
     figures += [fig("lockstep helix over CAN, plant CPU per step", 300.0),
                 fig("lockstep helix over CAN, autopilot CPU per step", 400.0)]
     page = markdown(report)
-    assert "| CPU per step of the plant process, every thread (not a part: they overlap) | 300 | 15 | 38 % |" in page
-    assert "| CPU per step of the autopilot process, every thread (not a part: they overlap) | 400 | 20 | 50 % |" in page
+    row = "| CPU per step of the {} process, every thread (not a part: they overlap) | {} |"
+    assert row.format("plant", "300 | 15 | 38 %") in page
+    assert row.format("autopilot", "400 | 20 | 50 %") in page
     figures.pop(0)  # without the lockstep flight there is nothing to split
     assert "## CAN lockstep path" not in markdown(report)

@@ -784,6 +784,24 @@ and skips the strict re-check and the identity scaling (`link/can_contract.py`);
 publishes before its bookkeeping (`plant/node.py`). python-can (`remote` interface) stays the
 interface and the frames on the wire are the same.
 
+Second round (2026-12-16, per-thread CPU of each process over the steady part of 60 s flights,
+and flights with the three processes on one CPU, where the wall time per step is their CPU time
+added up and the other load moves it least): the whole Rerun recording was ~115 us of CPU per
+step (plant ~45, autopilot ~70: the sender thread and rerun's file writer), nearly all of it a
+fixed ~1.5 ms per batch of 50 steps, 40 batches a wall second in lockstep; the autopilot's CSV row
+cost 57 us (`csv.writer` formatting 50 floats), the plant's 18 us. Changed: a batch now waits
+until 0.25 s of wall time has passed since the last (`link/rerun_telemetry.py`: at most 20 x
+`flush_every` steps; real time at 50 Hz batches as before), which leaves ~10 us per step; CSV
+rows of numbers are formatted by one `%` of a `%r` template (`link/loop.py`, the same bytes, a
+third cheaper); the websockets read through a buffer, one `recv` for the frames that have arrived
+(`link/can_hub.py`, `link/can_bus.py`); lockstep nodes with Rerun lower the GIL switch interval
+to 0.1 ms so a frame does not wait for the sender thread. Per step, plant 210-225 -> 175-195 us
+and autopilot 250-275 -> 200-215 us of CPU, hub 60-70 us unchanged; on one CPU the step is then
+450-560 us (before: 554-594 us in the same alternate runs). What is left is the Python of the two
+loops (about 180 us each, twice what their parts cost timed alone in a hot loop: each wake-up
+starts on cold caches) and the hub; "the rest" below is mostly the four wake-ups on a shared
+machine, which the unpinned figures show.
+
 The calibration measures how fast this machine computes, not how soon it wakes a process that
 a frame has arrived for: on a shared 2-core machine "the rest" grows with the other load (four
 wake-ups per step), and so do the lockstep figures in cal. The CPU figures (hub, clients,
