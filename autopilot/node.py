@@ -62,7 +62,8 @@ from link.can_contract import (
     encode_actuator,
     encode_status,
 )
-from link.loop import CanEndpoint, CsvLog, Every, LoopStats, Pacer, percentile
+from link.loop import LOCKSTEP_GIL_WAIT, CanEndpoint, CsvLog, Every, LoopStats, Pacer, percentile
+from link.runtime import favour_the_control_thread
 from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
 
 log = logging.getLogger("autopilot")
@@ -440,7 +441,13 @@ class AutopilotNode:
 
     # ------------------------------------------------------------------ loops
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> LoopStats:
+        if self.lockstep and self.telemetry is not None:
+            # the Rerun sender thread builds a batch in Python for a few ms now and then: a frame
+            # arriving meanwhile would wait for the GIL up to the default 5 ms switch interval, on
+            # the lockstep chain (issue 15); real time gets the same from link.runtime.run_node
+            favour_the_control_thread(LOCKSTEP_GIL_WAIT * 20)
         start = self.clock()
+        cpu_start = time.process_time()
         try:
             if self.lockstep:
                 self._run_lockstep(should_stop)
@@ -451,6 +458,7 @@ class AutopilotNode:
             self.stats.wall_time_s = self.clock() - start
             self.stats.sim_time_s = self.last_t
             self.stats.extra = {
+                "loop_cpu_s": time.process_time() - cpu_start,  # the process's, every thread
                 "plant_lost_events": self.lost_events,
                 "zero_force_commands": self.zero_commands,
                 "plant_restarts": self.restarts,
