@@ -109,7 +109,7 @@ class DurableWriter:
     thread writes it with `atomic_write`. Contents submitted for a path before the thread reached
     it are coalesced: only the newest is written (each is a whole snapshot, so it includes the
     older ones) and all their tickets complete together. `completed()` hands the caller the
-    tickets that are now durable, or failed with the OSError, in submission order: reply to the
+    tickets that are now durable, or failed with the OSError (in submission order per path): reply to the
     ground station then, never before. After a failure the path refuses (fails) every later
     content until `resume(path)`: those contents were built on the lost one, so the caller goes
     back to what is on disk and resumes.
