@@ -4,10 +4,8 @@ the CAN choices that cannot work, each one line within a few seconds."""
 
 from __future__ import annotations
 
-import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -16,8 +14,10 @@ from pathlib import Path
 import can
 import pytest
 
+from tests.test_can_bus import child_env, free_port
+
 ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
+ENV = child_env()
 
 
 def start(*argv: str, cwd: Path = ROOT) -> subprocess.Popen[str]:
@@ -78,10 +78,6 @@ def test_the_hil_recipe_logs_a_run_that_cantools_decodes_to_physical_values(tmp_
     assert len(forces) >= 50 and any(f != 0.0 for f in forces)  # 2 s of 50 Hz surge commands, in newtons
 
 
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def can_opens(**config: str) -> bool:
@@ -119,7 +115,7 @@ def test_pcan_without_hardware_is_one_line_naming_the_driver(tmp_path) -> None:
 
 
 def test_a_wrong_hub_port_is_one_line_within_the_connect_timeout(tmp_path) -> None:
-    port = free_tcp_port()
+    port = free_port()
     code, first, wall = auv_run("--can-channel", f"ws://127.0.0.1:{port}/", "--can-connect-timeout", "1",
                                 "--run-dir", str(tmp_path))
     assert code == 2
@@ -130,7 +126,7 @@ def test_a_wrong_hub_port_is_one_line_within_the_connect_timeout(tmp_path) -> No
 
 
 def test_a_process_given_a_wrong_hub_port_exits_2_naming_the_url(tmp_path) -> None:
-    port = free_tcp_port()
+    port = free_port()
     done = subprocess.run([sys.executable, "-m", "plant.process", "--scenario", "helix", "--no-rerun",
                            "--run-dir", str(tmp_path), "--can-channel", f"ws://127.0.0.1:{port}/",
                            "--can-connect-timeout", "0.5"], capture_output=True, text=True, cwd=ROOT, env=ENV,

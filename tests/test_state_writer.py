@@ -13,6 +13,7 @@ from autopilot.mission import Home, Mission, MissionItem, MissionStore
 from autopilot.mission_protocol import MissionProtocol, Peer
 from autopilot.param_store import ParamStore, handle_param_message
 from autopilot.persist import DurableWriter, atomic_write
+from tests.test_param_encoding import param_set
 
 HOME = (47.0, 8.0, 0.0)
 
@@ -69,7 +70,7 @@ def test_a_failed_write_fails_what_was_built_on_it_until_resumed(tmp_path: Path)
 
 
 def _param_set(name: str, value: float) -> mavlink.MAVLink_param_set_message:
-    return mavlink.MAVLink_param_set_message(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
+    return param_set(name, value, mavlink.MAV_PARAM_TYPE_REAL32)
 
 
 def test_a_param_set_takes_effect_and_is_answered_only_once_durable(tmp_path: Path) -> None:

@@ -14,6 +14,7 @@ import pytest
 from pymavlink import mavutil
 
 from autopilot.param_store import ParamStore
+from tests.test_can_bus import child_env
 from tools.demo import free_udp_port
 from tools.gcs import GroundStation, read_mission, same_item
 
@@ -23,8 +24,6 @@ MISSION = ROOT / "examples" / "helix.waypoints"
 
 
 
-def child_env() -> dict[str, str]:
-    return {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"}
 
 
 class Vehicle:

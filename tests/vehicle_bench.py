@@ -28,15 +28,12 @@ from link.vehicle import VehicleState  # noqa: E402
 from plant.disturbance import NoProfile, Profile  # noqa: E402
 from plant.plant import Plant  # noqa: E402
 from tools.cases import CASES  # noqa: E402
+from tools.demo import free_udp_port  # noqa: E402
 
 HOME = (43.0, 5.0, 0.0)
 PERIOD = 0.02
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Bench:

@@ -903,17 +903,14 @@ def read_params(watcher: VehicleWatcher, timeout: float = 3.0) -> dict[str, int]
 
 def read_param(watcher: VehicleWatcher, name: str, timeout: float = 2.0, tries: int = 3) -> float:
     """One parameter's value by PARAM_REQUEST_READ (by name)."""
+    from autopilot.param_store import param_name
+
     for _ in range(tries):
         watcher.conn.mav.param_request_read_send(VEHICLE_SYSID, VEHICLE_COMPID, name.encode(), -1)
-        msg = _wait_for(watcher, ("PARAM_VALUE",), lambda m: _param_name(m) == name, timeout)
+        msg = _wait_for(watcher, ("PARAM_VALUE",), lambda m: param_name(m) == name, timeout)
         if msg is not None:
             return msg.param_value
     raise RuntimeError(f"no PARAM_VALUE for {name}")
-
-
-def _param_name(msg: Any) -> str:
-    raw = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
-    return raw.split("\x00", 1)[0]
 
 
 # --------------------------------------------------------------------------- real-time flight

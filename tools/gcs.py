@@ -37,6 +37,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.modes import Identity, Mode, custom_mode, mode_from_custom
+from autopilot.param_store import param_name
 from link.mavlink_signing import key_from_text
 from link.runtime import CommandParser
 
@@ -526,7 +527,7 @@ class GroundStation:
                 if msg is None:
                     break
                 count = msg.param_count
-                values[msg.param_index] = (_param_name(msg), float(msg.param_value))
+                values[msg.param_index] = (param_name(msg), float(msg.param_value))
             if count is None:
                 raise GcsError(f"no PARAM_VALUE within {self.timeout:g} s")
             for index in sorted(set(range(count)) - set(values)):
@@ -538,7 +539,7 @@ class GroundStation:
     def _param_value(self, name: str):
         deadline = time.monotonic() + self.timeout
         while (msg := self.recv(["PARAM_VALUE"], max(0.0, deadline - time.monotonic()))) is not None:
-            if _param_name(msg) == name:
+            if param_name(msg) == name:
                 return msg
         return None
 
@@ -570,11 +571,6 @@ class GroundStation:
                     self.say("mission complete")
                     return reached
         raise GcsError(f"mission not complete after {timeout:.0f} s (reached {reached})")
-
-
-def _param_name(msg) -> str:
-    name = msg.param_id
-    return (name.decode(errors="replace") if isinstance(name, bytes) else name).rstrip("\x00")
 
 
 def failing_sensors(sys_status) -> list[str]:
