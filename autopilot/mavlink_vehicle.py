@@ -112,7 +112,7 @@ from autopilot.modes import (
     mode_from_set_mode,
     whole_number,
 )
-from autopilot.param_store import ParamStore, handle_param_message, param_name
+from autopilot.param_store import ParamStore, handle_param_message
 from autopilot.params import PARAMS_BY_NAME
 from autopilot.path import Vec3
 from autopilot.persist import DurableWriter, atomic_write, encode_document, read_document
@@ -1442,10 +1442,8 @@ class MavlinkVehicle:
 
     def _on_param(self, msg: Any, peer: Peer, now: float) -> None:
         reply = handle_param_message(self.params, msg)
-        if reply.ticket is not None:  # answered by _settle_writes once saved
-            index = self.params.index(param_name(msg))
-            assert index is not None
-            self._held_params[reply.ticket] = (peer, index)
+        if reply.ticket is not None and reply.index is not None:  # answered by _settle_writes once saved
+            self._held_params[reply.ticket] = (peer, reply.index)
         for value in reply.messages:
             self._reply(peer, value)
         for severity, text in reply.notices:

@@ -238,8 +238,9 @@ class ParamReply:
     messages: list[mavlink.MAVLink_param_value_message] = field(default_factory=list)
     notices: list[tuple[int, str]] = field(default_factory=list)
     changed: str | None = None
-    #: a set being saved by the store's writer: answer (PARAM_VALUE) once `settle` has it
+    #: a set being saved by the store's writer: answer (PARAM_VALUE of `index`) once `settle` has it
     ticket: int | None = None
+    index: int | None = None
 
 
 def param_name(msg: Any) -> str:
@@ -315,6 +316,8 @@ def handle_param_message(store: ParamStore, msg: Any) -> ParamReply:
             reply.ticket = store.request(name, value)
             if reply.ticket is None:
                 reply.changed = name
+            else:
+                reply.index = index
         except ParamRejected as exc:
             reply.notices.append((mavlink.MAV_SEVERITY_WARNING, f"param set refused: {exc}"))
         except OSError as exc:
