@@ -54,7 +54,7 @@ from autopilot.mission_protocol import CurrentItemSet
 from autopilot.modes import Mode
 from autopilot.path import Helix, Line, PathSequence, Segment
 from autopilot.recovery import AttitudeGuard, recovery_wrench
-from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
+from link.wire import ZERO_WRENCH, VehicleState, Wrench
 
 log = logging.getLogger("autopilot")
 

@@ -42,11 +42,12 @@ from autopilot.fuzzy import (
     signed_distance,
     surface_output,
 )
-from autopilot.geometry import wrap_angle
 from autopilot.guidance import Guidance, guidance
+from autopilot.kernel.geometry import wrap_angle
+from autopilot.kernel.vehicle import TABLE7, VehicleParams
 from autopilot.params import Gains
 from autopilot.path import PathSequence, clamp_to_domain_start
-from link.vehicle import TABLE7, ZERO_WRENCH, VehicleParams, VehicleState, Wrench
+from link.wire import ZERO_WRENCH, VehicleState, Wrench
 
 SINGLE_INPUT = "single"
 DOUBLE_INPUT = "double"

@@ -60,7 +60,7 @@ target and every address heard from in the last `PEER_TIMEOUT` seconds, so sever
 stations can be connected at once. Defaults: `DEFAULT_CONNECTIONS`, loopback only.
 
 Signing (R10): with `signing_key` every frame sent is signed, and only frames with a valid
-signature and a fresh timestamp are obeyed (`link.mavlink_signing`, which verifies before it
+signature and a fresh timestamp are obeyed (`link.mavlink.signing`, which verifies before it
 advances a stream's timestamp); unsigned HEARTBEAT and RADIO_STATUS pass; rejections are counted
 in `stats["signature_rejected"]`. SETUP_SIGNING is honoured when signed with the current key or
 received on one of `trusted_links`.
@@ -84,6 +84,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.kernel.vehicle import kinematics
 from autopilot.mission import (
     Home,
     Mission,
@@ -116,8 +117,8 @@ from autopilot.param_store import ParamStore, handle_param_message
 from autopilot.params import PARAMS_BY_NAME
 from autopilot.path import Vec3
 from autopilot.persist import DurableWriter, atomic_write, encode_document, read_document
-from link.mavlink_signing import SignatureChecker, carries_signature, enable_outgoing
-from link.vehicle import VehicleState, kinematics
+from link.mavlink.signing import SignatureChecker, carries_signature, enable_outgoing
+from link.wire import VehicleState
 
 log = logging.getLogger(__name__)
 
@@ -495,7 +496,7 @@ class MavlinkVehicle:
         self._conditions: dict[str, tuple[int, str]] = {}
         self.loop_load: float | None = None  # the control loop's own figure (set_loop_load)
         self._telemetry = None  # a RerunTelemetry: conditions also go there as events
-        self.tlog = None  # a link.tlog.TelemetryLog: every packet sent and received is logged there
+        self.tlog = None  # a link.mavlink.tlog.TelemetryLog: every packet sent and received is logged there
         self._text_tokens = float(TEXT_BURST)
         self._text_time: float | None = None
         self._texts_suppressed = 0
@@ -1096,7 +1097,7 @@ class MavlinkVehicle:
             self._time_boot_ms(), ct * cp, -st * sp, st * cp, ct * sp, 0.0, s.q, s.r)
 
     def _velocity(self, s: TelemetrySnapshot) -> tuple[float, float, float]:
-        """NED velocity [m/s] by eq (1) (link.vehicle.kinematics)."""
+        """NED velocity [m/s] by eq (1) (autopilot.kernel.vehicle.kinematics)."""
         x_dot, y_dot, z_dot, _, _ = kinematics(
             VehicleState(s.x, s.y, s.z, s.theta, s.psi, s.u, s.v, s.w, s.q, s.r))
         return x_dot, y_dot, z_dot

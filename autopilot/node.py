@@ -31,7 +31,7 @@ STATUSTEXT:
   it raised in `poll` or `idle`. Logged with the traceback at most once a second, cleared after
   a second without error. Nothing a ground station or the bus sends stops the loop.
 Forces are clamped to the DBC ranges (non-finite: 0) before they are encoded
-(`link.can_contract.clamp_actuator`), counted in `clamped_commands` and logged once a second.
+(`link.can.contract.clamp_actuator`), counted in `clamped_commands` and logged once a second.
 """
 
 from __future__ import annotations
@@ -47,8 +47,10 @@ from typing import Protocol
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.control import Controller, ControlOutput
+from autopilot.kernel.loop import LOCKSTEP_GIL_WAIT, CanEndpoint, CsvLog, Every, LoopStats, Pacer, percentile
+from autopilot.kernel.runtime import favour_the_control_thread
 from autopilot.record import COLUMNS, record_row
-from link.can_contract import (
+from link.can.contract import (
     ActuatorFlags,
     ActuatorFrame,
     Fault,
@@ -62,9 +64,7 @@ from link.can_contract import (
     encode_actuator,
     encode_status,
 )
-from link.loop import LOCKSTEP_GIL_WAIT, CanEndpoint, CsvLog, Every, LoopStats, Pacer, percentile
-from link.runtime import favour_the_control_thread
-from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
+from link.wire import ZERO_WRENCH, VehicleState, Wrench
 
 log = logging.getLogger("autopilot")
 
@@ -77,7 +77,7 @@ ERROR_HOLD = 1.0  # s without an error before "control" / "software" clear; also
 
 class TimingWatch:
     """Real time: can the loop keep its period? Each period is late when it overran (its own work
-    took longer than the interval) or missed its deadline (`link.loop.Pacer` counts both). More
+    took longer than the interval) or missed its deadline (`autopilot.kernel.loop.Pacer` counts both). More
     than `trip` of the last `window` periods late: it cannot (`add` returns True once); it can
     again (`add` returns False once) when no more than `recover` of them are late. `load` is the
     mean work over the interval of the same periods (1.0 = the whole period)."""
@@ -444,7 +444,7 @@ class AutopilotNode:
         if self.lockstep and self.telemetry is not None:
             # the Rerun sender thread builds a batch in Python for a few ms now and then: a frame
             # arriving meanwhile would wait for the GIL up to the default 5 ms switch interval, on
-            # the lockstep chain (issue 15); real time gets the same from link.runtime.run_node
+            # the lockstep chain (issue 15); real time gets the same from autopilot.kernel.runtime.run_node
             favour_the_control_thread(LOCKSTEP_GIL_WAIT * 20)
         start = self.clock()
         cpu_start = time.process_time()

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from types import ModuleType
 from typing import Protocol
 
-from autopilot.geometry import azimuth_elevation
+from autopilot.kernel.geometry import azimuth_elevation
 
 Vec3 = tuple[float, float, float]
 

@@ -11,16 +11,7 @@ from pathlib import Path
 
 from autopilot.brain import MissionBrain
 from autopilot.control import DOUBLE_INPUT, SINGLE_INPUT, Controller
-from autopilot.mavlink_vehicle import DEFAULT_CONNECTIONS, MavlinkVehicle
-from autopilot.modes import Identity
-from autopilot.node import AutopilotNode, PathFollower
-from autopilot.param_store import parse_param_assignments
-from autopilot.params import Gains
-from autopilot.path import Line, PathSequence
-from autopilot.scenario import path_from_dicts
-from link.can_bus import add_can_arguments, open_checked_bus
-from link.mavlink_signing import key_from_file, key_from_text
-from link.runtime import (
+from autopilot.kernel.runtime import (
     CommandParser,
     StopFlag,
     TelemetryLogHandler,
@@ -33,7 +24,16 @@ from link.runtime import (
     run_node,
     setup_logging,
 )
-from link.tlog import TelemetryLog
+from autopilot.mavlink_vehicle import DEFAULT_CONNECTIONS, MavlinkVehicle
+from autopilot.modes import Identity
+from autopilot.node import AutopilotNode, PathFollower
+from autopilot.param_store import parse_param_assignments
+from autopilot.params import Gains
+from autopilot.path import Line, PathSequence
+from autopilot.scenario import path_from_dicts
+from link.can.bus import add_can_arguments, open_checked_bus
+from link.mavlink.signing import key_from_file, key_from_text
+from link.mavlink.tlog import TelemetryLog
 
 log = logging.getLogger("autopilot")
 

@@ -5,9 +5,10 @@ from __future__ import annotations
 import math
 
 from autopilot.control import ControlOutput
-from autopilot.geometry import azimuth_elevation, wrap_angle
+from autopilot.kernel.geometry import azimuth_elevation, wrap_angle
+from autopilot.kernel.vehicle import kinematics
 from autopilot.path import PathSequence
-from link.vehicle import VehicleState, kinematics
+from link.wire import VehicleState
 
 #: Column names of a recorded run, in order.
 COLUMNS = (

@@ -32,9 +32,10 @@ import math
 from dataclasses import dataclass
 
 from autopilot.control import feedforward_terms, saturate
-from autopilot.geometry import wrap_angle
+from autopilot.kernel.geometry import wrap_angle
+from autopilot.kernel.vehicle import VehicleParams
 from autopilot.params import Gains
-from link.vehicle import VehicleParams, VehicleState, Wrench
+from link.wire import VehicleState, Wrench
 
 K_PITCH = 1.0  # [1/s] pitch angle error -> pitch rate reference
 Q_MAX = 0.5  # [rad/s] pitch rate reference limit while recovering

@@ -84,7 +84,7 @@ import numpy as np
 if TYPE_CHECKING:
     from autopilot.control import ControlOutput
     from autopilot.path import PathSequence
-    from link.vehicle import VehicleState, Wrench
+    from link.wire import VehicleState, Wrench
 
 APP_ID = "auv-autopilot"
 TIMELINE = "sim_time"
@@ -186,9 +186,9 @@ def body_quaternion(theta, psi):
 
 def los_vectors(chi_d, ups_d, length: float = LOS_LENGTH):
     """Vector of `length` [m] along the desired azimuth chi_d and elevation ups_d [rad]:
-    R_z(chi_d) R_y(ups_d) [length, 0, 0] (`autopilot.geometry.rotate_zy`, the rotation of
+    R_z(chi_d) R_y(ups_d) [length, 0, 0] (`autopilot.kernel.geometry.rotate_zy`, the rotation of
     eqs (5), (12); ups > 0 climbs). Floats or arrays -> (3,) or (n, 3)."""
-    from autopilot.geometry import rotate_zy  # autopilot side only: the plant never calls it
+    from autopilot.kernel.geometry import rotate_zy  # autopilot side only: the plant never calls it
 
     chi, ups = np.asarray(chi_d, dtype=float), np.asarray(ups_d, dtype=float)
     zero = np.zeros_like(chi)

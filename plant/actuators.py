@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from link.vehicle import Wrench
+from link.wire import Wrench
 
 
 @dataclass(frozen=True)

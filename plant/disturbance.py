@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from link.vehicle import VehicleParams
+from autopilot.kernel.vehicle import VehicleParams
 
 PAPER_COEFFICIENTS = (-0.2, 0.1, -0.1, 0.1, -0.2)
 

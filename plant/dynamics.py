@@ -1,6 +1,6 @@
 """The 5-DOF underactuated AUV of eqs (1)-(2) and a fixed-step RK4 integrator.
 
-State order: (x, y, z, theta, psi, u, v, w, q, r) as `link.vehicle.VehicleState`. Every
+State order: (x, y, z, theta, psi, u, v, w, q, r) as `autopilot.kernel.vehicle.VehicleState`. Every
 function works on floats or, element-wise, on numpy arrays (a batch of vehicles).
 """
 
@@ -11,7 +11,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from link.vehicle import VehicleParams, VehicleState, Wrench, kinematics
+from autopilot.kernel.vehicle import VehicleParams, kinematics
+from link.wire import VehicleState, Wrench
 from plant.environment import body_current
 
 State = Sequence[float]
@@ -26,7 +27,7 @@ def state_derivative(s: State, tau: Wrench, tau_e: Disturbance, p: VehicleParams
     With a `current` v_c [m/s, NED], the speeds of `s` are relative to the water (nu_r) and the
     position moves with the ground velocity R nu_r + v_c (`plant.environment`).
 
-    Kinematics eq (1) is `link.vehicle.kinematics`; dynamics eq (2):
+    Kinematics eq (1) is `autopilot.kernel.vehicle.kinematics`; dynamics eq (2):
     m11 u' = m22 v r - m33 w q - d11 u + tau_u + tau_Eu; m22 v' = -m11 u r - d22 v + tau_Ev;
     m33 w' = m11 u q - d33 w + tau_Ew; m55 q' = (m33 - m11) u w - d55 q - G h s(th) + tau_q + tau_Eq;
     m66 r' = (m11 - m22) u v - d66 r + tau_r + tau_Er.
@@ -35,7 +36,7 @@ def state_derivative(s: State, tau: Wrench, tau_e: Disturbance, p: VehicleParams
     torus; beyond 90 deg the vehicle is belly-up): the gravity direction in body axes is
     (-sin(theta), 0, cos(theta)), so weight G at h below the centre of buoyancy gives exactly the
     pitch moment -G h sin(theta) and no roll or yaw moment, whatever theta. The only singularity of
-    eq (1), psi' = r / cos(theta) at the vertical, is bounded by `link.vehicle.heading_rate`.
+    eq (1), psi' = r / cos(theta) at the vertical, is bounded by `autopilot.kernel.vehicle.heading_rate`.
     """
     theta, u, v, w, q, r = s[3], s[5], s[6], s[7], s[8], s[9]
     st = np.sin(theta) if isinstance(theta, np.ndarray) else math.sin(theta)

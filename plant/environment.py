@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from link.vehicle import VehicleParams
+from autopilot.kernel.vehicle import VehicleParams
 
 NED = tuple[float, float, float]
 

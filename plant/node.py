@@ -1,6 +1,6 @@
 """The plant on a CAN bus: reads actuator frames, integrates, answers with navigation state.
 
-Counter semantics (the contract of link/auv.dbc): the plant publishes NavigationState with
+Counter semantics (the contract of link/can/auv.dbc): the plant publishes NavigationState with
 counter k for the state at t = k * period; an ActuatorCommand with counter k is the command
 computed on that state and is applied from t_k to t_k+1.
 - lockstep: the plant advances from k to k+1 only when the command for k has arrived; while it
@@ -34,7 +34,18 @@ from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
-from link.can_contract import (
+from autopilot.kernel.loop import (
+    LOCKSTEP_GIL_WAIT,
+    CanEndpoint,
+    CsvLog,
+    Every,
+    LoopStats,
+    Pacer,
+    SpeedupMeter,
+    percentile,
+)
+from autopilot.kernel.runtime import favour_the_control_thread
+from link.can.contract import (
     STATE_FIELDS,
     STATE_MESSAGE,
     ActuatorFlags,
@@ -48,9 +59,7 @@ from link.can_contract import (
     encode_state,
     encode_status,
 )
-from link.loop import LOCKSTEP_GIL_WAIT, CanEndpoint, CsvLog, Every, LoopStats, Pacer, SpeedupMeter, percentile
-from link.runtime import favour_the_control_thread
-from link.vehicle import ZERO_WRENCH, VehicleState, Wrench
+from link.wire import ZERO_WRENCH, VehicleState, Wrench
 from plant.actuators import VEHICLE_ACTUATORS, ActuatorLimits
 from plant.plant import Plant
 
@@ -248,7 +257,7 @@ class PlantNode:
         if self.lockstep and self.telemetry is not None:
             # the Rerun sender thread builds a batch in Python for a few ms now and then: a frame
             # arriving meanwhile would wait for the GIL up to the default 5 ms switch interval, on
-            # the lockstep chain (issue 15); real time gets the same from link.runtime.run_node
+            # the lockstep chain (issue 15); real time gets the same from autopilot.kernel.runtime.run_node
             favour_the_control_thread(LOCKSTEP_GIL_WAIT * 20)
         start = self.clock()
         cpu_start = time.process_time()

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from link.vehicle import TABLE7, VehicleParams, VehicleState, Wrench
+from autopilot.kernel.vehicle import TABLE7, VehicleParams
+from link.wire import VehicleState, Wrench
 from plant.disturbance import Disturbance, NoProfile, Profile
 from plant.dynamics import rk4_step
 from plant.environment import (

@@ -7,8 +7,7 @@ import dataclasses
 import logging
 import sys
 
-from link.can_bus import add_can_arguments, open_checked_bus
-from link.runtime import (
+from autopilot.kernel.runtime import (
     CommandParser,
     StopFlag,
     TelemetryLogHandler,
@@ -22,6 +21,7 @@ from link.runtime import (
     run_node,
     setup_logging,
 )
+from link.can.bus import add_can_arguments, open_checked_bus
 from plant.environment import KINDS, Environment, PaperEnvironment, environment_from_options
 from plant.node import PlantNode
 from plant.scenario import PlantSetup

@@ -13,7 +13,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
-from link.vehicle import TABLE7, VehicleParams, VehicleState
+from autopilot.kernel.vehicle import TABLE7, VehicleParams
+from link.wire import VehicleState
 from plant.disturbance import NoProfile, Profile, SineProfile, StepProfile
 from plant.environment import PAPER, Environment, PaperEnvironment, environment_from_dict, environment_to_dict
 from plant.plant import Plant

@@ -18,10 +18,10 @@ from pathlib import Path
 import can
 import pytest
 
-from link import can_contract as cc
-from link.can_bus import add_can_arguments, bus_from_args, open_bus, resolve_config
-from link.can_contract import Decoder, encode_actuator, encode_state, encode_status
-from link.can_hub import Hub, start_hub
+from link.can import contract as cc
+from link.can.bus import add_can_arguments, bus_from_args, open_bus, resolve_config
+from link.can.contract import Decoder, encode_actuator, encode_state, encode_status
+from link.can.hub import Hub, start_hub
 
 ROOT = Path(__file__).resolve().parents[1]
 STATE = (10.5, -3.25, 12.0, 0.05, 1.2, 1.5, 0.01, -0.02, 0.003, -0.004)
@@ -155,7 +155,7 @@ def test_frames_for_a_client_that_reads_late_wait_in_the_hub_and_arrive_all_in_o
 def test_the_client_websocket_masks_frames_that_python_can_remote_reads_back_unchanged(length: int) -> None:
     from can_remote.websocket import WebSocket
 
-    from link.can_bus import _MaskingWebSocket
+    from link.can.bus import _MaskingWebSocket
 
     near, far = socket.socketpair()
     try:
@@ -174,7 +174,7 @@ def test_the_client_websocket_masks_frames_that_python_can_remote_reads_back_unc
 
 
 def test_a_remote_bus_sends_through_the_cheaper_masking_and_the_hub_relays_it(hub: Hub) -> None:
-    from link.can_bus import _MaskingWebSocket
+    from link.can.bus import _MaskingWebSocket
 
     sender, receiver = open_bus(channel=hub.url), open_bus(channel=hub.url)
     try:
@@ -274,7 +274,7 @@ def test_bus_opened_before_the_hub_exists_connects_when_it_appears() -> None:
 
 def test_hub_as_a_process_prints_its_url_and_listens_on_loopback_only() -> None:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "link.can_hub", "--port", "0"],
+        [sys.executable, "-m", "tools.hub", "--port", "0"],
         stdout=subprocess.PIPE,
         text=True,
         env=child_env(),
@@ -305,7 +305,7 @@ def test_hub_as_a_process_prints_its_url_and_listens_on_loopback_only() -> None:
 
 def start_hub_process(port: int = 0) -> tuple[subprocess.Popen[str], str]:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "link.can_hub", "--port", str(port)],
+        [sys.executable, "-m", "tools.hub", "--port", str(port)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -330,7 +330,7 @@ def test_killed_hub_process_restarted_on_its_port_and_clients_resume() -> None:
     second: subprocess.Popen[str] | None = None
     try:
         busy = subprocess.run(
-            [sys.executable, "-m", "link.can_hub", "--port", str(port)],
+            [sys.executable, "-m", "tools.hub", "--port", str(port)],
             capture_output=True,
             text=True,
             env=child_env(),
@@ -490,7 +490,7 @@ def test_python_can_logger_on_the_hub_and_cantools_decode_show_physical_values(h
             logger.kill()
             logger.wait()
     decoded = subprocess.run(
-        [sys.executable, "-m", "cantools", "decode", "--single-line", str(ROOT / "link" / "auv.dbc")],
+        [sys.executable, "-m", "cantools", "decode", "--single-line", str(ROOT / "link" / "can" / "auv.dbc")],
         stdin=log_path.open(),
         capture_output=True,
         text=True,
@@ -596,9 +596,9 @@ def _server_frames(payloads: list[bytearray]) -> bytes:
 
 @pytest.mark.parametrize("chunk", [1, 7, 100, 65536])
 def test_the_client_websocket_reads_frames_however_the_bytes_arrive(chunk: int) -> None:
-    """Buffered reading (link.can_hub.BufferedReading): frames split across reads or several in
+    """Buffered reading (link.can.hub.BufferedReading): frames split across reads or several in
     one read come out whole and in order, and a frame already in the buffer is reported ready."""
-    from link.can_bus import client_websocket
+    from link.can.bus import client_websocket
 
     payloads = [bytearray(os.urandom(n)) for n in (79, 0, 47, 126, 300, 79)]
     wire = _server_frames(payloads)
@@ -622,8 +622,8 @@ def test_frames_that_arrived_together_are_read_with_one_socket_read() -> None:
     """One recv for the frames waiting, not two or three per frame (python-can-remote 0.3.0),
     on the client's side and on the hub's; `wait` says a buffered frame is ready although the
     socket itself is empty."""
-    from link.can_bus import client_websocket
-    from link.can_hub import hub_websocket
+    from link.can.bus import client_websocket
+    from link.can.hub import hub_websocket
 
     payloads = [bytearray(os.urandom(n)) for n in (79, 47, 79, 20)]
     near, far = socket.socketpair()

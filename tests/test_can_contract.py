@@ -1,4 +1,4 @@
-"""Behaviour of the CAN contract (link/auv.dbc + link/can_contract.py), without any bus."""
+"""Behaviour of the CAN contract (link/can/auv.dbc + link/can/contract.py), without any bus."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import can
 import cantools
 import pytest
 
-from link import can_contract as cc
-from link.can_contract import (
+from link.can import contract as cc
+from link.can.contract import (
     ActuatorFrame,
     Decoder,
     LockstepFrame,

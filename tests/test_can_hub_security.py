@@ -10,7 +10,7 @@ import socket
 import can
 import pytest
 
-from link.can_hub import loopback_origin, start_hub
+from link.can.hub import loopback_origin, start_hub
 
 
 @pytest.fixture

@@ -50,7 +50,7 @@ def stop(proc: subprocess.Popen[str], sig: int = signal.SIGINT) -> None:
 
 
 def test_the_hil_recipe_logs_a_run_that_cantools_decodes_to_physical_values(tmp_path) -> None:
-    hub = start("-m", "link.can_hub", "--port", "0")
+    hub = start("-m", "tools.hub", "--port", "0")
     logger = None
     try:
         url = read_until(hub, r"CAN hub listening on (ws://\S+)")[1]
@@ -68,7 +68,7 @@ def test_the_hil_recipe_logs_a_run_that_cantools_decodes_to_physical_values(tmp_
         stop(hub, signal.SIGTERM)
     log = (tmp_path / "run.log").read_text()
     assert log.startswith("(")  # candump -L format: (timestamp) channel ID#DATA
-    decoded = subprocess.run([sys.executable, "-m", "cantools", "decode", str(ROOT / "link" / "auv.dbc")],
+    decoded = subprocess.run([sys.executable, "-m", "cantools", "decode", str(ROOT / "link" / "can" / "auv.dbc")],
                              input=log, capture_output=True, text=True, timeout=60)
     assert decoded.returncode == 0, decoded.stderr
     out = decoded.stdout

@@ -15,12 +15,12 @@ from pathlib import Path
 import pytest
 
 from autopilot.process import parser as autopilot_parser
-from link.can_hub import main as hub_main
 from plant.process import parser as plant_parser
 from tools.bench import parser as bench_parser
 from tools.cases import case_to_scenario, helix_case
 from tools.demo import parser as demo_parser
 from tools.gcs import parser as gcs_parser
+from tools.hub import main as hub_main
 from tools.launch import Fleet, node_args, start_hub
 from tools.launch import parser as run_parser
 from tools.paper_tables import parser as paper_parser
@@ -30,7 +30,7 @@ from tools.vehicle import parser as vehicle_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = {"auv-run": "tools.launch", "auv-plant": "plant.process", "auv-autopilot": "autopilot.process",
-           "auv-hub": "link.can_hub", "auv-vehicle": "tools.vehicle"}
+           "auv-hub": "tools.hub", "auv-vehicle": "tools.vehicle"}
 
 
 def command(name: str, *argv: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:

@@ -13,9 +13,10 @@ from autopilot.control import (
     law_mean_over_hold,
     saturate,
 )
+from autopilot.kernel.vehicle import TABLE7
 from autopilot.params import Gains
 from autopilot.path import Line, PathSequence
-from link.vehicle import TABLE7, VehicleState, Wrench
+from link.wire import VehicleState, Wrench
 from plant.dynamics import state_derivative
 
 CALM = (0.0, 0.0, 0.0, 0.0, 0.0)

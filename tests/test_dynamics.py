@@ -3,7 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from link.vehicle import TABLE7, VehicleState, Wrench
+from autopilot.kernel.vehicle import TABLE7
+from link.wire import VehicleState, Wrench
 from plant.disturbance import Disturbance, SineProfile, StepProfile
 from plant.dynamics import rk4_step, state_derivative
 from plant.plant import Plant
@@ -124,7 +125,7 @@ def test_vehicle_placed_exactly_vertical_with_a_yaw_rate_integrates_with_a_bound
 
 
 def test_heading_rate_is_eq1_outside_the_vertical_cone_and_continuous_at_its_edge():
-    from link.vehicle import kinematics
+    from autopilot.kernel.vehicle import kinematics
     r = 0.1
     for theta in (0.0, 0.7, -1.2, math.radians(84.9), math.pi - 0.3, 2.0 * math.pi + 0.2):
         assert kinematics(VehicleState(0, 0, 0, theta, 0, 0, 0, 0, 0, r))[4] == r / math.cos(theta)
@@ -137,7 +138,7 @@ def test_heading_rate_is_eq1_outside_the_vertical_cone_and_continuous_at_its_edg
 
 
 def test_kinematics_on_arrays_matches_floats_bit_for_bit_without_warnings_at_the_vertical():
-    from link.vehicle import kinematics
+    from autopilot.kernel.vehicle import kinematics
     thetas = np.array([0.0, 0.4, math.pi / 2, -math.pi / 2, math.radians(87.0), 2.5, math.pi])
     states = VehicleState(*(np.full(thetas.shape, v) for v in (0, 0, 0, 0, 0.3, 2.0, 0.1, -0.2, 0.05, 0.1)))
     states = states._replace(theta=thetas)

@@ -5,7 +5,8 @@ import sys
 import numpy as np
 import pytest
 
-from link.vehicle import TABLE7, VehicleState, Wrench
+from autopilot.kernel.vehicle import TABLE7
+from link.wire import VehicleState, Wrench
 from plant.disturbance import NoProfile, SineProfile
 from plant.environment import (
     CALM,

@@ -4,7 +4,6 @@ import random
 import numpy as np
 import pytest
 
-from autopilot.geometry import azimuth_elevation, rotate_zy, rotate_zy_transposed, wrap_angle
 from autopilot.guidance import (
     attack_sideslip,
     desired_azimuth_elevation,
@@ -15,6 +14,7 @@ from autopilot.guidance import (
     path_errors,
     path_parameter_rate,
 )
+from autopilot.kernel.geometry import azimuth_elevation, rotate_zy, rotate_zy_transposed, wrap_angle
 from autopilot.params import Gains
 
 

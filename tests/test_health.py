@@ -30,7 +30,7 @@ from autopilot.mavlink_vehicle import (  # noqa: E402
 from autopilot.mission import Home, Mission, MissionItem  # noqa: E402
 from autopilot.modes import Identity, Mode, custom_mode  # noqa: E402
 from autopilot.node import AutopilotNode, TimingWatch  # noqa: E402
-from link.can_contract import (  # noqa: E402
+from link.can.contract import (  # noqa: E402
     ActuatorFrame,
     Decoder,
     Fault,
@@ -40,7 +40,7 @@ from link.can_contract import (  # noqa: E402
     encode_state,
     encode_status,
 )
-from link.vehicle import Wrench  # noqa: E402
+from link.wire import Wrench  # noqa: E402
 from tests.stations import FakeClock, RawStation  # noqa: E402
 
 HOME = Home(43.0, 5.0, 0.0)
@@ -571,7 +571,7 @@ def test_the_plant_reports_conflicting_commands_for_one_step_as_a_second_sender(
 
 
 def test_the_autopilots_own_failsafe_zeroing_is_not_a_second_sender() -> None:
-    from link.can_contract import ActuatorFlags
+    from link.can.contract import ActuatorFlags
     from plant.node import PlantNode
     from plant.plant import Plant
     from tools.cases import helix_case

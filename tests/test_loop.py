@@ -1,4 +1,4 @@
-"""Pacing, loop figures and the CSV log shared by the real-time processes (link.loop, link.runtime)."""
+"""Pacing, loop figures and the CSV log the real-time processes share (autopilot.kernel: loop, runtime)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import math
 
 import pytest
 
-from link.loop import CsvLog, LoopStats, Pacer, SpeedupMeter
-from link.runtime import set_realtime_priority
+from autopilot.kernel.loop import CsvLog, LoopStats, Pacer, SpeedupMeter
+from autopilot.kernel.runtime import set_realtime_priority
 
 
 class FakeClock:
@@ -105,7 +105,7 @@ def test_csv_log_is_readable_after_each_block_without_closing(tmp_path) -> None:
 
 
 def test_csv_log_writes_the_bytes_csv_writer_writes(tmp_path) -> None:
-    """Rows of numbers take a cheaper path than csv.writer (link/loop.py, CsvLog): the file is
+    """Rows of numbers take a cheaper path than csv.writer (autopilot/kernel/loop.py, CsvLog): the file is
     the same, special floats and ints included, and so are rows that are not all numbers."""
     columns = ("t", "a", "b", "c", "d", "k")
     rows = [(0.1 * k, -0.0, math.nan, math.inf, 1e-300 * k, k) for k in range(7)]
@@ -183,7 +183,7 @@ def test_a_flood_of_rejected_can_frames_is_logged_once_a_second_with_a_count():
 
     import can
 
-    from link.loop import CanEndpoint, LoopStats
+    from autopilot.kernel.loop import CanEndpoint, LoopStats
 
     class Clock:
         t = 0.0

@@ -3,7 +3,7 @@ import hashlib
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from link.mavlink_signing import SignatureChecker, enable_outgoing, key_from_text, signing_timestamp
+from link.mavlink.signing import SignatureChecker, enable_outgoing, key_from_text, signing_timestamp
 
 KEY = hashlib.sha256(b"sesame").digest()
 

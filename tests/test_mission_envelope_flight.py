@@ -11,7 +11,7 @@ import math
 from autopilot.control import Controller
 from autopilot.mission import Home, Mission, MissionItem, VehicleConfig, build_plan
 from autopilot.path import Line, PathSequence
-from link.vehicle import VehicleState
+from link.wire import VehicleState
 from plant.plant import Plant
 
 HOME = Home(43.0, 5.0, 0.0)

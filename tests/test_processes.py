@@ -15,7 +15,7 @@ import can
 import numpy as np
 import pytest
 
-from link.can_contract import encode_state
+from link.can.contract import encode_state
 from tools.cases import case_to_scenario, helix_case
 from tools.launch import Fleet, node_args, report, run, start_hub
 from tools.simulate import simulate
@@ -181,7 +181,7 @@ def test_hub_restart_both_nodes_reconnect_and_the_lockstep_run_completes(tmp_pat
         hub.proc.send_signal(signal.SIGKILL)
         hub.proc.wait()
         time.sleep(0.5)
-        restarted = bench.fleet.start("hub-2", ["-m", "link.can_hub", "--port", port], capture_stdout=True)
+        restarted = bench.fleet.start("hub-2", ["-m", "tools.hub", "--port", port], capture_stdout=True)
         assert restarted.proc.stdout is not None and "listening" in restarted.proc.stdout.readline()
         autopilot.proc.wait(60)
         plant.proc.wait(10)

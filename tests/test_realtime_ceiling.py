@@ -14,14 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from link.can_contract import (
+from link.can.contract import (
     Decoder,
     Fault,
     StateFrame,
     StatusFrame,
     encode_actuator,
 )
-from link.vehicle import VehicleState
+from link.wire import VehicleState
 from plant.disturbance import SineProfile
 from plant.environment import environment_from_options
 from plant.node import PlantNode, invalid_state, published_values
@@ -331,7 +331,7 @@ def test_a_realtime_run_beyond_what_the_machine_keeps_applies_every_command_to_i
 
 def test_the_plant_applies_only_what_its_actuators_give():
     """Issue 12: a second sender made the plant apply tau_u = 1e6 N (500 x LIM_TAU_U)."""
-    from link.vehicle import Wrench
+    from link.wire import Wrench
     from plant.actuators import VEHICLE_ACTUATORS
 
     limits = VEHICLE_ACTUATORS

@@ -11,11 +11,12 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.geometry import wrap_angle
+from autopilot.kernel.geometry import wrap_angle
+from autopilot.kernel.vehicle import TABLE7
 from autopilot.modes import Mode
 from autopilot.params import Gains
 from autopilot.recovery import AttitudeGuard, is_level, recovery_wrench
-from link.vehicle import TABLE7, ZERO_WRENCH, VehicleState
+from link.wire import ZERO_WRENCH, VehicleState
 from plant.plant import Plant
 from tests.vehicle_bench import Bench, finite
 from tools.cases import CASES

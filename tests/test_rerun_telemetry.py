@@ -14,7 +14,8 @@ if importlib.util.find_spec("rerun") is None:
     pytest.skip("rerun-sdk is not installed (pip install rerun-sdk==0.41.0)",
                 allow_module_level=True)
 
-from autopilot.geometry import azimuth_elevation  # noqa: E402
+from autopilot.kernel.geometry import azimuth_elevation  # noqa: E402
+from autopilot.kernel.vehicle import kinematics  # noqa: E402
 from autopilot.path import Line, PathSequence  # noqa: E402
 from link.rerun_telemetry import (  # noqa: E402
     APP_ID,
@@ -24,7 +25,7 @@ from link.rerun_telemetry import (  # noqa: E402
     los_vectors,
     new_recording_id,
 )
-from link.vehicle import VehicleState, kinematics  # noqa: E402
+from link.wire import VehicleState
 from tools.cases import helix_case  # noqa: E402
 from tools.rerun_tools import (  # noqa: E402
     _free_port,

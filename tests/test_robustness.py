@@ -37,9 +37,9 @@ from autopilot.modes import ARDUSUB_NUMBERS, Identity, Mode, custom_mode
 from autopilot.node import AutopilotNode, PathFollower
 from autopilot.params import Gains
 from autopilot.scenario import path_from_dicts
-from link.can_contract import encode_actuator, encode_state
-from link.mavlink_signing import key_from_text
-from link.vehicle import VehicleState
+from link.can.contract import encode_actuator, encode_state
+from link.mavlink.signing import key_from_text
+from link.wire import VehicleState
 from plant.node import PlantNode
 from plant.plant import Plant
 from tools.cases import case_to_scenario, helix_case

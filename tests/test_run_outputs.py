@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from link.loop import json_safe
+from autopilot.kernel.loop import json_safe
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -27,9 +27,9 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.geometry import wrap_angle
+from autopilot.kernel.geometry import wrap_angle
 from autopilot.modes import Mode, custom_mode
-from link.vehicle import VehicleState
+from link.wire import VehicleState
 from plant.disturbance import NoProfile
 from tests.vehicle_bench import Bench, finite
 

@@ -1,4 +1,4 @@
-"""link.tlog.TelemetryLog: MAVProxy's .tlog format, written off the control loop's back."""
+"""link.mavlink.tlog.TelemetryLog: MAVProxy's .tlog format, written off the control loop's back."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from link.tlog import TelemetryLog
+from link.mavlink.tlog import TelemetryLog
 from tests.stations import FakeClock
 
 

@@ -24,7 +24,7 @@ from autopilot.control import Controller  # noqa: E402
 from autopilot.mavlink_vehicle import MavlinkVehicle  # noqa: E402
 from autopilot.modes import Identity, Mode, custom_mode  # noqa: E402
 from autopilot.path import Line, PathSequence  # noqa: E402
-from link.vehicle import VehicleState  # noqa: E402
+from link.wire import VehicleState  # noqa: E402
 from plant.disturbance import NoProfile, Profile  # noqa: E402
 from plant.plant import Plant  # noqa: E402
 from tools.cases import CASES  # noqa: E402

@@ -15,9 +15,10 @@ import numpy as np
 
 from autopilot.control import Controller
 from autopilot.elementwise import ARRAY
-from autopilot.geometry import azimuth_elevation, wrap_angle
+from autopilot.kernel.geometry import azimuth_elevation, wrap_angle
+from autopilot.kernel.vehicle import TABLE7, VehicleParams, kinematics
 from autopilot.params import Gains
-from link.vehicle import TABLE7, VehicleParams, VehicleState, kinematics
+from link.wire import VehicleState
 from plant.plant import Plant
 from tools.cases import Case
 

@@ -52,8 +52,8 @@ from typing import Any
 import numpy as np
 
 from autopilot.control import DOUBLE_INPUT, SINGLE_INPUT, Controller
-from link.runtime import CommandParser
-from link.vehicle import Wrench
+from autopilot.kernel.runtime import CommandParser
+from link.wire import Wrench
 from plant.plant import Plant
 from tools.cases import helix_case
 from tools.simulate import simulate
@@ -261,7 +261,7 @@ def _launch(lockstep: bool, speedup: float, duration: float, must_complete: bool
     A flight that does not complete raises, unless `must_complete` is False and both processes
     wrote their stats (a real-time flight disturbed by the machine still measured its loop)."""
     launch = require("tools.launch", "the 3-process launcher")
-    require("link.can_bus", "the CAN link of the processes")
+    require("link.can.bus", "the CAN link of the processes")
     timeout = 30.0 + 3.0 * duration / (1.0 if lockstep else speedup)
     with tempfile.TemporaryDirectory(prefix="auv-bench-") as tmp:
         run_dir = Path(tmp)
@@ -312,7 +312,7 @@ def _echo_client(url: str, answer_bytes: int) -> None:
     of `answer_bytes` bytes, as the autopilot answers a state with a command, until id 0x7FF."""
     import can
 
-    from link.can_bus import open_bus
+    from link.can.bus import open_bus
 
     bus = open_bus("remote", url, fd=True)
     reply = can.Message(arbitration_id=0x101, data=bytes(answer_bytes), is_fd=True, bitrate_switch=True,
@@ -328,12 +328,12 @@ def _echo_client(url: str, answer_bytes: int) -> None:
 def _transport_probe(round_trips: int) -> dict[str, float]:
     """Round trips of a 64-byte FD frame (a NavigationState's size) answered by a 32-byte one (an
     ActuatorCommand's) through a hub process, between this process and an echo process, both
-    python-can `remote` clients opened as the nodes open theirs (`link.can_bus.open_bus`), with no
+    python-can `remote` clients opened as the nodes open theirs (`link.can.bus.open_bus`), with no
     encoding and no work at either end: the wall time per round trip, and the CPU time the hub and
     the echo process spend per round trip (each round trip is two frames relayed by the hub)."""
     import can
 
-    from link.can_bus import open_bus
+    from link.can.bus import open_bus
     launch = require("tools.launch", "the hub process")
     with tempfile.TemporaryDirectory(prefix="auv-bench-can-") as tmp:
         fleet = launch.Fleet(Path(tmp))
@@ -379,9 +379,9 @@ def _node_costs(calls: int = 2000) -> dict[str, float]:
 
     from can_remote.protocol import RemoteProtocolBase
 
-    from link.can_bus import client_websocket
-    from link.can_contract import Decoder, clamp_actuator, encode_actuator, encode_state
-    from link.can_hub import hub_websocket
+    from link.can.bus import client_websocket
+    from link.can.contract import Decoder, clamp_actuator, encode_actuator, encode_state
+    from link.can.hub import hub_websocket
     from plant.node import invalid_state, published_values
 
     def best(fn: Callable[[], object], n: int = calls) -> float:
@@ -393,7 +393,7 @@ def _node_costs(calls: int = 2000) -> dict[str, float]:
     command_frame = encode_actuator("fd", 7, 0.14, 120.0, 10.0, -5.0, flags=5)[0]
     decoder = Decoder("fd")
     near, far = socket.socketpair()
-    try:  # the websockets of both hops as the project opens them (link.can_bus, link.can_hub)
+    try:  # the websockets of both hops as the project opens them (link.can.bus, link.can.hub)
         client = RemoteProtocolBase(client_websocket(near))
         hub_side = RemoteProtocolBase(hub_websocket(far))
         ws_client = best(lambda: (client.send_msg(state_frame), hub_side.recv(1.0)))
@@ -778,9 +778,9 @@ each byte it sends in a Python loop), encoding 24 us (1.7 cal) for a NavigationS
 (2.3 cal) for an ActuatorCommand (cantools' strict re-check of values already checked, per-call
 DBC look-ups), decoding 15-22 us, the plant's RK4 59 us, the control step 22 us, and the plant
 wrote its CSV row and telemetry before publishing. Changed: the hub relays from the thread that
-read the frame, built once, without blocking (`link/can_hub.py`); both ends mask/unmask in one
-integer operation (`link/can_bus.py`, `link/can_hub.py`); the contract caches the DBC look-ups
-and skips the strict re-check and the identity scaling (`link/can_contract.py`); the plant
+read the frame, built once, without blocking (`link/can/hub.py`); both ends mask/unmask in one
+integer operation (`link/can/bus.py`, `link/can/hub.py`); the contract caches the DBC look-ups
+and skips the strict re-check and the identity scaling (`link/can/contract.py`); the plant
 publishes before its bookkeeping (`plant/node.py`). python-can (`remote` interface) stays the
 interface and the frames on the wire are the same.
 
@@ -792,9 +792,9 @@ fixed ~1.5 ms per batch of 50 steps, 40 batches a wall second in lockstep; the a
 cost 57 us (`csv.writer` formatting 50 floats), the plant's 18 us. Changed: a batch now waits
 until 0.25 s of wall time has passed since the last (`link/rerun_telemetry.py`: at most 20 x
 `flush_every` steps; real time at 50 Hz batches as before), which leaves ~10 us per step; CSV
-rows of numbers are formatted by one `%` of a `%r` template (`link/loop.py`, the same bytes, a
+rows of numbers are formatted by one `%` of a `%r` template (`autopilot/kernel/loop.py`, the same bytes, a
 third cheaper); the websockets read through a buffer, one `recv` for the frames that have arrived
-(`link/can_hub.py`, `link/can_bus.py`); lockstep nodes with Rerun lower the GIL switch interval
+(`link/can/hub.py`, `link/can/bus.py`); lockstep nodes with Rerun lower the GIL switch interval
 to 0.1 ms so a frame does not wait for the sender thread. Per step, plant 210-225 -> 175-195 us
 and autopilot 250-275 -> 200-215 us of CPU, hub 60-70 us unchanged; on one CPU the step is then
 450-560 us (before: 554-594 us in the same alternate runs). What is left is the Python of the two

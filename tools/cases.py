@@ -10,7 +10,7 @@ from typing import Any
 
 from autopilot.path import Helix, Line, PathSequence
 from autopilot.scenario import path_from_dicts, path_to_dicts
-from link.vehicle import VehicleState
+from link.wire import VehicleState
 from plant.disturbance import Profile, SineProfile, StepProfile
 from plant.environment import PAPER, Environment
 from plant.scenario import PlantSetup

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot.control import SINGLE_INPUT, Controller
+from autopilot.kernel.vehicle import TABLE7
 from autopilot.params import Gains
-from link.vehicle import TABLE7
 from plant.environment import CALM, PAPER, Environment, OceanCurrent
 from plant.plant import Plant
 from tools.cases import Case, helix_case

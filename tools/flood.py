@@ -47,7 +47,7 @@ the vehicle must refuse (and answer where the protocol answers), never obey:
   must be ignored (R11.3).
 
 CAN categories (`CAN_CATEGORIES`), every one rejected by the receivers' decoders
-(`link.can_contract.Decoder`): ``unknown_id`` (ids outside the contract, 11 and 29 bit),
+(`link.can.contract.Decoder`): ``unknown_id`` (ids outside the contract, 11 and 29 bit),
 ``truncated_state`` / ``truncated_actuator`` (FD frames shorter than the DBC length),
 ``nan_state`` / ``inf_actuator`` (non-finite values), ``out_of_range_state``,
 ``wrong_profile`` (classic parts on the FD profile), ``fd_flag`` (an FD message sent as a
@@ -574,7 +574,7 @@ class CanFuzzer:
     """Deterministic generator of corrupt CAN frames for the `profile` in use (module docstring)."""
 
     def __init__(self, seed: int, profile: str = "fd") -> None:
-        from link import can_contract as cc
+        from link.can import contract as cc
 
         self.cc = cc
         self.rng = random.Random(seed)

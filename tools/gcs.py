@@ -36,10 +36,10 @@ from pathlib import Path
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.kernel.runtime import CommandParser
 from autopilot.modes import Identity, Mode, custom_mode, mode_from_custom
 from autopilot.param_store import param_name
-from link.mavlink_signing import key_from_text
-from link.runtime import CommandParser
+from link.mavlink.signing import key_from_text
 
 GLOBAL_FRAMES = {mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_INT,
                  mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,

@@ -23,8 +23,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from link.can_bus import IN_PROCESS_INTERFACES
-from link.runtime import CommandParser, add_clock_arguments, make_run_dir, positive_float
+from autopilot.kernel.runtime import CommandParser, add_clock_arguments, make_run_dir, positive_float
+from link.can.bus import IN_PROCESS_INTERFACES
 from plant.environment import environment_from_options
 from plant.process import add_environment_arguments
 from tools.cases import load_scenario
@@ -153,7 +153,7 @@ def probe_can(args: argparse.Namespace) -> None:
         return
     import logging
 
-    from link.can_bus import open_checked_bus
+    from link.can.bus import open_checked_bus
 
     # python-can's pcan module warns at import that its timestamps are not UNIX time: not a
     # problem of this bus, and it would come before the line that says what is
@@ -173,7 +173,7 @@ def uses_hub(args: argparse.Namespace) -> bool:
 def start_hub(fleet: Fleet, timeout: float = 15.0, rt_priority: int = 0) -> str:
     """Start the embedded hub on a free loopback port (its relay threads under SCHED_FIFO
     `rt_priority` if not 0); return its URL (read from its stdout)."""
-    hub = fleet.start("hub", ["-m", "link.can_hub", "--port", "0", "--rt-priority", str(rt_priority)],
+    hub = fleet.start("hub", ["-m", "tools.hub", "--port", "0", "--rt-priority", str(rt_priority)],
                       capture_stdout=True)
     deadline = time.monotonic() + timeout
     assert hub.proc.stdout is not None

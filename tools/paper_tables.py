@@ -17,8 +17,8 @@ import numpy as np
 
 from autopilot.control import DOUBLE_INPUT
 from autopilot.fuzzy import double_input_output, fuzzy_surface, signed_distance, surface_output
+from autopilot.kernel.runtime import CommandParser
 from autopilot.params import Gains
-from link.runtime import CommandParser
 from tools.batch import batch_gains, simulate_batch
 from tools.cases import line_case
 from tools.criteria import batch_line_criteria

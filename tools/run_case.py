@@ -11,10 +11,10 @@ import time
 from pathlib import Path
 
 from autopilot.control import DOUBLE_INPUT, SINGLE_INPUT
+from autopilot.kernel.runtime import CommandParser
 from autopilot.param_store import parse_param_assignments
 from autopilot.params import Gains
 from autopilot.record import COLUMNS
-from link.runtime import CommandParser
 from tools.cases import CASES
 from tools.metrics import format_steady, line_criteria, steady_figures
 from tools.simulate import Run, simulate

@@ -12,9 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from autopilot.control import SINGLE_INPUT, Controller
+from autopilot.kernel.vehicle import TABLE7, VehicleParams
 from autopilot.params import Gains
 from autopilot.record import COLUMNS, record_row
-from link.vehicle import TABLE7, VehicleParams, VehicleState, Wrench, float32_round
+from link.wire import VehicleState, Wrench, float32_round
 from plant.node import published_values
 from plant.plant import Plant
 from tools.cases import Case

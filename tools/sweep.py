@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from link.runtime import CommandParser
+from autopilot.kernel.runtime import CommandParser
 
 try:
     import pandas as pd

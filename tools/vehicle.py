@@ -21,12 +21,12 @@ import sys
 import time
 from pathlib import Path
 
+from autopilot.kernel.runtime import CommandParser, StopFlag, make_run_dir, positive_float
 from autopilot.mavlink_vehicle import DEFAULT_CONNECTIONS, SIGNING_FILE
 from autopilot.mission import MissionStore
 from autopilot.modes import Identity
 from autopilot.param_store import ParamStore, parse_param_assignments
 from link.rerun_telemetry import new_recording_id
-from link.runtime import CommandParser, StopFlag, make_run_dir, positive_float
 from plant.process import add_environment_arguments
 from tools.cases import case_to_scenario, helix_case
 from tools.launch import (

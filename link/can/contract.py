@@ -1,4 +1,4 @@
-"""The CAN contract: encode and decode the frames described in ``link/auv.dbc``.
+"""The CAN contract: encode and decode the frames described in ``link/can/auv.dbc``.
 
 The DBC file is the single source of truth (ids, bit layouts, units, scaling, ranges, FD
 format and bit rate switch, the classic part layout). This module only loads it with cantools

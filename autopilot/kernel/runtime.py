@@ -223,7 +223,7 @@ def built_in_scenarios() -> dict[str, Any]:
 def write_json(path: Path, data: dict[str, Any]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    from link.loop import json_safe
+    from autopilot.kernel.loop import json_safe
 
     tmp.write_text(json.dumps(json_safe(data), indent=2, allow_nan=False))  # NaN -> null: strict JSON
     tmp.replace(path)

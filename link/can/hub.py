@@ -7,8 +7,8 @@ The hub listens on 127.0.0.1 only; nothing here binds a wildcard address.
 
 Run it::
 
-    python -m link.can_hub --port 0      # free port; prints the URL line and serves
-    python -m link.can_hub               # can_remote's default port 54701
+    python -m link.can.hub --port 0      # free port; prints the URL line and serves
+    python -m link.can.hub               # can_remote's default port 54701
 
 It prints exactly one line ``CAN hub listening on ws://127.0.0.1:PORT/`` (flushed) once the
 socket accepts connections, then serves until SIGINT/SIGTERM. In-process::
@@ -62,16 +62,13 @@ from __future__ import annotations
 import ipaddress
 import logging
 import queue
-import signal
 import socket
 import struct
 import sys
 import threading
 import time
 import uuid
-from collections.abc import Sequence
 from dataclasses import dataclass, field
-from types import FrameType
 from urllib.parse import urlsplit
 
 import can
@@ -88,8 +85,6 @@ from can_remote.protocol import (
 )
 from can_remote.server import ClientRequestHandler, RemoteServerProtocol
 from can_remote.websocket import BINARY, WebSocket, WebsocketClosed, get_accept_key
-
-from link.runtime import CommandParser, add_priority_argument, set_realtime_priority
 
 HUB_HOST = "127.0.0.1"
 """The only address the hub binds."""
@@ -514,49 +509,3 @@ def start_hub(port: int = 0) -> Hub:
     )
     thread.start()
     return Hub(port=actual_port, channel=channel, _server=server, _thread=thread)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``auv-hub [--port N]`` (or ``python -m link.can_hub``); serves until
-    SIGINT/SIGTERM."""
-    parser = CommandParser(
-        prog="auv-hub",
-        description="Embedded virtual CAN hub (python-can-remote server on 127.0.0.1). Prints "
-        "'CAN hub listening on ws://127.0.0.1:PORT/' once it listens; give that URL to --can-channel.",
-    )
-    parser.add_argument(
-        "--port",
-        type=int,
-        default=DEFAULT_HUB_PORT,
-        help=f"TCP port on 127.0.0.1 (0: pick a free one; default {DEFAULT_HUB_PORT})",
-    )
-    parser.add_argument("-v", "--verbose", action="store_true", help="log connections (default: warnings only)")
-    add_priority_argument(parser)
-    args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
-        format="%(asctime)s %(name)s %(message)s",
-    )
-    # before the server starts: its per-client threads relay every frame and inherit it
-    set_realtime_priority(args.rt_priority, logging.getLogger("can_hub"))
-    try:
-        hub = start_hub(args.port)
-    except OSError as exc:
-        print(f"CAN hub: cannot listen on {HUB_HOST}:{args.port}: {exc}", file=sys.stderr)
-        return 1
-    stop = threading.Event()
-
-    def _on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGTERM, _on_signal)
-    signal.signal(signal.SIGINT, _on_signal)
-    print(f"CAN hub listening on {hub.url}", flush=True)
-    while not stop.wait(0.5):
-        pass
-    hub.stop()
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

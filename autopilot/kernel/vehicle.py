@@ -1,19 +1,19 @@
-"""The vehicle description both sides of the wire agree on.
+"""The vehicle model both sides agree on: Table 7 and the kinematics of eq (1).
 
 The plant integrates the *true* vehicle with one `VehicleParams` instance; the autopilot's
 feedback-linearising law (terms under eq 23) uses a *nominal* instance. Both default to
 Table 7 of the paper (Do and Pan 2009), and they can differ to study model mismatch.
-`VehicleState` and `Wrench` are the two snapshots that cross the CAN bus.
+The snapshots that cross the CAN bus, `VehicleState` and `Wrench`, are wire types (`link.wire`).
 """
 
 from __future__ import annotations
 
 import math
-import struct
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
+
+from link.wire import VehicleState
 
 
 @dataclass(frozen=True)
@@ -39,37 +39,6 @@ class VehicleParams:
 
 
 TABLE7 = VehicleParams()
-
-
-class VehicleState(NamedTuple):
-    """Navigation state of eq (1)-(2) in the NED frame.
-
-    x, y, z [m] position (z is depth, positive down); theta, psi [rad] pitch and yaw;
-    u, v, w [m/s] body surge, sway, heave speeds; q, r [rad/s] pitch and yaw rates.
-    Elements are floats, or numpy arrays of equal shape for a batch of vehicles.
-    """
-
-    x: float
-    y: float
-    z: float
-    theta: float
-    psi: float
-    u: float
-    v: float
-    w: float
-    q: float
-    r: float
-
-
-class Wrench(NamedTuple):
-    """Actuator command: surge force tau_u [N], pitch moment tau_q [N m], yaw moment tau_r [N m]."""
-
-    tau_u: float
-    tau_q: float
-    tau_r: float
-
-
-ZERO_WRENCH = Wrench(0.0, 0.0, 0.0)
 
 
 #: cos(85 deg): inside the cone |cos(theta)| < VERTICAL_CONE_COS around the vertical, psi' = r / cos(theta)
@@ -110,9 +79,3 @@ def kinematics(s: VehicleState) -> tuple[float, float, float, float, float]:
     ct, st, cp, sp = xp.cos(theta), xp.sin(theta), xp.cos(psi), xp.sin(psi)
     return (ct * cp * u - sp * v + st * cp * w, ct * sp * u + cp * v + st * sp * w, -st * u + ct * w, q,
             heading_rate(ct, r))
-
-
-def float32_round(values: tuple[float, ...]) -> tuple[float, ...]:
-    """`values` as they come out of the CAN frames' IEEE float32 signals (round to nearest)."""
-    fmt = f"<{len(values)}f"
-    return struct.unpack(fmt, struct.pack(fmt, *values))

@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 #: lockstep: the longest a node's loop waits for the GIL while its Rerun sender thread runs Python
-#: (the switch interval it sets, link.runtime.favour_the_control_thread); the default is 5 ms
+#: (the switch interval it sets, autopilot.kernel.runtime.favour_the_control_thread); the default is 5 ms
 LOCKSTEP_GIL_WAIT = 1e-4
 
 
@@ -294,7 +294,7 @@ class CanEndpoint:
 
     def __init__(self, bus, profile: str, stats: LoopStats, log: logging.Logger, log_interval: float = 1.0,
                  clock=time.monotonic) -> None:
-        from link.can_contract import Decoder
+        from link.can.contract import Decoder
 
         self.bus = bus
         self.profile = profile
@@ -307,7 +307,7 @@ class CanEndpoint:
         self._unlogged = 0  # rejected since the last log line
 
     def send(self, messages) -> bool:
-        from link.can_contract import Fault, message_bits
+        from link.can.contract import Fault, message_bits
 
         ok = True
         for msg in messages:
@@ -342,7 +342,7 @@ class CanEndpoint:
 
     def decode(self, msg):
         """Decode one received message (None in, None out), counting and reporting rejections."""
-        from link.can_contract import Fault
+        from link.can.contract import Fault
 
         if msg is None:
             return None

@@ -6,7 +6,7 @@ first, then ``can.rc``, the environment (``CAN_INTERFACE``, ``CAN_CHANNEL``, ``C
 (``~/.canrc``, ``~/.can``, ``/etc/can.conf`` or the file given with ``--can-config``). When
 none of them names an interface the project default is used: the embedded hub, i.e.
 python-can-remote's client ``interface="remote"`` with channel ``ws://127.0.0.1:54701/``
-(see :mod:`link.can_hub`). ``fd`` defaults to True (the FD profile); ``--no-can-fd`` selects
+(see :mod:`link.can.hub`). ``fd`` defaults to True (the FD profile); ``--no-can-fd`` selects
 the classic profile. For a HIL bench, ``--can-interface socketcan --can-channel can0`` (or
 pcan, kvaser, ...) works the same.
 
@@ -40,8 +40,8 @@ from can.bus import CanProtocol
 from can_remote import RemoteBus
 from can_remote.websocket import WebSocket, WebsocketClosed
 
-from link.can_contract import Profile
-from link.can_hub import DEFAULT_HUB_PORT, BufferedReading, hub_url
+from link.can.contract import Profile
+from link.can.hub import DEFAULT_HUB_PORT, BufferedReading, hub_url
 
 DEFAULT_INTERFACE = "remote"
 DEFAULT_CHANNEL = hub_url(DEFAULT_HUB_PORT)
@@ -110,7 +110,7 @@ class _MaskingWebSocket(BufferedReading, WebSocket):
     """python-can-remote's client websocket whose ``send_frame`` builds the masked frame in one
     integer XOR (python-can-remote 0.3.0 XORs byte by byte in Python): the frame is the one RFC
     6455 defines, with a fresh random 4-byte masking key per frame, written in one ``sendall``.
-    It reads through a buffer (``link.can_hub.BufferedReading``: one ``recv`` for whatever frames
+    It reads through a buffer (``link.can.hub.BufferedReading``: one ``recv`` for whatever frames
     have arrived, not two or three per frame)."""
 
     def send_frame(self, opcode: int, data: bytes | bytearray = b"") -> None:

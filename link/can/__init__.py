@@ -1,0 +1,1 @@
+"""The CAN wire: the frame contract (auv.dbc, cantools), python-can bus construction, the embedded hub."""

@@ -1,0 +1,1 @@
+"""The MAVLink wire: message signing and .tlog recording."""
