@@ -49,9 +49,10 @@ from autopilot.mavlink_vehicle import (
     SpeedChange,
     TelemetrySnapshot,
 )
-from autopilot.mission import FS_ACTIONS, Leg, MissionPlan
+from autopilot.mission import Leg, MissionPlan
 from autopilot.mission_protocol import CurrentItemSet
 from autopilot.modes import Mode
+from autopilot.params import FS_ACTIONS
 from autopilot.path import Helix, Line, PathSequence, Segment
 from autopilot.recovery import AttitudeGuard, recovery_wrench
 from link.wire import ZERO_WRENCH, VehicleState, Wrench

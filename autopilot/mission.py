@@ -34,7 +34,7 @@ Supported commands (everything else is refused with MAV_MISSION_UNSUPPORTED):
   z = NaN) are not used.
 
 Pitch envelope (MIS_MAX_ELEV, docs/missions.md): no leg of a mission may be steeper than
-`VehicleConfig.max_elevation`, measured as the path elevation |ups_P| of eq (4). At upload
+`VehicleConfig.max_elevation` (autopilot/params.py), measured as the path elevation |ups_P| of eq (4). At upload
 (`check_leg`, fed item by item with the `TrackEnd` of the items before) a waypoint leg
 between two items steeper than it is refused with INVALID_PARAM7 (its depth makes it steep)
 and a helix whose start depth is fixed by the item before (its elevation is
@@ -76,7 +76,7 @@ from typing import Any
 import pymap3d
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.params import PARAMS_BY_NAME, ParamSpec
+from autopilot.params import DEFAULT_CONFIG, PARAMS_BY_NAME, VehicleConfig
 from autopilot.path import Helix, Line, PathSequence, Segment, Vec3, path_elevation
 from autopilot.persist import (
     DurableWriter,
@@ -108,72 +108,6 @@ INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 SPEED_NO_CHANGE, SPEED_DEFAULT = -1.0, -2.0
 _COINCIDENT = 1e-6  # m: points closer than this are the same point
 _ELEVATION_SLACK = 1e-6  # rad: float32 round-off of an item sitting exactly on the limit
-
-
-# --------------------------------------------------------------------------- configuration
-
-@dataclass(frozen=True)
-class VehicleConfig:
-    """Mission limits of this vehicle (not control gains, which live in `Gains`).
-
-    max_depth [m] deepest item accepted (R4.5, INVALID_PARAM7); max_range [m] farthest item
-    from home, horizontally (R4.5, INVALID_PARAM5_X: catches MAVProxy's 1e7-scaled local
-    items, R9); wp_radius [m] acceptance radius of a NAV_WAYPOINT whose p2 is unset;
-    capacity: most items a mission may hold (R4.5, NO_SPACE; not a parameter).
-    Failsafes and the end of a mission (autopilot.brain): gcs_timeout [s] without a ground
-    station HEARTBEAT (after one was seen) triggers gcs_action (FS_ACTIONS); fs_max_depth [m]
-    deeper, or closer than fs_min_altitude [m] to a seabed at seabed_depth [m] (0: unknown),
-    makes the vehicle surface; end_action (END_ACTIONS) says what follows the last item.
-    max_elevation [rad]: steepest path elevation |ups_P| (eq 4) a mission leg may have
-    (MIS_MAX_ELEV, see the module docstring); spiral_radius [m]: radius of the spiral that
-    flies a steep first leg within it (MIS_SPIRAL_RAD).
-    """
-
-    max_depth: float = 300.0
-    max_range: float = 5000.0
-    wp_radius: float = 2.0
-    capacity: int = 1000
-    gcs_timeout: float = 5.0
-    gcs_action: float = 1.0
-    fs_max_depth: float = 250.0
-    fs_min_altitude: float = 5.0
-    seabed_depth: float = 0.0
-    end_action: float = 0.0
-    max_elevation: float = math.radians(20.0)
-    spiral_radius: float = 60.0
-
-
-#: FS_GCS_ACTION values: what losing the ground station does.
-FS_ACTIONS = {0: "warn", 1: "hold depth", 2: "surface", 3: "disarm"}
-#: MIS_END_ACTION values: what the vehicle does after the last mission item.
-END_ACTIONS = {0: "loiter on the last helix (or circle where it is)", 1: "hold depth and heading", 2: "surface"}
-
-
-VEHICLE_PARAM_TABLE: tuple[ParamSpec, ...] = (
-    ParamSpec("MIS_MAX_DEPTH", "max_depth", 300.0, 1.0, 11000.0, "m",
-              "deepest mission item accepted (R4.5: deeper items get INVALID_PARAM7)"),
-    ParamSpec("MIS_MAX_RANGE", "max_range", 5000.0, 10.0, 200000.0, "m",
-              "farthest mission item from home (R4.5: farther items get INVALID_PARAM5_X)"),
-    ParamSpec("WP_RADIUS", "wp_radius", 2.0, 0.1, 100.0, "m",
-              "waypoint acceptance radius when NAV_WAYPOINT param2 is 0 or NaN"),
-    ParamSpec("FS_GCS_TIMEOUT", "gcs_timeout", 5.0, 0.5, 600.0, "s",
-              "ground-station heartbeat lost after this long (once one was seen)"),
-    ParamSpec("FS_GCS_ACTION", "gcs_action", 1.0, 0.0, 3.0, "-",
-              "on ground-station loss: 0 warn, 1 hold depth, 2 surface, 3 disarm", integer=True),
-    ParamSpec("FS_MAX_DEPTH", "fs_max_depth", 250.0, 1.0, 11000.0, "m", "deeper than this: surface"),
-    ParamSpec("FS_MIN_ALT", "fs_min_altitude", 5.0, 0.0, 1000.0, "m",
-              "closer than this to the seabed (SEABED_DEPTH): surface"),
-    ParamSpec("SEABED_DEPTH", "seabed_depth", 0.0, 0.0, 11000.0, "m", "seabed depth for FS_MIN_ALT (0: unknown)"),
-    ParamSpec("MIS_END_ACTION", "end_action", 0.0, 0.0, 2.0, "-",
-              "after the last item: 0 loiter on the last helix, 1 hold depth, 2 surface", integer=True),
-    ParamSpec("MIS_MAX_ELEV", "max_elevation", math.radians(20.0), 0.01, 1.4, "rad",
-              "steepest mission leg (path elevation, eq 4; 0.35 = 20 deg, LIM_PITCH less the attack angle the "
-              "section-4 water drives): steeper legs between items "
-              "are refused at upload, a steeper first leg is flown as a spiral"),
-    ParamSpec("MIS_SPIRAL_RAD", "spiral_radius", 60.0, 5.0, 1000.0, "m",
-              "radius of the spiral that flies a first leg steeper than MIS_MAX_ELEV "
-              "(the vehicle side-slips on circles under 40 m at 4.5 m/s)"),
-)
 
 
 @dataclass(frozen=True)
@@ -686,7 +620,7 @@ def _hold(value: float) -> float:
 
 def build_plan(mission: Mission | Sequence[MissionItem], *, start: Vec3, home: Home,
                default_speed: float, home_is_item0: bool,
-               config: VehicleConfig = VehicleConfig(), first: int | None = None,
+               config: VehicleConfig = DEFAULT_CONFIG, first: int | None = None,
                last: int | None = None) -> MissionPlan:
     """The legs that fly items `first`..`last` (inclusive) from `start` (NED m, z = depth).
 

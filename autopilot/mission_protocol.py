@@ -52,10 +52,10 @@ from autopilot.mission import (
     MissionItem,
     MissionStore,
     TrackEnd,
-    VehicleConfig,
     check_item,
     check_leg,
 )
+from autopilot.params import VehicleConfig
 
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 MISSION_TYPE_ALL = mavlink.MAV_MISSION_TYPE_ALL

@@ -1,10 +1,9 @@
 """Parameters over MAVLink (docs/mavlink-clients.md R8): the store and the PARAM_* protocol.
 
-`ParamStore` holds the values of `autopilot.params.PARAM_TABLE` (control gains, read by the
-loop through `gains()`) followed by `autopilot.mission.VEHICLE_PARAM_TABLE` (mission limits,
-`config()`); the MAVLink index of a parameter is its position in that order. A set is
-range-checked with `ParamSpec.check` and, for gains, with the cross-field `check_gains`
-(FUZ_SIGMA against FUZ_LAMBDA); NaN is refused. Accepted values are written atomically to
+`ParamStore` holds the values of `autopilot.params.PARAM_TABLE`: control gains, read by the
+loop through `gains()`, and mission limits, `config()`; the MAVLink index of a parameter is its
+row in that table. A set is range-checked with `ParamSpec.check` and, for gains, with the
+cross-field `check_gains` (FUZ_SIGMA against FUZ_LAMBDA); NaN is refused. Accepted values are written atomically to
 `state_dir/params.json` *before* the PARAM_VALUE that confirms them is produced.
 
 `handle_param_message` is the pure protocol: a decoded PARAM_REQUEST_LIST /
@@ -19,19 +18,16 @@ import math
 import struct
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.mission import VEHICLE_PARAM_TABLE, VehicleConfig
-from autopilot.params import PARAM_TABLE, Gains, ParamSpec
+from autopilot.params import GAIN_PARAMS, PARAM_TABLE, PARAMS_BY_NAME, VEHICLE_PARAMS, Gains, ParamSpec, VehicleConfig
 from autopilot.persist import DurableWriter, encode_document, read_document, write_document
 
 PARAMS_SCHEMA = "auv-autopilot/params"
-_GAIN_FIELDS = {f.name for f in fields(Gains)}
-_CONFIG_FIELDS = {f.name for f in fields(VehicleConfig)}
 
 
 class ParamRejected(ValueError):
@@ -43,14 +39,13 @@ def parse_param_assignments(items: list[str], option: str = "--param") -> dict[s
     starts: raises ValueError with one line naming the option and the parameter (unknown name,
     not a number, NaN, out of range, a fraction for an integer parameter). Cross-parameter checks
     (FUZ_SIGMA against FUZ_LAMBDA) happen when the values are set on a `ParamStore`."""
-    specs = {spec.name: spec for table in (PARAM_TABLE, VEHICLE_PARAM_TABLE) for spec in table}
     values: dict[str, float] = {}
     for item in items:
         name, sep, text = item.partition("=")
         name = name.strip().upper()
         if not sep or not name:
             raise ValueError(f"{option} expects NAME=VALUE, got {item!r}")
-        spec = specs.get(name)
+        spec = PARAMS_BY_NAME.get(name)
         if spec is None:
             raise ValueError(f"{option} {name}: unknown parameter (the table is in the README)")
         try:
@@ -75,17 +70,12 @@ class ParamStore:
 
     FILENAME = "params.json"
 
-    def __init__(self, state_dir: Path | None,
-                 tables: tuple[tuple[ParamSpec, ...], ...] = (PARAM_TABLE, VEHICLE_PARAM_TABLE),
-                 wall_clock: Callable[[], float] = time.time, writer: DurableWriter | None = None) -> None:
+    def __init__(self, state_dir: Path | None, wall_clock: Callable[[], float] = time.time,
+                 writer: DurableWriter | None = None) -> None:
         self.writer = writer
         self._saving: dict[int, dict[str, float]] = {}  # writer ticket -> the values it saves
-        self.specs: tuple[ParamSpec, ...] = tuple(spec for table in tables for spec in table)
+        self.specs: tuple[ParamSpec, ...] = PARAM_TABLE
         self._index = {spec.name: i for i, spec in enumerate(self.specs)}
-        for spec in self.specs:
-            if spec.field not in _GAIN_FIELDS | _CONFIG_FIELDS:
-                raise ValueError(f"{spec.name}: field {spec.field!r} is neither in Gains "
-                                 "nor in VehicleConfig")
         self._values = {spec.name: float(spec.default) for spec in self.specs}
         self.path = None if state_dir is None else Path(state_dir) / self.FILENAME
         self.load_problem: str | None = None
@@ -193,16 +183,10 @@ class ParamStore:
     # ----------------------------------------------------------------- helpers
 
     def _build(self, values: dict[str, float]) -> tuple[Gains, VehicleConfig]:
-        """Gains and VehicleConfig from {name: value}; raises ValueError (check_gains)."""
-        gain_kw: dict[str, float] = {}
-        config_kw: dict[str, float] = {}
-        for spec in self.specs:
-            if spec.field in _GAIN_FIELDS:
-                gain_kw[spec.field] = values[spec.name]
-            else:
-                spec.check(values[spec.name])
-                config_kw[spec.field] = values[spec.name]
-        return Gains(**gain_kw), VehicleConfig(**config_kw)
+        """Gains and VehicleConfig from {name: value}; raises ValueError (a value out of its
+        range, or check_gains)."""
+        return (Gains(**{spec.field: values[spec.name] for spec in GAIN_PARAMS}),
+                VehicleConfig(**{spec.field: values[spec.name] for spec in VEHICLE_PARAMS}))
 
     def _parse(self, payload: Any) -> tuple[dict[str, float], set[str]]:
         raw = payload["values"]

@@ -1,10 +1,11 @@
-"""The one parameter table of the autopilot, and the `Gains` it produces.
+"""The one parameter table of the autopilot, and the `Gains` and `VehicleConfig` it produces.
 
 Every tunable of guidance (eqs 4-18), the fuzzy controllers (eqs 24-32) and the control law
-(eqs 20-26) is declared once here with its default, range, unit and meaning. The same table
-feeds MAVLink PARAM_* messages, the command line, persistence and the README's parameter
-list (`python -m tools.paramdoc`). The paper gives no gains; the defaults are
-a set known to converge on both of the paper's cases (an independent implementation).
+(eqs 20-26), and every mission limit and failsafe, is declared once here with its default,
+range, unit and meaning. The same table, in this order, feeds MAVLink PARAM_* messages (the
+param_index is the row), the command line, persistence and the README's parameter list
+(`python -m tools.paramdoc`). The paper gives no gains; the defaults are a set known to
+converge on both of the paper's cases (an independent implementation).
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ class ParamSpec:
 _Q = math.pi / 4
 
 PARAM_TABLE: tuple[ParamSpec, ...] = (
+    # guidance and control: the fields of Gains
     ParamSpec("GUI_KX", "k_x", 0.5, 0.0, 10.0, "1/s", "eq (9)-(10): along-track gain k_x"),
     ParamSpec("GUI_KCHI", "k_chi", _Q, 0.01, 1.57, "rad", "eq (11): max azimuth approach angle k_chi, < pi/2"),
     ParamSpec("GUI_KY", "k_y", 1.0, 0.01, 100.0, "-", "eq (11): cross-track gain k_y"),
@@ -86,6 +88,30 @@ PARAM_TABLE: tuple[ParamSpec, ...] = (
     ParamSpec("LIM_TAU_U", "tau_u_max", 4000.0, 1.0, 1e5, "N", "surge force saturation, +- limit on tau_u"),
     ParamSpec("LIM_TAU_Q", "tau_q_max", 20000.0, 1.0, 1e6, "N m", "pitch moment saturation, +- limit on tau_q"),
     ParamSpec("LIM_TAU_R", "tau_r_max", 20000.0, 1.0, 1e6, "N m", "yaw moment saturation, +- limit on tau_r"),
+    # mission limits and failsafes: the fields of VehicleConfig
+    ParamSpec("MIS_MAX_DEPTH", "max_depth", 300.0, 1.0, 11000.0, "m",
+              "deepest mission item accepted (R4.5: deeper items get INVALID_PARAM7)"),
+    ParamSpec("MIS_MAX_RANGE", "max_range", 5000.0, 10.0, 200000.0, "m",
+              "farthest mission item from home (R4.5: farther items get INVALID_PARAM5_X)"),
+    ParamSpec("WP_RADIUS", "wp_radius", 2.0, 0.1, 100.0, "m",
+              "waypoint acceptance radius when NAV_WAYPOINT param2 is 0 or NaN"),
+    ParamSpec("FS_GCS_TIMEOUT", "gcs_timeout", 5.0, 0.5, 600.0, "s",
+              "ground-station heartbeat lost after this long (once one was seen)"),
+    ParamSpec("FS_GCS_ACTION", "gcs_action", 1.0, 0.0, 3.0, "-",
+              "on ground-station loss: 0 warn, 1 hold depth, 2 surface, 3 disarm", integer=True),
+    ParamSpec("FS_MAX_DEPTH", "fs_max_depth", 250.0, 1.0, 11000.0, "m", "deeper than this: surface"),
+    ParamSpec("FS_MIN_ALT", "fs_min_altitude", 5.0, 0.0, 1000.0, "m",
+              "closer than this to the seabed (SEABED_DEPTH): surface"),
+    ParamSpec("SEABED_DEPTH", "seabed_depth", 0.0, 0.0, 11000.0, "m", "seabed depth for FS_MIN_ALT (0: unknown)"),
+    ParamSpec("MIS_END_ACTION", "end_action", 0.0, 0.0, 2.0, "-",
+              "after the last item: 0 loiter on the last helix, 1 hold depth, 2 surface", integer=True),
+    ParamSpec("MIS_MAX_ELEV", "max_elevation", math.radians(20.0), 0.01, 1.4, "rad",
+              "steepest mission leg (path elevation, eq 4; 0.35 = 20 deg, LIM_PITCH less the attack angle the "
+              "section-4 water drives): steeper legs between items "
+              "are refused at upload, a steeper first leg is flown as a spiral"),
+    ParamSpec("MIS_SPIRAL_RAD", "spiral_radius", 60.0, 5.0, 1000.0, "m",
+              "radius of the spiral that flies a first leg steeper than MIS_MAX_ELEV "
+              "(the vehicle side-slips on circles under 40 m at 4.5 m/s)"),
 )
 
 PARAMS_BY_NAME: dict[str, ParamSpec] = {p.name: p for p in PARAM_TABLE}
@@ -94,7 +120,7 @@ _DEFAULTS: dict[str, float] = {p.field: p.default for p in PARAM_TABLE}
 
 @dataclass(frozen=True)
 class Gains:
-    """Guidance and control gains; see PARAM_TABLE for units and meaning of each field."""
+    """Guidance and control gains; see PARAM_TABLE for the unit, range and meaning of each field."""
 
     k_x: float = _DEFAULTS["k_x"]
     k_chi: float = _DEFAULTS["k_chi"]
@@ -131,12 +157,14 @@ class Gains:
         check_gains(self)
 
     def with_params(self, **params: float) -> Gains:
-        """A copy with MAVLink-named parameters changed (`GUI_KX=0.4`), range-checked."""
+        """A copy with MAVLink-named parameters changed (`GUI_KX=0.4`), range-checked; a name
+        that is not a gain (unknown, or a mission limit of `VehicleConfig`) raises KeyError."""
         changes: dict[str, float] = {}
         for name, value in params.items():
-            spec = PARAMS_BY_NAME.get(name)
+            spec = GAINS_BY_NAME.get(name)
             if spec is None:
-                raise KeyError(f"unknown parameter {name!r}")
+                raise KeyError(f"unknown parameter {name!r}" if name not in PARAMS_BY_NAME
+                               else f"{name} is a mission limit, not a guidance or control gain")
             changes[spec.field] = float(value)
         return replace(self, **changes)
 
@@ -144,6 +172,57 @@ class Gains:
         """{MAVLink name: value} for every parameter in table order."""
         values = asdict(self)
         return {p.name: float(values[p.field]) for p in PARAM_TABLE}
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Mission limits and failsafes of this vehicle (not control gains, which live in `Gains`);
+    see PARAM_TABLE for the unit, range and meaning of each field but `capacity`.
+
+    max_depth [m] deepest item accepted (R4.5, INVALID_PARAM7); max_range [m] farthest item
+    from home, horizontally (R4.5, INVALID_PARAM5_X: catches MAVProxy's 1e7-scaled local
+    items, R9); wp_radius [m] acceptance radius of a NAV_WAYPOINT whose p2 is unset;
+    capacity: most items a mission may hold (R4.5, NO_SPACE; not a parameter).
+    Failsafes and the end of a mission (autopilot.brain): gcs_timeout [s] without a ground
+    station HEARTBEAT (after one was seen) triggers gcs_action (FS_ACTIONS); fs_max_depth [m]
+    deeper, or closer than fs_min_altitude [m] to a seabed at seabed_depth [m] (0: unknown),
+    makes the vehicle surface; end_action (END_ACTIONS) says what follows the last item.
+    max_elevation [rad]: steepest path elevation |ups_P| (eq 4) a mission leg may have
+    (MIS_MAX_ELEV, docs/missions.md); spiral_radius [m]: radius of the spiral that flies a
+    steep first leg within it (MIS_SPIRAL_RAD).
+    """
+
+    max_depth: float = _DEFAULTS["max_depth"]
+    max_range: float = _DEFAULTS["max_range"]
+    wp_radius: float = _DEFAULTS["wp_radius"]
+    capacity: int = 1000
+    gcs_timeout: float = _DEFAULTS["gcs_timeout"]
+    gcs_action: float = _DEFAULTS["gcs_action"]
+    fs_max_depth: float = _DEFAULTS["fs_max_depth"]
+    fs_min_altitude: float = _DEFAULTS["fs_min_altitude"]
+    seabed_depth: float = _DEFAULTS["seabed_depth"]
+    end_action: float = _DEFAULTS["end_action"]
+    max_elevation: float = _DEFAULTS["max_elevation"]
+    spiral_radius: float = _DEFAULTS["spiral_radius"]
+
+    def __post_init__(self) -> None:
+        for spec in VEHICLE_PARAMS:
+            spec.check(getattr(self, spec.field))
+
+
+#: FS_GCS_ACTION values: what losing the ground station does.
+FS_ACTIONS = {0: "warn", 1: "hold depth", 2: "surface", 3: "disarm"}
+#: MIS_END_ACTION values: what the vehicle does after the last mission item.
+END_ACTIONS = {0: "loiter on the last helix (or circle where it is)", 1: "hold depth and heading", 2: "surface"}
+
+_GAIN_FIELDS = frozenset(f.name for f in fields(Gains))
+#: the rows of PARAM_TABLE that set `Gains` and those that set `VehicleConfig`, in table order
+GAIN_PARAMS: tuple[ParamSpec, ...] = tuple(p for p in PARAM_TABLE if p.field in _GAIN_FIELDS)
+VEHICLE_PARAMS: tuple[ParamSpec, ...] = tuple(p for p in PARAM_TABLE if p.field not in _GAIN_FIELDS)
+GAINS_BY_NAME: dict[str, ParamSpec] = {p.name: p for p in GAIN_PARAMS}
+
+#: the mission limits a vehicle has before any parameter is set
+DEFAULT_CONFIG = VehicleConfig()
 
 
 def sigma_limit(lam: float) -> float:
@@ -154,9 +233,8 @@ def sigma_limit(lam: float) -> float:
 def check_gains(gains: Gains) -> None:
     """Raise ValueError with the parameter's name if any gain is non-finite, out of range,
     or if sigma is outside the open interval that Table 2 allows for the chosen lambda."""
-    by_field = {p.field: p for p in PARAM_TABLE}
-    for f in fields(gains):
-        by_field[f.name].check(getattr(gains, f.name))
+    for spec in GAIN_PARAMS:
+        spec.check(getattr(gains, spec.field))
     limit = sigma_limit(gains.lam)
     if isinstance(gains.sigma, np.ndarray) or isinstance(gains.lam, np.ndarray):
         if not np.all(np.abs(gains.sigma) < limit):

@@ -11,14 +11,12 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.mission import (
-    VEHICLE_PARAM_TABLE,
     Home,
     ItemRejected,
     Mission,
     MissionItem,
     MissionStore,
     TrackEnd,
-    VehicleConfig,
     build_plan,
     check_item,
     check_leg,
@@ -26,6 +24,7 @@ from autopilot.mission import (
     limited_line,
 )
 from autopilot.mission_protocol import MissionProtocol, Notice, Peer
+from autopilot.params import VEHICLE_PARAMS, VehicleConfig
 from autopilot.path import Helix, Line, path_elevation
 
 HOME = Home(43.0, 5.0, 0.0)
@@ -75,7 +74,7 @@ def continuous(plan) -> bool:
 # --------------------------------------------------------------------------- the parameter
 
 def test_mis_max_elev_is_a_vehicle_parameter_of_20_deg_by_default() -> None:
-    specs = {p.name: p for p in VEHICLE_PARAM_TABLE}
+    specs = {p.name: p for p in VEHICLE_PARAMS}
     spec = specs["MIS_MAX_ELEV"]
     assert spec.field == "max_elevation" and spec.unit == "rad"
     assert math.isclose(math.degrees(spec.default), 20.0)

@@ -13,13 +13,13 @@ from autopilot.mission import (
     Home,
     Mission,
     MissionItem,
-    VehicleConfig,
     build_plan,
     check_item,
     geodetic_to_ned,
     item_position,
     ned_to_geodetic,
 )
+from autopilot.params import VehicleConfig
 from autopilot.path import Helix, Line
 
 HOME = Home(43.0, 5.0, 0.0)

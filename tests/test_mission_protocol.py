@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.mission import Home, Mission, MissionStore, VehicleConfig, ned_to_geodetic
+from autopilot.mission import Home, Mission, MissionStore, ned_to_geodetic
 from autopilot.mission_protocol import (
     ACTIVE,
     NO_MISSION,
@@ -23,6 +23,7 @@ from autopilot.mission_protocol import (
     Outgoing,
     Peer,
 )
+from autopilot.params import VehicleConfig
 
 HOME = Home(43.0, 5.0, 0.0)
 GCS = Peer(255, 190, "gcs-address")

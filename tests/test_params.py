@@ -1,15 +1,53 @@
 import dataclasses
 import math
+import tempfile
+from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.params import PARAM_TABLE, Gains, sigma_limit
+from autopilot.param_store import ParamRejected, ParamStore, handle_param_message, param_name
+from autopilot.params import (
+    GAIN_PARAMS,
+    PARAM_TABLE,
+    VEHICLE_PARAMS,
+    Gains,
+    ParamSpec,
+    VehicleConfig,
+    gains_from_params,
+    sigma_limit,
+)
+
+#: what a ground station's PARAM_REQUEST_LIST gets, in param_index order (it must not change)
+GROUND_STATION_PARAMS = [
+    "GUI_KX", "GUI_KCHI", "GUI_KY", "GUI_DELTA_Y", "GUI_KUPS", "GUI_KZ", "GUI_DELTA_Z",
+    "CTL_KTHETA", "CTL_KPSI", "CTL_KE_U", "CTL_KE_Q", "CTL_KE_R", "CTL_KED_U", "CTL_KED_Q",
+    "CTL_KED_R", "CTL_KF_U", "CTL_KF_Q", "CTL_KF_R", "FUZ_A", "FUZ_SIGMA", "FUZ_LAMBDA",
+    "CTL_DERIV_T", "NAV_SPEED", "LIM_FLOW", "LIM_PITCH", "LIM_RATE", "RCV_PITCH", "LIM_TAU_U",
+    "LIM_TAU_Q", "LIM_TAU_R", "MIS_MAX_DEPTH", "MIS_MAX_RANGE", "WP_RADIUS", "FS_GCS_TIMEOUT",
+    "FS_GCS_ACTION", "FS_MAX_DEPTH", "FS_MIN_ALT", "SEABED_DEPTH", "MIS_END_ACTION", "MIS_MAX_ELEV",
+    "MIS_SPIRAL_RAD",
+]
 
 
-def test_table_declares_every_gain_once_with_its_default():
-    g = Gains()
-    assert [f.name for f in dataclasses.fields(g)] == [p.field for p in PARAM_TABLE]
-    assert all(getattr(g, p.field) == p.default for p in PARAM_TABLE)
+def test_a_ground_station_lists_the_parameters_by_the_same_names_in_the_same_order():
+    store = ParamStore(None)
+    reply = handle_param_message(store, mavlink.MAVLink_param_request_list_message(1, 1))
+    assert [param_name(m) for m in reply.messages] == GROUND_STATION_PARAMS
+    assert [(m.param_index, m.param_count) for m in reply.messages] == [
+        (i, len(GROUND_STATION_PARAMS)) for i in range(len(GROUND_STATION_PARAMS))]
+    assert [m.param_value for m in reply.messages] == pytest.approx([p.default for p in PARAM_TABLE], rel=1e-6)
+
+
+def test_table_declares_every_gain_and_mission_limit_once_with_its_default():
+    g, c = Gains(), VehicleConfig()
+    assert [f.name for f in dataclasses.fields(g)] == [p.field for p in GAIN_PARAMS]
+    assert [f.name for f in dataclasses.fields(c) if f.name != "capacity"] == [p.field for p in VEHICLE_PARAMS]
+    assert GAIN_PARAMS + VEHICLE_PARAMS == PARAM_TABLE  # the gains first, as a ground station sees them
+    assert all(getattr(g, p.field) == p.default for p in GAIN_PARAMS)
+    assert all(getattr(c, p.field) == p.default for p in VEHICLE_PARAMS)
     names = [p.name for p in PARAM_TABLE]
     assert len(set(names)) == len(names) and max(map(len, names)) <= 16
     assert all(p.minimum <= p.default <= p.maximum and p.unit and p.meaning for p in PARAM_TABLE)
@@ -24,6 +62,15 @@ def test_with_params_changes_by_mavlink_name_and_rejects_bad_values():
         Gains().with_params(GUI_KCHI=2.0)
     with pytest.raises(KeyError, match="NOPE"):
         Gains().with_params(NOPE=1.0)
+    with pytest.raises(KeyError, match="MIS_MAX_DEPTH is a mission limit"):
+        Gains().with_params(MIS_MAX_DEPTH=10.0)
+
+
+def test_a_vehicle_config_out_of_its_range_is_refused_naming_the_parameter():
+    with pytest.raises(ValueError, match="MIS_MAX_ELEV"):
+        VehicleConfig(max_elevation=1.5)
+    with pytest.raises(ValueError, match="FS_GCS_ACTION.*whole number"):
+        VehicleConfig(gcs_action=1.5)
 
 
 def test_sigma_must_lie_in_the_open_interval_of_table2_for_lambda():
@@ -43,3 +90,63 @@ def test_command_line_param_assignments_are_checked_against_the_table():
                        ("FS_GCS_ACTION=2.5", "not a whole number")]:
         with pytest.raises(ValueError, match=says):
             parse_param_assignments([item])
+
+
+# --------------------------------------------------------------------------- the table as a property
+
+def in_range(spec: ParamSpec) -> st.SearchStrategy[float]:
+    if spec.integer:
+        return st.integers(int(spec.minimum), int(spec.maximum)).map(float)
+    return st.floats(spec.minimum, spec.maximum)
+
+
+def out_of_range(spec: ParamSpec) -> st.SearchStrategy[float]:
+    return st.one_of(st.floats(max_value=spec.minimum, exclude_max=True),
+                     st.floats(min_value=spec.maximum, exclude_min=True), st.just(math.nan))
+
+
+def breaks_table2(name: str, value: float) -> bool:
+    """Whether setting `name` to `value` on the defaults puts sigma outside Table 2's interval."""
+    sigma, lam = Gains().sigma, Gains().lam
+    if name == "FUZ_SIGMA":
+        sigma = value
+    if name == "FUZ_LAMBDA":
+        lam = value
+    return not abs(sigma) < sigma_limit(lam)
+
+
+@settings(max_examples=60, deadline=None)
+@given(data=st.data(), spec=st.sampled_from(PARAM_TABLE))
+def test_any_value_in_range_round_trips_through_persistence_and_the_dataclasses(data, spec: ParamSpec):
+    value = data.draw(in_range(spec), label=spec.name)
+    with tempfile.TemporaryDirectory() as state_dir:
+        store = ParamStore(Path(state_dir))
+        if breaks_table2(spec.name, value):
+            with pytest.raises(ParamRejected, match="Table 2"):
+                store.set(spec.name, value)
+            assert store.value(spec.name) == spec.default and store.version == 0
+            return
+        assert store.set(spec.name, value) == value
+        reloaded = ParamStore(Path(state_dir))
+        assert reloaded.load_problem is None and reloaded.value(spec.name) == value
+        assert reloaded.gains() == store.gains() and reloaded.config() == store.config()
+        if spec in GAIN_PARAMS:
+            assert reloaded.gains() == gains_from_params({spec.name: value})
+            assert reloaded.config() == VehicleConfig()
+        else:
+            assert reloaded.config() == VehicleConfig(**{spec.field: value})
+            assert reloaded.gains() == Gains()
+
+
+@settings(max_examples=60, deadline=None)
+@given(data=st.data(), spec=st.sampled_from(PARAM_TABLE))
+def test_any_value_out_of_range_or_nan_is_refused_and_the_old_value_kept(data, spec: ParamSpec):
+    value = data.draw(out_of_range(spec), label=spec.name)
+    with tempfile.TemporaryDirectory() as state_dir:
+        store = ParamStore(Path(state_dir))
+        store.set(spec.name, spec.default)  # a value on disk that a refused set must not touch
+        with pytest.raises(ParamRejected, match=spec.name if not math.isnan(value) else "NaN"):
+            store.set(spec.name, value)
+        assert store.value(spec.name) == spec.default and store.version == 1
+        assert ParamStore(Path(state_dir)).value(spec.name) == spec.default
+        assert (store.gains(), store.config()) == (Gains(), VehicleConfig())

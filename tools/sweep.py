@@ -54,7 +54,7 @@ try:
 except ImportError:  # the `sweep` extra is not installed: main() says so in one line
     pd = None  # type: ignore[assignment]
 
-from autopilot.params import PARAM_TABLE, PARAMS_BY_NAME, Gains, gains_from_params
+from autopilot.params import GAIN_PARAMS, GAINS_BY_NAME, Gains, gains_from_params
 from plant.disturbance import StepProfile
 from tools.batch import batch_gains, simulate_batch
 from tools.cases import CASES
@@ -73,13 +73,13 @@ def parameter_name(text: str) -> str:
     key = text.strip()
     if key.lower() in ALIASES:
         return ALIASES[key.lower()]
-    if key.upper() in PARAMS_BY_NAME:
+    if key.upper() in GAINS_BY_NAME:
         return key.upper()
-    by_field = {p.field: p.name for p in PARAM_TABLE}
+    by_field = {p.field: p.name for p in GAIN_PARAMS}
     if key in by_field:
         return by_field[key]
     raise ValueError(f"unknown sweep parameter {text!r}: use a name of the parameter table "
-                     f"({', '.join(p.name for p in PARAM_TABLE)}), sigma, lambda or {DISTURBANCE}")
+                     f"({', '.join(p.name for p in GAIN_PARAMS)}), sigma, lambda or {DISTURBANCE}")
 
 
 def _number(text: str, what: str) -> float:
@@ -183,7 +183,7 @@ class SweepSettings:
                 if name == DISTURBANCE:
                     _check_scale(value)
                 else:
-                    PARAMS_BY_NAME[name].check(value)
+                    GAINS_BY_NAME[name].check(value)
             except ValueError as exc:
                 raise ValueError(f"--set: {exc}") from None
 
@@ -272,7 +272,7 @@ def run_chunk(settings: SweepSettings, runs: Sequence[PlannedRun]) -> pd.DataFra
     parameters, the criteria and `finite` (False if a vehicle's signals diverged)."""
     n = len(runs)
     values = [run_values(r.params, settings) for r in runs]
-    by_name = {p.name: p.field for p in PARAM_TABLE}
+    by_name = {p.name: p.field for p in GAIN_PARAMS}
     gains = batch_gains(n, Gains(), **{by_name[k]: np.array([v[0][k] for v in values]) for k in values[0][0]})
     scale = np.array([v[1] for v in values])
     column = {k: np.array([r.params[k] for r in runs]) for k in runs[0].params}
