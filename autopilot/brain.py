@@ -2,7 +2,7 @@
 
 `MissionBrain` owns the `Controller` and reacts to what a ground station asks through
 `MavlinkVehicle` (see its module for the event model). Per mode, while armed:
-- AUTO: fly the mission's legs (`autopilot.mission.build_plan`) with the paper's guidance and
+- AUTO: fly the mission's legs (`autopilot.mission_plan.build_plan`) with the paper's guidance and
   fuzzy control, one leg at a time; MISSION_CURRENT follows the leg being flown and
   MISSION_ITEM_REACHED is sent as each item completes; a hold time (NAV_DELAY, waypoint p1) is
   spent loitering. At the end the vehicle reports the mission complete and leaves AUTO.
@@ -49,7 +49,7 @@ from autopilot.mavlink_vehicle import (
     SpeedChange,
     TelemetrySnapshot,
 )
-from autopilot.mission import Leg, MissionPlan
+from autopilot.mission_plan import Leg, MissionPlan
 from autopilot.mission_protocol import CurrentItemSet
 from autopilot.modes import Mode
 from autopilot.params import FS_ACTIONS

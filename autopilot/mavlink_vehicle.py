@@ -85,14 +85,8 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.kernel.vehicle import kinematics
-from autopilot.mission import (
-    Home,
-    Mission,
-    MissionPlan,
-    MissionStore,
-    build_plan,
-    ned_to_geodetic,
-)
+from autopilot.mission import Home, Mission, MissionStore, ned_to_geodetic
+from autopilot.mission_plan import MissionPlan, build_plan
 from autopilot.mission_protocol import (
     ACTIVE,
     COMPLETE,
@@ -792,7 +786,7 @@ class MavlinkVehicle:
         self._flush()
 
     def plan(self, start: Vec3, first: int | None = None, last: int | None = None) -> MissionPlan:
-        """`autopilot.mission.build_plan` for the active mission with this vehicle's home,
+        """`autopilot.mission_plan.build_plan` for the active mission with this vehicle's home,
         identity, NAV_SPEED and limits (a DO_CHANGE_SPEED *command* is the loop's to apply:
         it arrives as a SpeedChange event)."""
         return build_plan(self.mission, start=start, home=self.home,

@@ -1,10 +1,10 @@
-"""Mission items, their validation, the mission store, and missions as path segments.
+"""Mission items and the active mission: what was uploaded, kept bit-exact and persisted.
 
 Items (`MissionItem`) keep every MISSION_ITEM_INT field exactly as uploaded, so a download
-returns them bit-exact (docs/mavlink-clients.md R5.4). `check_item` refuses an item with the
-specific MAV_MISSION_RESULT of R4.5. `MissionStore` persists the active mission atomically
-before the upload is acknowledged (`autopilot.persist`). `build_plan` turns a mission into
-`autopilot.path` segments with a desired speed each (R9).
+returns them bit-exact (docs/mavlink-clients.md R5.4). `MissionStore` persists the active
+mission atomically before the upload is acknowledged (`autopilot.persist`). What each item
+may hold is checked in `autopilot.mission_checks` (R4.5); how a mission is flown, as
+`autopilot.path` segments with a desired speed each (R9), is `autopilot.mission_plan`.
 
 Supported commands (everything else is refused with MAV_MISSION_UNSUPPORTED):
 
@@ -33,22 +33,6 @@ Supported commands (everything else is refused with MAV_MISSION_UNSUPPORTED):
   (-1 = no change, -2 = back to NAV_SPEED); p1 (speed type), p3, p4 and x/y/z (MAVSDK sends
   z = NaN) are not used.
 
-Pitch envelope (MIS_MAX_ELEV, docs/missions.md): no leg of a mission may be steeper than
-`VehicleConfig.max_elevation` (autopilot/params.py), measured as the path elevation |ups_P| of eq (4). At upload
-(`check_leg`, fed item by item with the `TrackEnd` of the items before) a waypoint leg
-between two items steeper than it is refused with INVALID_PARAM7 (its depth makes it steep)
-and a helix whose start depth is fixed by the item before (its elevation is
-atan(|dz| / (turns 2 pi R))) with INVALID_PARAM1 (add turns). The first leg starts where the
-vehicle is, unknown at upload; `build_plan` flies a steep one within the limit instead: a
-waypoint leg becomes a spiral and a level leg (`limited_line`: a clockwise helix of
-MIS_SPIRAL_RAD through the start, entered towards the target, of whole turns at or below
-the limit, that changes the whole depth and so ends straight above or below the start, then
-the leg to the waypoint at its depth), and a helix gets more of itself first
-(`limited_helix`: the same circle at the limit elevation from the entry depth down or up
-to where the item's own turns, also at the limit, end at its z).
-The same applies to any leg that turns out steep at mission start (a mission flown from
-another item, or stored before MIS_MAX_ELEV was lowered).
-
 Frames (R9): GLOBAL (0) and GLOBAL_INT (5): x/y = lat/lon * 1e7, z = altitude AMSL, depth =
 home altitude - z. GLOBAL_RELATIVE_ALT (3) and GLOBAL_RELATIVE_ALT_INT (6): z relative to
 home, depth = -z. LOCAL_NED (1): x/y = north/east metres * 1e4 (MAVLink spec), z = depth.
@@ -68,7 +52,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -76,8 +60,7 @@ from typing import Any
 import pymap3d
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.params import DEFAULT_CONFIG, PARAMS_BY_NAME, VehicleConfig
-from autopilot.path import Helix, Line, PathSequence, Segment, Vec3, path_elevation
+from autopilot.path import Vec3
 from autopilot.persist import (
     DurableWriter,
     encode_document,
@@ -106,8 +89,6 @@ LOCAL_SCALE = 1e4  # MISSION_ITEM_INT x/y in LOCAL_NED: metres * 1e4 (MAVLink sp
 DEG_SCALE = 1e7    # MISSION_ITEM_INT x/y in global frames: degrees * 1e7
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 SPEED_NO_CHANGE, SPEED_DEFAULT = -1.0, -2.0
-_COINCIDENT = 1e-6  # m: points closer than this are the same point
-_ELEVATION_SLACK = 1e-6  # rad: float32 round-off of an item sitting exactly on the limit
 
 
 @dataclass(frozen=True)
@@ -272,213 +253,6 @@ def item_position(item: MissionItem, home: Home) -> Vec3:
     return north, east, depth
 
 
-def _param_code(n: int) -> int:
-    return getattr(mavlink, f"MAV_MISSION_INVALID_PARAM{n}")
-
-
-def _check_optional(item: MissionItem, n: int, label: str) -> None:
-    """An optional param: NaN = not set; otherwise finite and >= 0 (INVALID_PARAMn)."""
-    value = getattr(item, f"param{n}")
-    if math.isnan(value):
-        return
-    if not math.isfinite(value) or value < 0.0:
-        raise ItemRejected(_param_code(n), f"mission item {item.seq}: "
-                           f"{command_name(item.command)} {label} (param{n}) = {value!r}, "
-                           "must be finite and >= 0")
-
-
-def check_item(item: MissionItem, *, mission_type: int, home: Home, config: VehicleConfig,
-               home_item: bool = False) -> None:
-    """Refuse an item with the MAV_MISSION_RESULT of R4.5 (raises ItemRejected), or return.
-
-    `mission_type` is that of the MISSION_COUNT (a different item type gives INVALID);
-    `home_item` marks item 0 under the ardusub identity (only its mission_type is checked).
-    """
-    where = f"mission item {item.seq}: {command_name(item.command)}"
-    if item.mission_type != mission_type:
-        raise ItemRejected(mavlink.MAV_MISSION_INVALID, f"mission item {item.seq}: mission_type "
-                           f"{item.mission_type} differs from the upload's {mission_type}")
-    if home_item:
-        return
-    if item.command not in SUPPORTED_COMMANDS:
-        raise ItemRejected(mavlink.MAV_MISSION_UNSUPPORTED, f"{where} is not supported (use "
-                           + ", ".join(SUPPORTED_COMMANDS.values()) + ")")
-    allowed = POSITION_FRAMES if item.command in POSITION_COMMANDS else COMMAND_FRAMES
-    if item.frame not in allowed:
-        raise ItemRejected(mavlink.MAV_MISSION_UNSUPPORTED_FRAME,
-                           f"{where} frame {item.frame} is not supported (use "
-                           + ", ".join(str(f) for f in sorted(allowed)) + ")")
-    if is_placeholder(item):
-        return
-    if item.command == NAV_WAYPOINT:
-        if not (math.isfinite(item.param1) and item.param1 >= 0.0):
-            raise ItemRejected(mavlink.MAV_MISSION_INVALID_PARAM1,
-                               f"{where} hold time (param1) = {item.param1!r} s, must be "
-                               "finite and >= 0")
-        _check_optional(item, 2, "acceptance radius")
-    elif item.command == NAV_LOITER_TURNS:
-        if not (math.isfinite(item.param1) and item.param1 > 0.0):
-            raise ItemRejected(mavlink.MAV_MISSION_INVALID_PARAM1,
-                               f"{where} turns (param1) = {item.param1!r}, must be > 0")
-        if math.isnan(item.param3):
-            raise ItemRejected(mavlink.MAV_MISSION_INVALID_PARAM3, f"{where} radius is NaN")
-        if not (math.isfinite(item.param3) and 0.1 <= abs(item.param3) <= config.max_range):
-            raise ItemRejected(mavlink.MAV_MISSION_INVALID_PARAM3,
-                               f"{where} radius (param3) = {item.param3!r} m, |radius| must "
-                               f"be within [0.1, {config.max_range:g}] m")
-    elif item.command == NAV_DELAY:
-        if not (math.isfinite(item.param1) and item.param1 >= 0.0):
-            raise ItemRejected(mavlink.MAV_MISSION_INVALID_PARAM1,
-                               f"{where} delay (param1) = {item.param1!r} s, must be >= 0 "
-                               "(time-of-day delays are not supported)")
-    elif item.command == DO_CHANGE_SPEED:
-        speed = item.param2
-        if speed not in (SPEED_NO_CHANGE, SPEED_DEFAULT):
-            try:
-                PARAMS_BY_NAME["NAV_SPEED"].check(speed)
-            except ValueError as exc:
-                raise ItemRejected(mavlink.MAV_MISSION_INVALID_PARAM2,
-                                   f"{where} speed (param2): {exc}; or -1 = no change, "
-                                   "-2 = default") from None
-    if item.command in POSITION_COMMANDS:
-        north, east, depth = item_position(item, home)
-        if not 0.0 <= depth <= config.max_depth:
-            raise ItemRejected(mavlink.MAV_MISSION_INVALID_PARAM7,
-                               f"{where} depth {depth:.2f} m outside [0, {config.max_depth:g}]"
-                               " m (MIS_MAX_DEPTH)")
-        distance = math.hypot(north, east)
-        if distance > config.max_range:
-            raise ItemRejected(mavlink.MAV_MISSION_INVALID_PARAM5_X,
-                               f"{where} is {distance:.0f} m from home, more than "
-                               f"MIS_MAX_RANGE = {config.max_range:g} m")
-
-
-# --------------------------------------------------------------------------- pitch envelope
-
-@dataclass(frozen=True)
-class TrackEnd:
-    """Where the items uploaded so far leave the vehicle, as far as they alone fix it.
-
-    point: NED end (m, z = depth) of the last flown item, None while it depends on where the
-    vehicle starts (no positional item yet, or a helix entered from the vehicle's bearing);
-    depth [m]: its depth, None before the first positional item; seq: that item.
-    """
-
-    point: Vec3 | None = None
-    depth: float | None = None
-    seq: int = -1
-
-
-def _degrees(angle: float) -> str:
-    return f"{math.degrees(angle):.1f} deg"
-
-
-def _limit_text(config: VehicleConfig) -> str:
-    return f"MIS_MAX_ELEV {math.degrees(config.max_elevation):.4g} deg"
-
-
-def _item_helix(item: MissionItem, prev: Vec3, home: Home) -> tuple[Vec3, Helix]:
-    """The entry point and the helix of a NAV_LOITER_TURNS item flown from `prev` (module
-    docstring: entered on its circle at the bearing of `prev`, at the depth of `prev`)."""
-    cx, cy, z_end = item_position(item, home)
-    radius, turns = abs(item.param3), item.param1
-    off_axis = math.hypot(prev[0] - cx, prev[1] - cy)
-    bearing = math.atan2(prev[1] - cy, prev[0] - cx) if off_axis > _COINCIDENT else 0.0
-    entry = (cx + radius * math.cos(bearing), cy + radius * math.sin(bearing), prev[2])
-    helix = Helix(cx, cy, radius, item.param3 > 0.0, bearing, entry[2],
-                  (z_end - entry[2]) / (2.0 * math.pi * turns), turns)
-    return entry, helix
-
-
-def check_leg(item: MissionItem, previous: TrackEnd, *, home: Home, config: VehicleConfig,
-              home_item: bool = False) -> TrackEnd:
-    """Refuse `item` if the leg into it from `previous` is steeper than MIS_MAX_ELEV (raises
-    ItemRejected), else return the TrackEnd after it. `item` must have passed `check_item`.
-
-    A waypoint leg from a known point: INVALID_PARAM7 (its depth makes it steep). A helix from
-    a known depth: elevation atan(|dz| / (turns 2 pi R)), INVALID_PARAM1 (add turns). Legs
-    from the vehicle's position are not known here: `build_plan` flies them within the limit.
-    """
-    if home_item or is_placeholder(item) or item.command not in POSITION_COMMANDS:
-        return previous
-    where = f"mission item {item.seq}: {command_name(item.command)}"
-    limit = config.max_elevation
-    if item.command == NAV_WAYPOINT:
-        target = item_position(item, home)
-        start = previous.point
-        if start is not None and math.dist(start, target) >= _COINCIDENT:
-            elevation = path_elevation(Line(start, target))
-            if elevation > limit + _ELEVATION_SLACK:
-                dz = target[2] - start[2]
-                need = abs(dz) / math.tan(limit)
-                raise ItemRejected(
-                    mavlink.MAV_MISSION_INVALID_PARAM7,
-                    f"{where} {'descends' if dz > 0 else 'climbs'} {_degrees(elevation)} from item "
-                    f"{previous.seq}, steeper than {_limit_text(config)}: put it at least "
-                    f"{need:.0f} m away horizontally or within "
-                    f"{math.hypot(target[0] - start[0], target[1] - start[1]) * math.tan(limit):.1f} m "
-                    f"of item {previous.seq}'s depth")
-        return TrackEnd(target, target[2], item.seq)
-    cx, cy, z_end = item_position(item, home)
-    if previous.depth is None:
-        return TrackEnd(None, z_end, item.seq)  # starts at the vehicle's depth: see build_plan
-    # the helix's elevation does not depend on its entry bearing: enter due north if unknown
-    start = previous.point or (cx + abs(item.param3), cy, previous.depth)
-    _, helix = _item_helix(item, start, home)
-    elevation = path_elevation(helix)
-    if elevation > limit + _ELEVATION_SLACK:
-        dz = z_end - previous.depth
-        need = abs(dz) / (math.tan(limit) * 2.0 * math.pi * helix.radius)
-        raise ItemRejected(
-            mavlink.MAV_MISSION_INVALID_PARAM1,
-            f"{where} {'descends' if dz > 0 else 'climbs'} {_degrees(elevation)} "
-            f"({abs(dz):.1f} m in {item.param1:g} turns of {helix.radius:g} m), steeper than "
-            f"{_limit_text(config)}: add turns (at least {need:.2f}) or a larger radius")
-    end = helix.position(helix.w_end) if previous.point is not None else None
-    return TrackEnd(end, helix.end_z, item.seq)
-
-
-def limited_line(start: Vec3, target: Vec3, max_elevation: float, radius: float) -> tuple[Line | Helix, ...]:
-    """Segments from `start` to `target` (NED m) none steeper than `max_elevation` [rad].
-
-    Within the limit: the straight Line. Steeper: a clockwise spiral of `radius` [m] through
-    `start`, entered towards the target (north if the target is straight below or above), of
-    the fewest whole turns at or below the limit, that changes the whole depth and so ends
-    straight below or above `start`; then the level Line to the target at its depth (none if
-    the target is straight below or above).
-    """
-    dx, dy, dz = (target[0] - start[0], target[1] - start[1], target[2] - start[2])
-    horizontal = math.hypot(dx, dy)
-    if math.atan2(abs(dz), horizontal) <= max_elevation + _ELEVATION_SLACK:
-        return (Line(start, target),)
-    bearing = math.atan2(dy, dx) if horizontal > _COINCIDENT else 0.0
-    turns = max(1, math.ceil(abs(dz) / (2.0 * math.pi * radius * math.tan(max_elevation)) - 1e-9))
-    start_angle = bearing - math.pi / 2.0  # clockwise: the tangent at angle phi points to phi + pi/2
-    spiral = Helix(start[0] - radius * math.cos(start_angle), start[1] - radius * math.sin(start_angle),
-                   radius, True, start_angle, start[2], dz / (2.0 * math.pi * turns), float(turns))
-    bottom = spiral.position(spiral.w_end)
-    if math.dist(bottom, target) < _COINCIDENT:
-        return (spiral,)
-    return spiral, Line(bottom, target)
-
-
-def limited_helix(helix: Helix, max_elevation: float) -> tuple[Helix, ...]:
-    """`helix` (finite turns), or if it is steeper than `max_elevation` [rad] the same circle
-    flown at the limit: first the extra angle that changes the depth from its start to where
-    its own turns, at the limit too, end at its final depth, then its own turns."""
-    if path_elevation(helix) <= max_elevation + _ELEVATION_SLACK:
-        return (helix,)
-    dz_total = helix.end_z - helix.start_z
-    dz_per_rad = math.copysign(helix.radius * math.tan(max_elevation), dz_total)
-    own_dz = dz_per_rad * helix.w_end
-    extra_angle = (dz_total - own_dz) / dz_per_rad
-    sign = 1.0 if helix.clockwise else -1.0
-    first = Helix(helix.centre_x, helix.centre_y, helix.radius, helix.clockwise, helix.start_angle,
-                  helix.start_z, dz_per_rad, extra_angle / (2.0 * math.pi))
-    own = Helix(helix.centre_x, helix.centre_y, helix.radius, helix.clockwise,
-                helix.start_angle + sign * extra_angle, first.end_z, dz_per_rad, helix.turns)
-    return first, own
-
 
 # --------------------------------------------------------------------------- mission + store
 
@@ -564,116 +338,3 @@ class MissionStore:
     def clear(self) -> None:
         self.replace(Mission())
 
-
-# --------------------------------------------------------------------------- mission -> path
-
-@dataclass(frozen=True)
-class Leg:
-    """One piece of a flown mission.
-
-    seq: the mission item it belongs to (MISSION_CURRENT while flying it); segment: the path
-    to follow, or None for no motion (NAV_DELAY, or a waypoint the vehicle is already at);
-    speed: desired resultant speed U_d [m/s]; hold [s]: time to hold at the end of the leg;
-    reached: True on the last leg of its item (report MISSION_ITEM_REACHED(seq) after it).
-    """
-
-    seq: int
-    segment: Line | Helix | None
-    speed: float
-    hold: float = 0.0
-    reached: bool = True
-
-
-@dataclass(frozen=True)
-class MissionPlan:
-    """The legs of a mission from a start point; see `build_plan`."""
-
-    legs: tuple[Leg, ...]
-    start: Vec3
-    end: Vec3  # where the last segment ends (a waypoint or the helix end); start if none
-
-    @property
-    def segments(self) -> tuple[Segment, ...]:
-        return tuple(leg.segment for leg in self.legs if leg.segment is not None)
-
-    @property
-    def speeds(self) -> tuple[float, ...]:
-        """Desired resultant speed [m/s] of each of `segments`."""
-        return tuple(leg.speed for leg in self.legs if leg.segment is not None)
-
-    def path(self) -> PathSequence:
-        """All segments as one PathSequence (raises ValueError if there is none)."""
-        return PathSequence(self.segments)
-
-
-def _speed_after(item: MissionItem, speed: float, default: float) -> float:
-    if item.param2 == SPEED_DEFAULT:
-        return default
-    if item.param2 == SPEED_NO_CHANGE:
-        return speed
-    return item.param2
-
-
-def _hold(value: float) -> float:
-    return 0.0 if math.isnan(value) else value
-
-
-def build_plan(mission: Mission | Sequence[MissionItem], *, start: Vec3, home: Home,
-               default_speed: float, home_is_item0: bool,
-               config: VehicleConfig = DEFAULT_CONFIG, first: int | None = None,
-               last: int | None = None) -> MissionPlan:
-    """The legs that fly items `first`..`last` (inclusive) from `start` (NED m, z = depth).
-
-    first defaults to the first flown item, last to the final item. DO_CHANGE_SPEED items
-    before `first` still set the speed, so a mission resumed at item k flies at the speed in
-    force at k; `default_speed` (NAV_SPEED) applies until the first DO_CHANGE_SPEED.
-    Items are assumed to have passed `check_item`. See the module docstring for how each
-    command becomes segments; no segment is steeper than config.max_elevation (MIS_MAX_ELEV):
-    a steeper waypoint leg is flown as `limited_line`, a steeper helix as `limited_helix`.
-    """
-    items = tuple(mission.items if isinstance(mission, Mission) else mission)
-    if not items:
-        raise ValueError("the mission is empty")
-    if first is None:
-        flown = Mission(items).flown_seqs(home_is_item0)
-        first = flown[0] if flown else len(items) - 1
-    last = len(items) - 1 if last is None else last
-    if not 0 <= first <= last < len(items):
-        raise ValueError(f"items {first}..{last} are not within the mission's 0..{len(items) - 1}")
-    speed = default_speed
-    for item in items[:first]:
-        if item.command == DO_CHANGE_SPEED:
-            speed = _speed_after(item, speed, default_speed)
-    legs: list[Leg] = []
-    start = prev = (float(start[0]), float(start[1]), float(start[2]))
-    for item in items[first:last + 1]:
-        if (home_is_item0 and item.seq == 0) or is_placeholder(item):
-            continue
-        lead_in = not any(leg.segment is not None for leg in legs)
-        if item.command == DO_CHANGE_SPEED:
-            speed = _speed_after(item, speed, default_speed)
-        elif item.command == NAV_DELAY:
-            legs.append(Leg(item.seq, None, speed, hold=item.param1))
-        elif item.command == NAV_WAYPOINT:
-            target = item_position(item, home)
-            radius = item.param2 if item.param2 > 0.0 else config.wp_radius
-            distance = math.dist(prev, target)
-            if distance < _COINCIDENT or (lead_in and distance <= radius):
-                legs.append(Leg(item.seq, None, speed, hold=_hold(item.param1)))
-            else:
-                segments = limited_line(prev, target, config.max_elevation, config.spiral_radius)
-                legs.extend(Leg(item.seq, segment, speed, reached=False) for segment in segments[:-1])
-                legs.append(Leg(item.seq, segments[-1], speed, hold=_hold(item.param1)))
-            prev = target
-        elif item.command == NAV_LOITER_TURNS:
-            entry, helix = _item_helix(item, prev, home)
-            if math.dist(prev, entry) > config.wp_radius:
-                legs.append(Leg(item.seq, Line(prev, entry), speed, reached=False))
-            *extra, own = limited_helix(helix, config.max_elevation)
-            legs.extend(Leg(item.seq, segment, speed, reached=False) for segment in extra)
-            legs.append(Leg(item.seq, own, speed))
-            prev = own.position(own.w_end)
-        else:
-            raise ValueError(f"mission item {item.seq}: {command_name(item.command)} "
-                             "cannot be flown")
-    return MissionPlan(tuple(legs), start, prev)

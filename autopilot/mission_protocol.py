@@ -11,8 +11,8 @@ Upload (R4): MISSION_COUNT -> MISSION_REQUEST_INT(0..n-1), one at a time, in ord
 sender's sysid/compid (R4.1, R4.2). A wrong or duplicate seq is answered by re-requesting
 the expected one; no progress (silence, or only wrong items) by re-requesting every
 `retry_timeout` (1.5 s) up to `max_retries` (5) times, then MISSION_ACK OPERATION_CANCELLED (R4.3). Each item is checked
-with `autopilot.mission.check_item` (the item alone: every used parameter finite and in
-range) and `autopilot.mission.check_leg` (the leg into it from the items before it within
+with `autopilot.mission_checks.check_item` (the item alone: every used parameter finite and in
+range) and `autopilot.mission_checks.check_leg` (the leg into it from the items before it within
 the pitch envelope MIS_MAX_ELEV), and a bad one ends the upload with its MAV_MISSION_RESULT
 (R4.5) and a Notice saying which item, what is wrong and what to change. MISSION_ACK
 ACCEPTED is sent only after the last item, and only once the new mission has been
@@ -45,16 +45,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.mission import (
-    Home,
-    ItemRejected,
-    Mission,
-    MissionItem,
-    MissionStore,
-    TrackEnd,
-    check_item,
-    check_leg,
-)
+from autopilot.mission import Home, ItemRejected, Mission, MissionItem, MissionStore
+from autopilot.mission_checks import TrackEnd, check_item, check_leg
 from autopilot.params import VehicleConfig
 
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION

@@ -1,6 +1,7 @@
-"""The pitch envelope of missions (autopilot/mission.py, MIS_MAX_ELEV): steep legs between items
-are refused at upload with a reason, and a steep first leg (from the vehicle) is flown within
-the limit by `build_plan`. Also: every used item parameter that is not finite is refused."""
+"""The pitch envelope of missions (MIS_MAX_ELEV): steep legs between items are refused at upload
+with a reason (autopilot/mission_checks.py), and a steep first leg (from the vehicle) is flown
+within the limit by `build_plan` (autopilot/mission_plan.py). Also: every used item parameter
+that is not finite is refused."""
 
 from __future__ import annotations
 
@@ -10,19 +11,9 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.mission import (
-    Home,
-    ItemRejected,
-    Mission,
-    MissionItem,
-    MissionStore,
-    TrackEnd,
-    build_plan,
-    check_item,
-    check_leg,
-    limited_helix,
-    limited_line,
-)
+from autopilot.mission import Home, ItemRejected, Mission, MissionItem, MissionStore
+from autopilot.mission_checks import TrackEnd, check_item, check_leg
+from autopilot.mission_plan import build_plan, limited_helix, limited_line
 from autopilot.mission_protocol import MissionProtocol, Notice, Peer
 from autopilot.params import VEHICLE_PARAMS, VehicleConfig
 from autopilot.path import Helix, Line, path_elevation

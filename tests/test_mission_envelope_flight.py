@@ -9,7 +9,8 @@ from __future__ import annotations
 import math
 
 from autopilot.control import Controller
-from autopilot.mission import Home, Mission, MissionItem, build_plan
+from autopilot.mission import Home, Mission, MissionItem
+from autopilot.mission_plan import build_plan
 from autopilot.params import VehicleConfig
 from autopilot.path import Line, PathSequence
 from link.wire import VehicleState

@@ -1,4 +1,4 @@
-"""Missions as path segments (autopilot/mission.py `build_plan`): lines, the helix of
+"""Missions as path segments (autopilot/mission_plan.py `build_plan`): lines, the helix of
 NAV_LOITER_TURNS, per-segment speeds, frames, and the paper's two cases as mission files."""
 
 from __future__ import annotations
@@ -9,16 +9,9 @@ from pathlib import Path
 import pytest
 from pymavlink import mavwp
 
-from autopilot.mission import (
-    Home,
-    Mission,
-    MissionItem,
-    build_plan,
-    check_item,
-    geodetic_to_ned,
-    item_position,
-    ned_to_geodetic,
-)
+from autopilot.mission import Home, Mission, MissionItem, geodetic_to_ned, item_position, ned_to_geodetic
+from autopilot.mission_checks import check_item
+from autopilot.mission_plan import build_plan
 from autopilot.params import VehicleConfig
 from autopilot.path import Helix, Line
 
