@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -116,42 +116,55 @@ PARAM_TABLE: tuple[ParamSpec, ...] = (
 
 PARAMS_BY_NAME: dict[str, ParamSpec] = {p.name: p for p in PARAM_TABLE}
 _DEFAULTS: dict[str, float] = {p.field: p.default for p in PARAM_TABLE}
+_Config = TypeVar("_Config")
+
+
+def _defaults_from_table(cls: type[_Config]) -> type[_Config]:
+    """Give each field of `cls` declared without a default the default of its PARAM_TABLE row
+    (applied under @dataclass: the table is the one place a default is written; a field with
+    no row is a KeyError when the module loads)."""
+    for name in cls.__annotations__:
+        if name not in cls.__dict__:
+            setattr(cls, name, _DEFAULTS[name])
+    return cls
 
 
 @dataclass(frozen=True)
+@_defaults_from_table
 class Gains:
-    """Guidance and control gains; see PARAM_TABLE for the unit, range and meaning of each field."""
+    """Guidance and control gains; see PARAM_TABLE for the default, unit, range and meaning of
+    each field."""
 
-    k_x: float = _DEFAULTS["k_x"]
-    k_chi: float = _DEFAULTS["k_chi"]
-    k_y: float = _DEFAULTS["k_y"]
-    delta_y: float = _DEFAULTS["delta_y"]
-    k_ups: float = _DEFAULTS["k_ups"]
-    k_z: float = _DEFAULTS["k_z"]
-    delta_z: float = _DEFAULTS["delta_z"]
-    k_theta: float = _DEFAULTS["k_theta"]
-    k_psi: float = _DEFAULTS["k_psi"]
-    k_e_u: float = _DEFAULTS["k_e_u"]
-    k_e_q: float = _DEFAULTS["k_e_q"]
-    k_e_r: float = _DEFAULTS["k_e_r"]
-    k_edot_u: float = _DEFAULTS["k_edot_u"]
-    k_edot_q: float = _DEFAULTS["k_edot_q"]
-    k_edot_r: float = _DEFAULTS["k_edot_r"]
-    k_f_u: float = _DEFAULTS["k_f_u"]
-    k_f_q: float = _DEFAULTS["k_f_q"]
-    k_f_r: float = _DEFAULTS["k_f_r"]
-    a: float = _DEFAULTS["a"]
-    sigma: float = _DEFAULTS["sigma"]
-    lam: float = _DEFAULTS["lam"]
-    deriv_tau: float = _DEFAULTS["deriv_tau"]
-    speed: float = _DEFAULTS["speed"]
-    flow_max: float = _DEFAULTS["flow_max"]
-    pitch_max: float = _DEFAULTS["pitch_max"]
-    rate_max: float = _DEFAULTS["rate_max"]
-    recovery_pitch: float = _DEFAULTS["recovery_pitch"]
-    tau_u_max: float = _DEFAULTS["tau_u_max"]
-    tau_q_max: float = _DEFAULTS["tau_q_max"]
-    tau_r_max: float = _DEFAULTS["tau_r_max"]
+    k_x: float
+    k_chi: float
+    k_y: float
+    delta_y: float
+    k_ups: float
+    k_z: float
+    delta_z: float
+    k_theta: float
+    k_psi: float
+    k_e_u: float
+    k_e_q: float
+    k_e_r: float
+    k_edot_u: float
+    k_edot_q: float
+    k_edot_r: float
+    k_f_u: float
+    k_f_q: float
+    k_f_r: float
+    a: float
+    sigma: float
+    lam: float
+    deriv_tau: float
+    speed: float
+    flow_max: float
+    pitch_max: float
+    rate_max: float
+    recovery_pitch: float
+    tau_u_max: float
+    tau_q_max: float
+    tau_r_max: float
 
     def __post_init__(self) -> None:
         check_gains(self)
@@ -175,9 +188,10 @@ class Gains:
 
 
 @dataclass(frozen=True)
+@_defaults_from_table
 class VehicleConfig:
     """Mission limits and failsafes of this vehicle (not control gains, which live in `Gains`);
-    see PARAM_TABLE for the unit, range and meaning of each field but `capacity`.
+    see PARAM_TABLE for the default, unit, range and meaning of each field but `capacity`.
 
     max_depth [m] deepest item accepted (R4.5, INVALID_PARAM7); max_range [m] farthest item
     from home, horizontally (R4.5, INVALID_PARAM5_X: catches MAVProxy's 1e7-scaled local
@@ -192,18 +206,18 @@ class VehicleConfig:
     steep first leg within it (MIS_SPIRAL_RAD).
     """
 
-    max_depth: float = _DEFAULTS["max_depth"]
-    max_range: float = _DEFAULTS["max_range"]
-    wp_radius: float = _DEFAULTS["wp_radius"]
+    max_depth: float
+    max_range: float
+    wp_radius: float
     capacity: int = 1000
-    gcs_timeout: float = _DEFAULTS["gcs_timeout"]
-    gcs_action: float = _DEFAULTS["gcs_action"]
-    fs_max_depth: float = _DEFAULTS["fs_max_depth"]
-    fs_min_altitude: float = _DEFAULTS["fs_min_altitude"]
-    seabed_depth: float = _DEFAULTS["seabed_depth"]
-    end_action: float = _DEFAULTS["end_action"]
-    max_elevation: float = _DEFAULTS["max_elevation"]
-    spiral_radius: float = _DEFAULTS["spiral_radius"]
+    gcs_timeout: float
+    gcs_action: float
+    fs_max_depth: float
+    fs_min_altitude: float
+    seabed_depth: float
+    end_action: float
+    max_elevation: float
+    spiral_radius: float
 
     def __post_init__(self) -> None:
         for spec in VEHICLE_PARAMS:

@@ -1,6 +1,7 @@
 import dataclasses
 import math
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -115,10 +116,15 @@ def breaks_table2(name: str, value: float) -> bool:
     return not abs(sigma) < sigma_limit(lam)
 
 
+def rows_with(values: Callable[[ParamSpec], st.SearchStrategy[float]]) -> st.SearchStrategy:
+    """(row of PARAM_TABLE, a value `values` draws for it)."""
+    return st.sampled_from(PARAM_TABLE).flatmap(lambda spec: st.tuples(st.just(spec), values(spec)))
+
+
 @settings(max_examples=60, deadline=None)
-@given(data=st.data(), spec=st.sampled_from(PARAM_TABLE))
-def test_any_value_in_range_round_trips_through_persistence_and_the_dataclasses(data, spec: ParamSpec):
-    value = data.draw(in_range(spec), label=spec.name)
+@given(row=rows_with(in_range))
+def test_any_value_in_range_round_trips_through_persistence_and_the_dataclasses(row):
+    spec, value = row
     with tempfile.TemporaryDirectory() as state_dir:
         store = ParamStore(Path(state_dir))
         if breaks_table2(spec.name, value):
@@ -131,22 +137,21 @@ def test_any_value_in_range_round_trips_through_persistence_and_the_dataclasses(
         assert reloaded.load_problem is None and reloaded.value(spec.name) == value
         assert reloaded.gains() == store.gains() and reloaded.config() == store.config()
         if spec in GAIN_PARAMS:
-            assert reloaded.gains() == gains_from_params({spec.name: value})
-            assert reloaded.config() == VehicleConfig()
+            assert (reloaded.gains(), reloaded.config()) == (gains_from_params({spec.name: value}), VehicleConfig())
         else:
-            assert reloaded.config() == VehicleConfig(**{spec.field: value})
-            assert reloaded.gains() == Gains()
+            assert (reloaded.gains(), reloaded.config()) == (Gains(), VehicleConfig(**{spec.field: value}))
 
 
 @settings(max_examples=60, deadline=None)
-@given(data=st.data(), spec=st.sampled_from(PARAM_TABLE))
-def test_any_value_out_of_range_or_nan_is_refused_and_the_old_value_kept(data, spec: ParamSpec):
-    value = data.draw(out_of_range(spec), label=spec.name)
-    with tempfile.TemporaryDirectory() as state_dir:
-        store = ParamStore(Path(state_dir))
-        store.set(spec.name, spec.default)  # a value on disk that a refused set must not touch
+@given(row=rows_with(out_of_range))
+def test_any_value_out_of_range_or_nan_is_refused_and_the_old_value_kept(row):
+    spec, value = row
+    with tempfile.TemporaryDirectory() as directory:
+        state_dir = Path(directory)
+        ParamStore(state_dir).set(spec.name, spec.default)  # a file that a refused set must not touch
+        store = ParamStore(state_dir)
         with pytest.raises(ParamRejected, match=spec.name if not math.isnan(value) else "NaN"):
             store.set(spec.name, value)
-        assert store.value(spec.name) == spec.default and store.version == 1
-        assert ParamStore(Path(state_dir)).value(spec.name) == spec.default
+        assert store.value(spec.name) == spec.default and store.version == 0
+        assert ParamStore(state_dir).value(spec.name) == spec.default
         assert (store.gains(), store.config()) == (Gains(), VehicleConfig())
