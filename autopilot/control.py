@@ -33,7 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from autopilot.elementwise import ARRAY, SCALAR, Elementary, saturate_float
+from autopilot.elementwise import ARRAY, SCALAR, Elementary
 from autopilot.fuzzy import (
     FuzzySurface,
     SurfaceTable,
@@ -44,6 +44,7 @@ from autopilot.fuzzy import (
 )
 from autopilot.guidance import Guidance, guidance
 from autopilot.kernel.geometry import wrap_angle
+from autopilot.kernel.limits import saturate_float
 from autopilot.kernel.vehicle import TABLE7, VehicleParams
 from autopilot.params import Gains
 from autopilot.path import PathSequence, clamp_to_domain_start

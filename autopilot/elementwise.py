@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from autopilot.kernel.limits import saturate_float
+
 
 class Elementary:
     """The names every set of elementary functions provides (see the module docstring); a set
@@ -48,15 +50,8 @@ def clip_float(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else (hi if x > hi else x)
 
 
-def saturate_float(value: float, limit: float) -> float:
-    """value clamped to [-limit, limit]; a non-finite value becomes 0 (never reaches a wire)."""
-    if not math.isfinite(value):
-        return 0.0
-    return -limit if value < -limit else (limit if value > limit else value)
-
-
 def saturate_array(value: np.ndarray, limit: float | np.ndarray) -> np.ndarray:
-    """saturate_float element-wise."""
+    """saturate_float (`autopilot.kernel.limits`) element-wise."""
     return np.where(np.isfinite(value), np.minimum(np.maximum(value, -limit), limit), 0.0)
 
 

@@ -9,15 +9,15 @@ saturation acts first and the paper's cases (at most 1.2 kN and 8.2 kN m) never 
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
+from autopilot.kernel.limits import saturate_float
 from link.wire import Wrench
 
 
-@dataclass(frozen=True)
-class ActuatorLimits:
-    """+- limits of the surge force tau_u [N] and the pitch and yaw moments tau_q, tau_r [N m]."""
+class ActuatorLimits(NamedTuple):
+    """+- limits of the surge force tau_u [N] and the pitch and yaw moments tau_q, tau_r [N m]:
+    one per component of a `Wrench`, in its order."""
 
     tau_u: float = 8000.0
     tau_q: float = 40000.0
@@ -26,8 +26,7 @@ class ActuatorLimits:
     def apply(self, wrench: Wrench) -> Wrench:
         """The wrench the actuators give for `wrench`: each component clamped to its limit, a
         non-finite one 0."""
-        return Wrench(*(0.0 if not math.isfinite(v) else max(-limit, min(limit, v))
-                        for v, limit in zip(wrench, (self.tau_u, self.tau_q, self.tau_r))))
+        return Wrench(*map(saturate_float, wrench, self))
 
 
 VEHICLE_ACTUATORS = ActuatorLimits()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -41,62 +42,65 @@ def plot_path(run: Run, path: Path) -> Path:
     return _save(fig, path)
 
 
+@dataclass(frozen=True)
+class Curve:
+    """One line of a panel: the run's `column` (in degrees if `degrees`, times `factor`), drawn
+    with the matplotlib format `fmt`, named `label` in the legend (none: no legend entry)."""
+
+    column: str
+    label: str | None = None
+    fmt: str = "-"
+    degrees: bool = False
+    factor: float = 1.0
+
+    def values(self, run: Run) -> np.ndarray:
+        values = np.degrees(run[self.column]) if self.degrees else run[self.column]
+        return values * self.factor if self.factor != 1.0 else values
+
+
+def _plot_panels(run: Run, path: Path, title: str, panels: list[tuple[str, list[Curve]]],
+                 height: float = 8.0) -> Path:
+    """Panels stacked over the shared time axis, each (y label, its curves), titled `title`."""
+    t = run["t"]
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, height), sharex=True)
+    for ax, (ylabel, curves) in zip(axes, panels):
+        for curve in curves:
+            ax.plot(t, curve.values(run), curve.fmt, label=curve.label)
+        ax.set_ylabel(ylabel)
+        if any(curve.label for curve in curves):
+            ax.legend(fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"{run.case}: {title}")
+    return _save(fig, path)
+
+
 def plot_errors(run: Run, path: Path) -> Path:
     """Fig. 7 / 11: position errors and angle errors."""
-    t = run["t"]
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    for name in ("x_e", "y_e", "z_e", "off_track"):
-        axes[0].plot(t, run[name], label=name)
-    axes[0].set_ylabel("position error [m]")
-    axes[0].legend(fontsize=8)
-    axes[1].plot(t, np.degrees(run["elevation_error"]), label="elevation error ups_P - ups")
-    axes[1].plot(t, np.degrees(run["azimuth_error"]), label="azimuth error chi_P - chi")
-    axes[1].set_ylabel("angle error [deg]")
-    axes[1].legend(fontsize=8)
-    axes[2].plot(t, np.degrees(run["chi"]), label="azimuth chi")
-    axes[2].plot(t, np.degrees(run["chi_d"]), "--", label="chi_d")
-    axes[2].plot(t, np.degrees(run["ups"]) * 10, label="elevation ups x10")
-    axes[2].plot(t, np.degrees(run["ups_d"]) * 10, "--", label="ups_d x10")
-    axes[2].set_ylabel("angle [deg]")
-    axes[2].set_xlabel("t [s]")
-    axes[2].legend(fontsize=8)
-    fig.suptitle(f"{run.case}: path-following errors")
-    return _save(fig, path)
+    return _plot_panels(run, path, "path-following errors", [
+        ("position error [m]", [Curve(name, name) for name in ("x_e", "y_e", "z_e", "off_track")]),
+        ("angle error [deg]", [Curve("elevation_error", "elevation error ups_P - ups", degrees=True),
+                               Curve("azimuth_error", "azimuth error chi_P - chi", degrees=True)]),
+        ("angle [deg]", [Curve("chi", "azimuth chi", degrees=True), Curve("chi_d", "chi_d", "--", degrees=True),
+                         Curve("ups", "elevation ups x10", degrees=True, factor=10.0),
+                         Curve("ups_d", "ups_d x10", "--", degrees=True, factor=10.0)]),
+    ])
 
 
 def plot_speeds(run: Run, path: Path) -> Path:
     """Fig. 12: linear and angular speeds, resultant speed, sideslip and attack angles."""
-    t = run["t"]
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    for name in ("u", "v", "w"):
-        axes[0].plot(t, run[name], label=name)
-    axes[0].plot(t, run["speed"], label="U")
-    axes[0].plot(t, run["speed_d"], "k--", label="U_d")
-    axes[0].set_ylabel("speed [m/s]")
-    axes[0].legend(fontsize=8)
-    axes[1].plot(t, run["q"], label="q")
-    axes[1].plot(t, run["r"], label="r")
-    axes[1].set_ylabel("rate [rad/s]")
-    axes[1].legend(fontsize=8)
-    axes[2].plot(t, np.degrees(run["beta"]), label="sideslip beta")
-    axes[2].plot(t, np.degrees(run["alpha"]), label="attack alpha")
-    axes[2].set_ylabel("angle [deg]")
-    axes[2].set_xlabel("t [s]")
-    axes[2].legend(fontsize=8)
-    fig.suptitle(f"{run.case}: speeds and angles")
-    return _save(fig, path)
+    return _plot_panels(run, path, "speeds and angles", [
+        ("speed [m/s]", [*(Curve(name, name) for name in ("u", "v", "w")), Curve("speed", "U"),
+                         Curve("speed_d", "U_d", "k--")]),
+        ("rate [rad/s]", [Curve("q", "q"), Curve("r", "r")]),
+        ("angle [deg]", [Curve("beta", "sideslip beta", degrees=True), Curve("alpha", "attack alpha", degrees=True)]),
+    ])
 
 
 def plot_controls(run: Run, path: Path) -> Path:
     """Fig. 8: surge force and pitch and yaw moments."""
-    t = run["t"]
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for ax, name, unit in zip(axes, ("tau_u", "tau_q", "tau_r"), ("N", "N m", "N m")):
-        ax.plot(t, run[name])
-        ax.set_ylabel(f"{name} [{unit}]")
-    axes[-1].set_xlabel("t [s]")
-    fig.suptitle(f"{run.case}: control inputs")
-    return _save(fig, path)
+    return _plot_panels(run, path, "control inputs", [
+        (f"{name} [{unit}]", [Curve(name)]) for name, unit in (("tau_u", "N"), ("tau_q", "N m"), ("tau_r", "N m"))
+    ], height=7.0)
 
 
 def write_figures(run: Run, folder: Path) -> list[Path]:
