@@ -334,7 +334,3 @@ class MissionStore:
     @staticmethod
     def _payload(mission: Mission) -> dict[str, Any]:
         return {"items": [item.to_json() for item in mission.items]}
-
-    def clear(self) -> None:
-        self.replace(Mission())
-

@@ -239,4 +239,3 @@ def check_leg(item: MissionItem, previous: TrackEnd, *, home: Home, config: Vehi
             f"{_limit_text(config)}: add turns (at least {need:.2f}) or a larger radius")
     end = helix.position(helix.w_end) if previous.point is not None else None
     return TrackEnd(end, helix.end_z, item.seq)
-

@@ -97,9 +97,6 @@ class ParamStore:
     def __len__(self) -> int:
         return len(self.specs)
 
-    def names(self) -> list[str]:
-        return [spec.name for spec in self.specs]
-
     def index(self, name: str) -> int | None:
         """MAVLink param_index of `name`, or None if there is no such parameter."""
         return self._index.get(name)

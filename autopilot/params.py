@@ -11,7 +11,7 @@ converge on both of the paper's cases (an independent implementation).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any, TypeVar
 
 import numpy as np
@@ -181,11 +181,6 @@ class Gains:
             changes[spec.field] = float(value)
         return replace(self, **changes)
 
-    def as_params(self) -> dict[str, float]:
-        """{MAVLink name: value} for every parameter in table order."""
-        values = asdict(self)
-        return {p.name: float(values[p.field]) for p in PARAM_TABLE}
-
 
 @dataclass(frozen=True)
 @_defaults_from_table
@@ -200,7 +195,7 @@ class VehicleConfig:
     Failsafes and the end of a mission (autopilot.brain): gcs_timeout [s] without a ground
     station HEARTBEAT (after one was seen) triggers gcs_action (FS_ACTIONS); fs_max_depth [m]
     deeper, or closer than fs_min_altitude [m] to a seabed at seabed_depth [m] (0: unknown),
-    makes the vehicle surface; end_action (END_ACTIONS) says what follows the last item.
+    makes the vehicle surface; end_action (MIS_END_ACTION) says what follows the last item.
     max_elevation [rad]: steepest path elevation |ups_P| (eq 4) a mission leg may have
     (MIS_MAX_ELEV, docs/missions.md); spiral_radius [m]: radius of the spiral that flies a
     steep first leg within it (MIS_SPIRAL_RAD).
@@ -226,8 +221,6 @@ class VehicleConfig:
 
 #: FS_GCS_ACTION values: what losing the ground station does.
 FS_ACTIONS = {0: "warn", 1: "hold depth", 2: "surface", 3: "disarm"}
-#: MIS_END_ACTION values: what the vehicle does after the last mission item.
-END_ACTIONS = {0: "loiter on the last helix (or circle where it is)", 1: "hold depth and heading", 2: "surface"}
 
 _GAIN_FIELDS = frozenset(f.name for f in fields(Gains))
 #: the rows of PARAM_TABLE that set `Gains` and those that set `VehicleConfig`, in table order

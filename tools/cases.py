@@ -61,12 +61,6 @@ def case_to_scenario(case: Case, control_period: float = 0.02, rk4_step: float =
             "plant": plant.to_dict(), "path": path_to_dicts(case.path)}
 
 
-def case_from_scenario(data: dict[str, Any]) -> Case:
-    setup = PlantSetup.from_dict(data["plant"])
-    return Case(str(data.get("name", "scenario")), path_from_dicts(data["path"]), setup.initial,
-                setup.profile, float(data["duration"]))
-
-
 def load_scenario(path: Path) -> dict[str, Any]:
     """A scenario file, or the name of a paper case ("helix", "line")."""
     if str(path) in CASES:
