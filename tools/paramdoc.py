@@ -1,18 +1,19 @@
-"""Print the parameter table as Markdown rows, or refresh the table in README.md (`--readme`)."""
+"""Print the parameter table (`autopilot.params.PARAM_TABLE`, in the order a ground station lists it) as
+Markdown rows, or refresh the table in README.md (`--readme`)."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-from autopilot.param_store import ParamStore
+from autopilot.params import PARAM_TABLE
 
 HEADER = "| name | default | range | unit | meaning |"
 
 
 def markdown_rows() -> list[str]:
     return [f"| `{p.name}` | {p.default:g} | {p.minimum:g} .. {p.maximum:g} | {p.unit} | {p.meaning} |"
-            for p in ParamStore(None).specs]
+            for p in PARAM_TABLE]
 
 
 def refresh_readme(readme: Path) -> None:
