@@ -1,6 +1,7 @@
-"""The pitch envelope of missions (autopilot/mission.py, MIS_MAX_ELEV): steep legs between items
-are refused at upload with a reason, and a steep first leg (from the vehicle) is flown within
-the limit by `build_plan`. Also: every used item parameter that is not finite is refused."""
+"""The pitch envelope of missions (MIS_MAX_ELEV): steep legs between items are refused at upload
+with a reason (autopilot/mission_checks.py), and a steep first leg (from the vehicle) is flown
+within the limit by `build_plan` (autopilot/mission_plan.py). Also: every used item parameter
+that is not finite is refused."""
 
 from __future__ import annotations
 
@@ -10,22 +11,11 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.mission import (
-    VEHICLE_PARAM_TABLE,
-    Home,
-    ItemRejected,
-    Mission,
-    MissionItem,
-    MissionStore,
-    TrackEnd,
-    VehicleConfig,
-    build_plan,
-    check_item,
-    check_leg,
-    limited_helix,
-    limited_line,
-)
+from autopilot.mission import Home, ItemRejected, Mission, MissionItem, MissionStore
+from autopilot.mission_checks import TrackEnd, check_item, check_leg
+from autopilot.mission_plan import build_plan, limited_helix, limited_line
 from autopilot.mission_protocol import MissionProtocol, Notice, Peer
+from autopilot.params import VEHICLE_PARAMS, VehicleConfig
 from autopilot.path import Helix, Line, path_elevation
 
 HOME = Home(43.0, 5.0, 0.0)
@@ -75,7 +65,7 @@ def continuous(plan) -> bool:
 # --------------------------------------------------------------------------- the parameter
 
 def test_mis_max_elev_is_a_vehicle_parameter_of_20_deg_by_default() -> None:
-    specs = {p.name: p for p in VEHICLE_PARAM_TABLE}
+    specs = {p.name: p for p in VEHICLE_PARAMS}
     spec = specs["MIS_MAX_ELEV"]
     assert spec.field == "max_elevation" and spec.unit == "rad"
     assert math.isclose(math.degrees(spec.default), 20.0)
