@@ -39,16 +39,16 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.control import NAN_GUIDANCE, Controller, ControlOutput, saturate
-from autopilot.mavlink_vehicle import (
+from autopilot.mavlink.events import (
     ArmedChanged,
     ManualInput,
-    MavlinkVehicle,
     MissionStart,
     ModeChanged,
     ParamChanged,
     SpeedChange,
-    TelemetrySnapshot,
 )
+from autopilot.mavlink.telemetry import TelemetrySnapshot
+from autopilot.mavlink.vehicle import MavlinkVehicle
 from autopilot.mission import FS_ACTIONS, Leg, MissionPlan
 from autopilot.mission_protocol import CurrentItemSet
 from autopilot.modes import Mode
@@ -474,8 +474,8 @@ class MissionBrain:
         s = self.state
         if s is None:
             return
-        values = dict(time=self.t, x=s.x, y=s.y, z=s.z, theta=s.theta, psi=s.psi, u=s.u, v=s.v, w=s.w, q=s.q,
-                      r=s.r, tau_u=wrench.tau_u, tau_q=wrench.tau_q, tau_r=wrench.tau_r, failsafe=self.failsafe)
+        values = dict(time=self.t, state=s, tau_u=wrench.tau_u, tau_q=wrench.tau_q, tau_r=wrench.tau_r,
+                      failsafe=self.failsafe)
         if out is not None and math.isfinite(out.guidance.x_e):
             g = out.guidance
             segment: Segment = self.controller.path.segments[out.path_index]

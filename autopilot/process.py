@@ -24,7 +24,7 @@ from autopilot.kernel.runtime import (
     run_node,
     setup_logging,
 )
-from autopilot.mavlink_vehicle import DEFAULT_CONNECTIONS, MavlinkVehicle
+from autopilot.mavlink.vehicle import DEFAULT_CONNECTIONS, MavlinkVehicle
 from autopilot.modes import Identity
 from autopilot.node import AutopilotNode, PathFollower
 from autopilot.param_store import parse_param_assignments

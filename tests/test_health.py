@@ -21,12 +21,9 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavwp  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
-from autopilot.mavlink_vehicle import (  # noqa: E402
-    TEXT_BURST,
-    MavlinkVehicle,
-    TelemetrySnapshot,
-    system_status,
-)
+from autopilot.mavlink.statustext import TEXT_BURST  # noqa: E402
+from autopilot.mavlink.telemetry import TelemetrySnapshot, system_status  # noqa: E402
+from autopilot.mavlink.vehicle import MavlinkVehicle  # noqa: E402
 from autopilot.mission import Home, Mission, MissionItem  # noqa: E402
 from autopilot.modes import Identity, Mode, custom_mode  # noqa: E402
 from autopilot.node import AutopilotNode, TimingWatch  # noqa: E402
@@ -40,15 +37,15 @@ from link.can.contract import (  # noqa: E402
     encode_state,
     encode_status,
 )
-from link.wire import Wrench  # noqa: E402
+from link.wire import VehicleState, Wrench  # noqa: E402
 from tests.stations import FakeClock, RawStation  # noqa: E402
 
 HOME = Home(43.0, 5.0, 0.0)
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 CRITICAL, EMERGENCY, NOTICE, WARNING = (mavlink.MAV_SEVERITY_CRITICAL, mavlink.MAV_SEVERITY_EMERGENCY,
                                         mavlink.MAV_SEVERITY_NOTICE, mavlink.MAV_SEVERITY_WARNING)
-SNAPSHOT = TelemetrySnapshot(time=0.0, x=1.0, y=2.0, z=10.0, theta=0.0, psi=0.0, u=1.0, v=0.0, w=0.0,
-                             q=0.0, r=0.0)
+SNAPSHOT = TelemetrySnapshot(time=0.0, state=VehicleState(x=1.0, y=2.0, z=10.0, theta=0.0, psi=0.0, u=1.0,
+                                                          v=0.0, w=0.0, q=0.0, r=0.0))
 NAVIGATION_BITS = (mavlink.MAV_SYS_STATUS_AHRS | mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
                    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
 PERIOD = 0.02

@@ -7,7 +7,7 @@ import struct
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.mavlink_vehicle import CAPABILITIES
+from autopilot.mavlink.telemetry import CAPABILITIES
 from autopilot.param_store import ParamStore, handle_param_message
 
 

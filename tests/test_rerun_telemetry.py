@@ -314,7 +314,7 @@ def test_auv_case_writes_a_recording_by_default_and_none_with_no_rerun(tmp_path,
 
 def test_a_corrupt_state_file_is_an_event_in_the_recording(tmp_path):
     """Issue 12: storage that cannot be used is said loudly, in Rerun as well as STATUSTEXT."""
-    from autopilot.mavlink_vehicle import MavlinkVehicle
+    from autopilot.mavlink.vehicle import MavlinkVehicle
 
     state = tmp_path / "state"
     state.mkdir()

@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from autopilot.brain import MissionBrain  # noqa: E402
 from autopilot.control import Controller  # noqa: E402
-from autopilot.mavlink_vehicle import MavlinkVehicle  # noqa: E402
+from autopilot.mavlink.vehicle import MavlinkVehicle  # noqa: E402
 from autopilot.modes import Identity, Mode, custom_mode  # noqa: E402
 from autopilot.path import Line, PathSequence  # noqa: E402
 from link.wire import VehicleState  # noqa: E402

@@ -578,7 +578,7 @@ def bench_mission_upload(repeats: int, count: int = 100) -> list[Figure]:
     the control loop would: wall time from MISSION_COUNT to MISSION_ACK (persistence included)."""
     import threading
 
-    vehicle_mod = require("autopilot.mavlink_vehicle", "the MAVLink vehicle")
+    vehicle_mod = require("autopilot.mavlink.vehicle", "the MAVLink vehicle")
     mission_mod = require("autopilot.mission", "mission items")
     mavutil = require("pymavlink.mavutil", "the ground-station side")
     mavlink = require("pymavlink.dialects.v20.ardupilotmega", "MAVLink 2 messages")

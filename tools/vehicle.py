@@ -22,7 +22,8 @@ import time
 from pathlib import Path
 
 from autopilot.kernel.runtime import CommandParser, StopFlag, make_run_dir, positive_float
-from autopilot.mavlink_vehicle import DEFAULT_CONNECTIONS, SIGNING_FILE
+from autopilot.mavlink.signing_store import SIGNING_FILE
+from autopilot.mavlink.vehicle import DEFAULT_CONNECTIONS
 from autopilot.mission import MissionStore
 from autopilot.modes import Identity
 from autopilot.param_store import ParamStore, parse_param_assignments
