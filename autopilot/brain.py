@@ -41,6 +41,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.control import NAN_GUIDANCE, Controller, ControlOutput, saturate
 from autopilot.mavlink.events import (
     ArmedChanged,
+    CurrentItemSet,
     ManualInput,
     MissionStart,
     ModeChanged,
@@ -50,7 +51,6 @@ from autopilot.mavlink.events import (
 from autopilot.mavlink.telemetry import TelemetrySnapshot
 from autopilot.mavlink.vehicle import MavlinkVehicle
 from autopilot.mission import FS_ACTIONS, Leg, MissionPlan
-from autopilot.mission_protocol import CurrentItemSet
 from autopilot.modes import Mode
 from autopilot.path import Helix, Line, PathSequence, Segment
 from autopilot.recovery import AttitudeGuard, recovery_wrench

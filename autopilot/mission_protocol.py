@@ -45,6 +45,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.mavlink.events import CurrentItemSet, MissionReplaced
 from autopilot.mission import (
     Home,
     ItemRejected,
@@ -87,20 +88,6 @@ class Outgoing:
 
     msg: Any
     to: Peer | None
-
-
-@dataclass(frozen=True)
-class MissionReplaced:
-    """A new mission is active (uploaded, or cleared when empty)."""
-
-    mission: Mission
-
-
-@dataclass(frozen=True)
-class CurrentItemSet:
-    """A ground station made `seq` the current item (MISSION_SET_CURRENT)."""
-
-    seq: int
 
 
 @dataclass(frozen=True)

@@ -152,59 +152,67 @@ def _upload_download_100(running: Running, how: str) -> None:
 
 
 
+class MavproxyOnStdin:
+    """Real MAVProxy listening on a free UDP port, driven on its stdin; its output is collected."""
+
+    def __init__(self, cwd: Path) -> None:
+        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        probe.bind(("127.0.0.1", 0))
+        self.port = probe.getsockname()[1]
+        probe.close()
+        self.proc = subprocess.Popen(
+            [sys.executable, MAVPROXY, f"--master=udpin:127.0.0.1:{self.port}", "--no-state",
+             "--default-modules=link,wp,ftp,param,arm,mode,misc,cmdlong"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            cwd=cwd, env=dict(os.environ, MAVLINK20="1"), bufsize=1)
+        self.lines: list[str] = []
+        threading.Thread(target=lambda: self.lines.extend(self.proc.stdout), daemon=True).start()
+
+    def expect(self, text: str, timeout: float = 10.0) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any(text in line for line in list(self.lines)):
+                return
+            time.sleep(0.05)
+        raise AssertionError(f"MAVProxy never printed {text!r}; output:\n" + "".join(self.lines))
+
+    def send(self, line: str) -> None:
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
 @pytest.mark.skipif(not Path(MAVPROXY).exists(), reason="MAVProxy is not installed")
 def test_real_mavproxy_loads_lists_arms_and_starts_the_helix(tmp_path: Path) -> None:
     """MAVProxy on stdin: `wp load` (QGC WPL with a helix), `wp list`, `arm throttle`,
     `mode auto`. MAVProxy always exits 1, so its output and the vehicle are judged."""
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
-    proc = subprocess.Popen(
-        [sys.executable, MAVPROXY, f"--master=udpin:127.0.0.1:{port}", "--no-state",
-         "--default-modules=link,wp,ftp,param,arm,mode,misc,cmdlong"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        cwd=tmp_path, env=dict(os.environ, MAVLINK20="1"), bufsize=1)
-    lines: list[str] = []
-    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
-    reader.start()
+    mavproxy = MavproxyOnStdin(tmp_path)
     running = None
-
-    def expect(text: str, timeout: float = 10.0) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if any(text in line for line in list(lines)):
-                return
-            time.sleep(0.05)
-        raise AssertionError(f"MAVProxy never printed {text!r}; output:\n" + "".join(lines))
-
-    def send(line: str) -> None:
-        proc.stdin.write(line + "\n")
-        proc.stdin.flush()
-
     try:
-        expect("Waiting for heartbeat")
-        running = Running(tmp_path / "state", connections=[f"udpout:127.0.0.1:{port}"])
-        expect("online system 1")
-        expect("Received ")  # parameters, after the MAVFTP NAK fallback (R8)
-        send(f"wp load {EXAMPLES / 'helix.waypoints'}")
-        expect("Got MISSION_ACK: TYPE_MISSION: ACCEPTED")
-        send("wp list")
-        expect("18 3 43.0000000000 5.0000000000 -14.000000 p1=3.0 p2=0.0 p3=80.0")
-        send("arm throttle")
-        expect("Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED")
-        send("mode auto")
-        expect("Got COMMAND_ACK: DO_SET_MODE: ACCEPTED")
-        expect("Mode AUTO")
+        mavproxy.expect("Waiting for heartbeat")
+        running = Running(tmp_path / "state", connections=[f"udpout:127.0.0.1:{mavproxy.port}"])
+        mavproxy.expect("online system 1")
+        mavproxy.expect("Received ")  # parameters, after the MAVFTP NAK fallback (R8)
+        mavproxy.send(f"wp load {EXAMPLES / 'helix.waypoints'}")
+        mavproxy.expect("Got MISSION_ACK: TYPE_MISSION: ACCEPTED")
+        mavproxy.send("wp list")
+        mavproxy.expect("18 3 43.0000000000 5.0000000000 -14.000000 p1=3.0 p2=0.0 p3=80.0")
+        mavproxy.send("arm throttle")
+        mavproxy.expect("Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED")
+        mavproxy.send("mode auto")
+        mavproxy.expect("Got COMMAND_ACK: DO_SET_MODE: ACCEPTED")
+        mavproxy.expect("Mode AUTO")
         assert running.call(lambda v: (v.armed, v.mode, len(v.mission))) == (True, Mode.AUTO, 4)
         assert MissionStart(2, 3) in running.recorded()
-        assert not any("fence breach" in line or "link 1 down" in line for line in lines)
+        assert not any("fence breach" in line or "link 1 down" in line for line in mavproxy.lines)
     finally:
-        proc.stdin.close()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        mavproxy.close()
         if running is not None:
             running.close()

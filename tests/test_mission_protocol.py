@@ -11,18 +11,9 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.mavlink.events import CurrentItemSet, MissionReplaced
 from autopilot.mission import Home, Mission, MissionStore, VehicleConfig, ned_to_geodetic
-from autopilot.mission_protocol import (
-    ACTIVE,
-    NO_MISSION,
-    NOT_STARTED,
-    CurrentItemSet,
-    MissionProtocol,
-    MissionReplaced,
-    Notice,
-    Outgoing,
-    Peer,
-)
+from autopilot.mission_protocol import ACTIVE, NO_MISSION, NOT_STARTED, MissionProtocol, Notice, Outgoing, Peer
 
 HOME = Home(43.0, 5.0, 0.0)
 GCS = Peer(255, 190, "gcs-address")

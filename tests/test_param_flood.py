@@ -1,6 +1,6 @@
 """A flood of valid PARAM_SETs does not hold the control loop (issue 12: 600 sets in 0.14 s gave a
 2.6 s HEARTBEAT gap and a lost plant). Each accepted set is saved before it is answered, so MAVLink
-input has a budget per loop period (autopilot/mavlink_vehicle.py RECEIVE_BUDGET_S) and the rest
+input has a budget per loop period (link/mavlink/transport.py RECEIVE_BUDGET_S) and the rest
 waits in the socket: every set is still answered, the loop keeps its pace."""
 
 from __future__ import annotations

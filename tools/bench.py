@@ -15,7 +15,7 @@ Benchmarks (BENCHMARKS, in order):
 - lockstep, jitter, roundtrip: the 3-process helix over CAN (`tools.launch`) in lockstep, and in
   real time at 10x (loop period percentiles, overruns, state-to-command round trip);
 - mission, telemetry: a 100-item MAVLink mission upload over UDP loopback
-  (`autopilot.mavlink_vehicle`) and the per-step cost of Rerun telemetry (`link.rerun_telemetry`).
+  (`autopilot.mavlink.vehicle`) and the per-step cost of Rerun telemetry (`link.rerun_telemetry`).
 A benchmark whose module cannot be imported here is skipped with the reason; one that raises is
 reported as failed (exit status 1) and the others still run.
 

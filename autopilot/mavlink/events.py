@@ -3,8 +3,10 @@
 Events (what changed; the loop reacts on the next iteration), one per cause:
 * `ArmedChanged(armed)`, `ModeChanged(mode, previous)`.
 * `MissionStart(first, last)`: fly items first..last from where the vehicle is now.
-* `CurrentItemSet(seq)`, `MissionReplaced(mission)`: from the mission protocol
-  (autopilot/mission_protocol.py).
+* `CurrentItemSet(seq)`: a ground station jumped to item seq (MISSION_SET_CURRENT or
+  DO_SET_MISSION_CURRENT). In AUTO, fly from seq now; otherwise it is where AUTO will start.
+* `MissionReplaced(mission)`: a new (or cleared) mission (autopilot/mission_protocol.py); in
+  AUTO the vehicle also goes to POSHOLD, and the new mission is flown only after a new start.
 * `SpeedChange(speed)`: DO_CHANGE_SPEED command, speed [m/s] or None = back to NAV_SPEED.
 * `ManualInput(x, y, z, r, buttons, time)`: MANUAL_CONTROL.
 * `ParamChanged(name, value)`: read `vehicle.params.gains()` / `config()` again.
@@ -20,7 +22,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.mission_protocol import CurrentItemSet, MissionReplaced
+from autopilot.mission import Mission
 from autopilot.modes import Mode
 
 
@@ -47,6 +49,20 @@ class MissionStart:
 
     first: int
     last: int
+
+
+@dataclass(frozen=True)
+class CurrentItemSet:
+    """A ground station made `seq` the current item (MISSION_SET_CURRENT, DO_SET_MISSION_CURRENT)."""
+
+    seq: int
+
+
+@dataclass(frozen=True)
+class MissionReplaced:
+    """A new mission is active (uploaded, or cleared when empty)."""
+
+    mission: Mission
 
 
 @dataclass(frozen=True)

@@ -24,16 +24,9 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.mavlink.events import ArmedChanged, MissionStart, ModeChanged, Outbox, Refused
+from autopilot.mavlink.events import ArmedChanged, CurrentItemSet, MissionStart, ModeChanged, Outbox, Refused
 from autopilot.mission import Mission
-from autopilot.mission_protocol import (
-    ACTIVE,
-    COMPLETE,
-    NOT_STARTED,
-    PAUSED,
-    CurrentItemSet,
-    MissionProtocol,
-)
+from autopilot.mission_protocol import ACTIVE, COMPLETE, NOT_STARTED, PAUSED, MissionProtocol
 from autopilot.modes import Identity, Mode
 
 if TYPE_CHECKING:

@@ -1,4 +1,7 @@
-"""The signing timestamp kept across restarts (docs/mavlink-clients.md R10, docs/security.md).
+"""Signing keys and the timestamp kept across restarts (docs/mavlink-clients.md R10, docs/security.md).
+
+`setup_signing` decides what a SETUP_SIGNING does (sans-IO): honoured only when signed with the
+current key or received on a trusted link; an all-zero key turns signing off.
 
 After a restart nothing accepted before it can be replayed: the high-water mark of accepted
 signed frames is saved (at most every SIGNING_SAVE_INTERVAL s) plus that interval's worth of
@@ -10,10 +13,15 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.persist import DurableWriter, atomic_write, encode_document, read_document
-from link.mavlink.signing import SignatureChecker
+from link.mavlink.signing import SignatureChecker, carries_signature
 
 log = logging.getLogger(__name__)
 
@@ -61,3 +69,29 @@ class SigningStore:
         log.warning("signing timestamp not saved: %s", error)
         if self._writer is not None and self.path is not None:
             self._writer.resume(self.path)
+
+
+@dataclass(frozen=True)
+class KeyChange:
+    """What a SETUP_SIGNING does: `changed` (else refused), then `checker` (None: signing off),
+    and the operator's STATUSTEXT (MAV_SEVERITY_* `severity`, `text`)."""
+
+    changed: bool
+    checker: SignatureChecker | None
+    severity: int
+    text: str
+
+
+def setup_signing(msg: Any, current: SignatureChecker | None, trusted: bool,
+                  floor: Callable[[], int]) -> KeyChange:
+    """SETUP_SIGNING `msg` under the `current` checker (it verified msg if it carries a
+    signature); trusted: received on a trusted link; floor: the persisted timestamp, for a
+    first key (a new key keeps the current high-water mark, so nothing can be replayed)."""
+    if not (current is not None and carries_signature(msg)) and not trusted:
+        return KeyChange(False, current, mavlink.MAV_SEVERITY_WARNING,
+                         "SETUP_SIGNING refused: not signed with the current key")
+    key = bytes(msg.secret_key)
+    if not any(key):
+        return KeyChange(True, None, mavlink.MAV_SEVERITY_WARNING, "signing disabled")
+    checker = SignatureChecker(key, floor=current.high_water if current is not None else floor())
+    return KeyChange(True, checker, mavlink.MAV_SEVERITY_NOTICE, "signing key installed")

@@ -27,12 +27,8 @@ The control loop owns one `MavlinkVehicle` and, once per iteration, in its own t
    ``clear_condition(key, text)`` when its cause is gone (docs/health.md). HEARTBEAT
    system_status and the SYS_STATUS health bits follow the active `conditions`.
 
-Events (`autopilot.mavlink.events`): `ArmedChanged`, `ModeChanged`, `MissionStart(first, last)`
-(build the plan with `vehicle.plan(start, first, last)`; under the generic identity AUTO may be
-entered disarmed: fly once armed), `CurrentItemSet(seq)` (in AUTO fly from seq now, otherwise it
-is where AUTO will start), `MissionReplaced`, `SpeedChange`, `ManualInput` (also kept in
-`vehicle.manual`), `ParamChanged`. Changes the vehicle makes by itself (AUTO -> MANUAL on disarm,
-AUTO -> POSHOLD at the end of a mission or when it is replaced in flight) are reported the same way.
+Events: `autopilot.mavlink.events` (build a `MissionStart`'s plan with `vehicle.plan(start, first,
+last)`; the latest MANUAL_CONTROL is also kept in `vehicle.manual`).
 
 Rules it enforces here: messages addressed to another system or component are ignored (R1.7,
 R11.3); every COMMAND_LONG / COMMAND_INT for this vehicle gets exactly one COMMAND_ACK, to the
@@ -48,7 +44,6 @@ Not implemented: fence and rally items (R4.6: UNSUPPORTED), guided-mode targets.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -58,24 +53,24 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.mavlink import replies
 from autopilot.mavlink.commands import CommandContext, command_params, handle_command, handle_set_mode
-from autopilot.mavlink.events import ManualInput, Outbox, ParamChanged, Refused, VehicleEvent
+from autopilot.mavlink.events import ManualInput, MissionReplaced, Outbox, ParamChanged, Refused, VehicleEvent
 from autopilot.mavlink.flight import FlightState
-from autopilot.mavlink.signing_store import SigningStore
+from autopilot.mavlink.health import Health
+from autopilot.mavlink.signing_store import setup_signing
 from autopilot.mavlink.statustext import StatusText
+from autopilot.mavlink.storage import WRITER_CLOSE_TIMEOUT, VehicleStorage
 from autopilot.mavlink.telemetry import BUILDERS, StreamTable, TelemetryInputs, TelemetrySnapshot
-from autopilot.mission import Home, Mission, MissionPlan, MissionStore, build_plan
-from autopilot.mission_protocol import MissionProtocol, MissionReplaced, Notice, Outgoing, Peer
+from autopilot.mission import Home, Mission, MissionPlan, build_plan
+from autopilot.mission_protocol import Notice, Outgoing, Peer
 from autopilot.modes import Identity, Mode
 from autopilot.param_store import ParamStore, handle_param_message
 from autopilot.path import Vec3
-from autopilot.persist import DurableWriter
 from link.mavlink.signing import SignatureChecker, carries_signature
-from link.mavlink.transport import COMPID, MAX_PEERS, open_transport
+from link.mavlink.transport import addressed_to, open_transport
 
 log = logging.getLogger(__name__)
 
 DEFAULT_CONNECTIONS = ("udpout:127.0.0.1:14550", "udpin:127.0.0.1:14551")
-WRITER_CLOSE_TIMEOUT = 5.0  # [s] close() waits this long for state files being written
 VEHICLE_STATS = ("datagrams", "messages", "bad_frames", "unknown_messages", "ignored", "handler_errors",
                  "send_errors", "telemetry_errors", "dropped_frames", "signature_rejected",
                  "statustext_suppressed", "budget_exhausted")
@@ -113,42 +108,26 @@ class MavlinkVehicle:
         self._clock = clock
         self._boot = self._now = clock()
         self.stats: dict[str, int] = dict.fromkeys(VEHICLE_STATS, 0)
-        self._open_storage(state_dir, params)
         self.outbox = Outbox()
+        self.storage = VehicleStorage(state_dir, params, home=self.home, identity=self.identity,
+                                      outbox=self.outbox)
+        self.params, self.missions = self.storage.params, self.storage.missions
         self.flight = FlightState(self.identity, self.missions, self.outbox)
+        self.health = Health(self.outbox, self.storage.problems)
         self._text = StatusText()
         self._streams = StreamTable()
         self._snapshot: TelemetrySnapshot | None = None
         self.manual: ManualInput | None = None  # the latest MANUAL_CONTROL
-        self._conditions: dict[str, tuple[int, str]] = {}
         self.loop_load: float | None = None  # the control loop's own figure (set_loop_load)
         self._telemetry = None  # a RerunTelemetry: conditions also go there as events
-        self.trusted_links = frozenset(trusted_links)
         self.last_gcs_heartbeat: float | None = None
-        self._greeted: set[tuple[tuple[int, int], Any]] = set()  # GCS (ids, address) already told
-        self._greeted_at = -math.inf
-        for problem in self._storage_problems:  # logged now, announced at the first poll
-            self.outbox.say(mavlink.MAV_SEVERITY_WARNING, problem)
         try:
-            self.transport = open_transport(connections, sysid, self.stats)
+            self.transport = open_transport(connections, sysid, self.stats, trusted_links)
         except BaseException:
-            if self._writer is not None:
-                self._writer.close(timeout=WRITER_CLOSE_TIMEOUT)
+            self.storage.close()
             raise
         if signing_key is not None:
-            self.transport.signing = SignatureChecker(signing_key, floor=self._signing_floor())
-
-    def _open_storage(self, state_dir: Path | None, params: ParamStore | None) -> None:
-        """The state files: parameters, mission, signing timestamp. They are written on a
-        thread of their own; replies wait until they are durable."""
-        self._writer = DurableWriter() if state_dir is not None else None
-        self._held_params: dict[int, tuple[Peer, int]] = {}  # writer ticket -> who asked, param index
-        self.params = params if params is not None else ParamStore(state_dir, writer=self._writer)
-        self.missions = MissionProtocol(MissionStore(state_dir, writer=self._writer), home=self.home,
-                                        config=self.params.config,
-                                        home_is_item0=self.identity.home_is_item0)
-        self._signing_store = SigningStore(state_dir, self._writer)
-        self._storage_problems = [p for p in (self.missions.store.load_problem, self.params.load_problem) if p]
+            self.transport.signing = SignatureChecker(signing_key, floor=self.storage.signing_floor())
 
     # ----------------------------------------------------------------- properties
 
@@ -170,18 +149,9 @@ class MavlinkVehicle:
         return self.missions.mission
 
     @property
-    def current_item(self) -> int:
-        return self.missions.current
-
-    @property
-    def mission_state(self) -> int:
-        """MISSION_STATE_* as streamed in MISSION_CURRENT."""
-        return self.missions.mission_state()
-
-    @property
     def conditions(self) -> dict[str, tuple[int, str]]:
         """Active health conditions: {key: (MAV_SEVERITY_*, text)} (a copy)."""
-        return dict(self._conditions)
+        return dict(self.health.conditions)
 
     @property
     def local_addresses(self) -> list[Any]:
@@ -210,7 +180,7 @@ class MavlinkVehicle:
         """Where conditions go as Rerun events; a state file that could not be loaded is told
         there at once (issue 12: corrupt storage says so loudly, not only in STATUSTEXT)."""
         self._telemetry = sink
-        for problem in self._storage_problems if sink is not None else ():
+        for problem in self.storage.problems if sink is not None else ():
             self._event(mavlink.MAV_SEVERITY_WARNING, problem)
 
     # ----------------------------------------------------------------- loop calls
@@ -223,14 +193,14 @@ class MavlinkVehicle:
         time here instead of sleeping; later times are taken from the clock).
         """
         now = self._now = self._clock() if now is None else now
-        self.transport.receive(self._dispatch)
+        self.transport.receive(self._dispatch, now)
         deadline = self._clock() + wait
         while wait > 0.0:
             remaining = deadline - self._clock()
             if remaining <= 0.0 or not self.transport.wait_readable(remaining):
                 break
             now = self._now = self._clock()
-            self.transport.receive(self._dispatch)
+            self.transport.receive(self._dispatch, now)
         self._settle_writes()
         self._send_many(self.missions.tick(now))
         self._react_to_missions()
@@ -259,18 +229,16 @@ class MavlinkVehicle:
         SYS_STATUS, a Rerun event) when it becomes active or its severity changes; a new text
         alone is kept, not announced. STATUSTEXT goes through the rate limit, which never holds
         back CRITICAL or worse."""
-        if not 0 <= severity <= mavlink.MAV_SEVERITY_DEBUG:
-            raise ValueError(f"condition {key!r}: severity {severity!r} is not a MAV_SEVERITY_* (0..7)")
-        previous = self._conditions.get(key)
-        self._conditions[key] = (severity, text)
-        if previous is None or previous[0] != severity:
-            self._announce_condition(severity, text)
+        if self.health.set(key, severity, text):
+            self._event(severity, text)
+            self._flush()
 
     def clear_condition(self, key: str, text: str) -> None:
         """Condition `key` no longer holds: announce the recovery (MAV_SEVERITY_NOTICE, `text`)
         the same way; nothing happens if it was not active."""
-        if self._conditions.pop(key, None) is not None:
-            self._announce_condition(mavlink.MAV_SEVERITY_NOTICE, text)
+        if self.health.clear(key, text):
+            self._event(mavlink.MAV_SEVERITY_NOTICE, text)
+            self._flush()
 
     def set_current_item(self, seq: int) -> None:
         """The loop now flies item `seq`: MISSION_CURRENT goes out at once if it changed."""
@@ -322,16 +290,15 @@ class MavlinkVehicle:
         """Wait (up to `timeout` [s]) for the state files being written and send what waited
         for them; True if nothing is left to write. A loop never needs this (each poll sends
         what is durable by then); a caller that must know a reply went out does."""
-        idle = self._writer is None or self._writer.idle(timeout)
+        idle = self.storage.idle(timeout)
         self._settle_writes()
         self._flush()
         return idle
 
     def close(self) -> None:
         """Finish the state files being written, send what waited for them, close the links."""
-        if self._writer is not None:
-            if not self._writer.close(timeout=WRITER_CLOSE_TIMEOUT):
-                log.warning("state files still being written after %.0f s at close", WRITER_CLOSE_TIMEOUT)
+        if self.storage.writer is not None:
+            self.storage.close()
             self._settle_writes()
             self._flush()
         self.transport.close()
@@ -353,22 +320,6 @@ class MavlinkVehicle:
         except Exception:  # noqa: BLE001 - a telemetry sink must never stop the vehicle
             log.warning("cannot log the event to Rerun", exc_info=True)
 
-    def _announce_condition(self, severity: int, text: str) -> None:
-        self.outbox.send_now(mavlink.MAVLINK_MSG_ID_HEARTBEAT)
-        self.outbox.send_now(mavlink.MAVLINK_MSG_ID_SYS_STATUS)
-        self.outbox.say(severity, text)
-        self._event(severity, text)
-        self._flush()
-
-    def _greet(self) -> None:
-        """A ground station not heard before (its first HEARTBEAT, at most one greeting a
-        second): tell it what is wrong now (the active conditions, a state file that could not
-        be loaded), as it missed the first announcement."""
-        for problem in self._storage_problems:
-            self.outbox.say(mavlink.MAV_SEVERITY_WARNING, problem)
-        for severity, text in self._conditions.values():
-            self.outbox.say(severity, text)
-
     def _flush(self) -> None:
         """Send what a change caused (extra HEARTBEAT, MISSION_CURRENT, then STATUSTEXT):
         after the replies to the message being handled, so a COMMAND_ACK comes first."""
@@ -385,26 +336,8 @@ class MavlinkVehicle:
             self._broadcast(msg)
 
     def _settle_writes(self) -> None:
-        """Answer what waited for the state writer: PARAM_VALUE for each set, MISSION_ACK for
-        each upload or clear, now that their files are durable (or the failure, with the value
-        or mission unchanged)."""
-        if self._writer is None:
-            return
-        for ticket, error in self._writer.completed():
-            if self.params.settle(ticket, error):
-                peer, index = self._held_params.pop(ticket)
-                name = self.params.specs[index].name
-                self._reply(peer, self.params.param_value(index))
-                if error is None:
-                    self.outbox.events.append(ParamChanged(name, self.params.value(name)))
-                else:
-                    self.outbox.say(mavlink.MAV_SEVERITY_ERROR, f"param {name} not saved ({error}); value unchanged")
-                continue
-            replies_ = self.missions.settle(ticket, error)
-            if replies_ is not None:
-                self._send_many(replies_)
-            elif error is not None:  # the signing timestamp, saved without an answer
-                self._signing_store.not_saved(error)
+        """Send what waited for the state writer (autopilot.mavlink.storage)."""
+        self._send_many(self.storage.settle())
 
     def _react_to_missions(self) -> None:
         """Turn mission-protocol events into vehicle events and STATUSTEXT."""
@@ -421,7 +354,7 @@ class MavlinkVehicle:
     def _inputs(self) -> TelemetryInputs:
         return TelemetryInputs(
             snapshot=self._snapshot, identity=self.identity, mode=self.flight.mode,
-            armed=self.flight.armed, conditions=self._conditions, uptime=self._now - self._boot,
+            armed=self.flight.armed, conditions=self.health.conditions, uptime=self._now - self._boot,
             home=self.home, gains=self.params.gains(), sysid=self.sysid, missions=self.missions,
             bad_frames=self.stats["bad_frames"], loop_load=self.loop_load)
 
@@ -464,43 +397,21 @@ class MavlinkVehicle:
     # ----------------------------------------------------------------- receive
 
     def _dispatch(self, msg: Any, link: int, address: Any) -> None:
-        """One message from the transport: signature, addressing, then its handler."""
+        """One verified message from the transport: addressing, then its handler."""
         now, kind = self._now, msg.get_type()
-        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-        if sysid == self.sysid and compid == COMPID:
-            return  # our own traffic echoed back
-        signing = self.transport.signing
-        if signing is not None:
-            refused = signing.check(msg)
-            if refused is not None and not (kind == "SETUP_SIGNING" and link in self.trusted_links):
-                self.stats["signature_rejected"] += 1
-                log.debug("%s from %s refused: %s", kind, address, refused)
-                return
-            self._signing_store.save(signing, now)
-        self.stats["messages"] += 1
-        self.transport.remember(link, address, now, signed=signing is not None and carries_signature(msg))
-        if not self._for_me(msg):
+        self.storage.signing.save(self.transport.signing, now)  # verified by the transport
+        if not addressed_to(msg, self.sysid):
             self.stats["ignored"] += 1
             return
         handler = _HANDLERS.get(kind)
         if handler is None:
             return
         try:
-            handler(self, msg, Peer(sysid, compid, (link, address)), now)
+            handler(self, msg, Peer(msg.get_srcSystem(), msg.get_srcComponent(), (link, address)), now)
         except Exception:  # noqa: BLE001 - a bug in one handler must not stop the loop
             self.stats["handler_errors"] += 1
             log.exception("error handling %s from %s", kind, address)
         self._flush()
-
-    def _for_me(self, msg: Any) -> bool:
-        """R1.7, R11.3: target_system in {own, 0}, target_component in {1, 0}."""
-        target_system = getattr(msg, "target_system", None)
-        if target_system is None:
-            target_system = getattr(msg, "target", None)  # MANUAL_CONTROL
-        if target_system is not None and target_system not in (0, self.sysid):
-            return False
-        target_component = getattr(msg, "target_component", None)
-        return target_component is None or target_component in (0, COMPID)
 
     def _commands(self) -> CommandContext:
         return CommandContext(self.flight, self._streams, self.outbox, self._snapshot, self._build)
@@ -525,7 +436,7 @@ class MavlinkVehicle:
     def _on_param(self, msg: Any, peer: Peer, now: float) -> None:
         reply = handle_param_message(self.params, msg)
         if reply.ticket is not None and reply.index is not None:  # answered by _settle_writes once saved
-            self._held_params[reply.ticket] = (peer, reply.index)
+            self.storage.hold_param(reply.ticket, peer, reply.index)
         for value in reply.messages:
             self._reply(peer, value)
         for severity, text in reply.notices:
@@ -555,39 +466,15 @@ class MavlinkVehicle:
             return
         if self.transport.signing is None or carries_signature(msg):
             self.last_gcs_heartbeat = now
-        station = (peer.ids, peer.address)
-        if station not in self._greeted and now - self._greeted_at >= 1.0:
-            if len(self._greeted) >= 4 * MAX_PEERS:
-                self._greeted.clear()
-            self._greeted.add(station)
-            self._greeted_at = now
-            self._greet()
-
-    def _signing_floor(self) -> int:
-        """The signing timestamp persisted before a restart (0: none); a file that cannot be
-        read is told to every station, as the other state files are."""
-        floor, problem = self._signing_store.floor()
-        if problem:
-            self._storage_problems.append(problem)
-            self.outbox.say(mavlink.MAV_SEVERITY_WARNING, problem)
-        return floor
+        self.health.greet((peer.ids, peer.address), now)
 
     def _on_setup_signing(self, msg: Any, peer: Peer, now: float) -> None:
-        """SETUP_SIGNING (R10): honoured only when signed with the current key (it passed the
-        check in _dispatch) or received on a trusted link; an all-zero key turns signing off."""
-        current = self.transport.signing
-        signed_ok = current is not None and carries_signature(msg)  # and _dispatch verified it
-        if not (signed_ok or peer.address[0] in self.trusted_links):
-            self.statustext(mavlink.MAV_SEVERITY_WARNING, "SETUP_SIGNING refused: not signed with the current key")
-            return
-        key = bytes(msg.secret_key)
-        if not any(key):
-            self.transport.signing = None
-            self.statustext(mavlink.MAV_SEVERITY_WARNING, "signing disabled")
-            return
-        floor = current.high_water if current is not None else self._signing_floor()
-        self.transport.signing = SignatureChecker(key, floor=floor)
-        self.statustext(mavlink.MAV_SEVERITY_NOTICE, "signing key installed")
+        """SETUP_SIGNING (R10): `autopilot.mavlink.signing_store.setup_signing` decides."""
+        change = setup_signing(msg, self.transport.signing, peer.address[0] in self.transport.trusted_links,
+                               self.storage.signing_floor)
+        if change.changed:
+            self.transport.signing = change.checker
+        self.statustext(change.severity, change.text)
 
 
 _HANDLERS: dict[str, Callable[[MavlinkVehicle, Any, Peer, float], None]] = {

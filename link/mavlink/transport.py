@@ -12,7 +12,9 @@ What the transport does for the vehicle (docs/mavlink-clients.md R1.2, R10, R11)
 * telemetry goes to every udpout target and every address heard from in the last `PEER_TIMEOUT`
   seconds (at most `MAX_PEERS` per link; a verified signed station keeps its slot);
 * with a `SignatureChecker` in `signing`, every frame sent is signed (one encoder per
-  destination, with its own sequence numbers).
+  destination, with its own sequence numbers), and only frames it verifies are handed over
+  (unsigned HEARTBEAT and RADIO_STATUS pass; SETUP_SIGNING also from a trusted link, R10);
+* the vehicle's own traffic echoed back is dropped.
 
 It knows nothing of what the messages mean: the vehicle (autopilot/mavlink/vehicle.py) decides.
 """
@@ -29,7 +31,7 @@ from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from link.mavlink.signing import SignatureChecker, enable_outgoing
+from link.mavlink.signing import SignatureChecker, carries_signature, enable_outgoing
 
 log = logging.getLogger(__name__)
 
@@ -41,8 +43,8 @@ PEER_TIMEOUT = 15.0  # s: stream telemetry to an address heard from this recentl
 MAX_PEERS = 16  # per link
 RECEIVE_BUDGET_S = 0.004  # wall seconds of MAVLink input handling per receive
 UDP_SCHEMES = ("udpin", "udp", "udpout")
-TRANSPORT_STATS = ("datagrams", "bad_frames", "unknown_messages", "dropped_frames", "send_errors",
-                   "telemetry_errors", "budget_exhausted")
+TRANSPORT_STATS = ("datagrams", "messages", "bad_frames", "unknown_messages", "dropped_frames", "send_errors",
+                   "telemetry_errors", "signature_rejected", "budget_exhausted")
 
 # what the transport hands over for each message parsed: (message, link index, address)
 MessageHandler = Callable[[Any, int, Any], None]
@@ -159,6 +161,18 @@ class StreamLink:
 Link = UdpLink | StreamLink
 
 
+def addressed_to(msg: Any, sysid: int) -> bool:
+    """R1.7, R11.3: `msg` is for vehicle `sysid`: target_system in {sysid, 0} (MANUAL_CONTROL:
+    target), target_component in {COMPID, 0}; a message without targets is for everyone."""
+    target_system = getattr(msg, "target_system", None)
+    if target_system is None:
+        target_system = getattr(msg, "target", None)  # MANUAL_CONTROL
+    if target_system is not None and target_system not in (0, sysid):
+        return False
+    target_component = getattr(msg, "target_component", None)
+    return target_component is None or target_component in (0, COMPID)
+
+
 def open_link(spec: str, sysid: int) -> Link:
     """The link for one pymavlink connection string: our own UDP socket, else a stream."""
     if spec.split(":", 1)[0] in UDP_SCHEMES:
@@ -170,14 +184,17 @@ class Transport:
     """The links of one vehicle, the peers heard on each and an encoder per destination.
 
     sysid: the vehicle's system id (compid is always `COMPID`); stats: counters it adds to
-    (`TRANSPORT_STATS`). Set `signing` to sign everything sent with its key (None: unsigned),
-    and `tlog` to record every packet sent and received.
+    (`TRANSPORT_STATS`); trusted_links: link numbers on which an unsigned SETUP_SIGNING is
+    handed over (the vehicle decides whether to honour it). Set `signing` to sign everything
+    sent with its key (None: unsigned), and `tlog` to record every packet sent and received.
     """
 
-    def __init__(self, links: Sequence[Link], sysid: int, stats: dict[str, int]) -> None:
+    def __init__(self, links: Sequence[Link], sysid: int, stats: dict[str, int],
+                 trusted_links: Sequence[int] = ()) -> None:
         self.links = list(links)
         self.sysid = sysid
         self.stats = stats
+        self.trusted_links = frozenset(trusted_links)
         for key in TRANSPORT_STATS:
             stats.setdefault(key, 0)
         self.tlog: PacketLog | None = None
@@ -213,24 +230,26 @@ class Transport:
             return False
         return bool(readable)
 
-    def receive(self, handle: MessageHandler) -> None:
+    def receive(self, handle: MessageHandler, now: float) -> None:
         """Parse waiting input and hand each message to `handle`, for at most RECEIVE_BUDGET_S of
         work (each link gets a turn), as ArduPilot's scheduler gives each task a budget: a flood
         (600 PARAM_SETs, each saved to disk before it is answered) waits in the sockets for the
-        next receives instead of holding the control loop (issue 12: a 2.6 s HEARTBEAT gap)."""
+        next receives instead of holding the control loop (issue 12: a 2.6 s HEARTBEAT gap).
+        A sender is remembered (`remember`) as heard at `now` [s]."""
         share = RECEIVE_BUDGET_S / max(1, len(self.links))
         for index, link in enumerate(self.links):
             started = time.perf_counter()
             for data, address in link.receive():
                 self.stats["datagrams"] += 1
                 parser = link.parser if isinstance(link, StreamLink) else new_parser()  # R11.2
-                self._parse(parser, data, index, address, handle)
+                self._parse(parser, data, (index, address, now), handle)
                 if time.perf_counter() - started > share:
                     self.stats["budget_exhausted"] += 1
                     break
 
-    def _parse(self, parser: mavlink.MAVLink, data: bytes, index: int, address: Any,
+    def _parse(self, parser: mavlink.MAVLink, data: bytes, source: tuple[int, Any, float],
                handle: MessageHandler) -> None:
+        index, address, _ = source
         link = self.links[index]
         try:
             msg = parser.parse_char(data)
@@ -240,7 +259,7 @@ class Transport:
                 if frames > MAX_FRAMES and not link.stream:
                     self.stats["dropped_frames"] += 1
                     return
-                self._hand_over(msg, index, address, handle)
+                self._hand_over(msg, source, handle)
                 msg = parser.parse_char(b"")
         except Exception:  # noqa: BLE001 - hostile bytes must never stop the loop (R11.1)
             self.stats["bad_frames"] += 1
@@ -248,7 +267,9 @@ class Transport:
             if isinstance(link, StreamLink):
                 link.parser = new_parser()
 
-    def _hand_over(self, msg: Any, index: int, address: Any, handle: MessageHandler) -> None:
+    def _hand_over(self, msg: Any, source: tuple[int, Any, float], handle: MessageHandler) -> None:
+        """Count, record, verify and remember one parsed message, then hand it over."""
+        index, address, now = source
         kind = msg.get_type()
         if kind == "BAD_DATA":
             self.stats["bad_frames"] += 1
@@ -258,6 +279,16 @@ class Transport:
         if kind.startswith("UNKNOWN_"):
             self.stats["unknown_messages"] += 1
             return
+        if (msg.get_srcSystem(), msg.get_srcComponent()) == (self.sysid, COMPID):
+            return  # our own traffic echoed back
+        if self._signing is not None:
+            refused = self._signing.check(msg)
+            if refused is not None and not (kind == "SETUP_SIGNING" and index in self.trusted_links):
+                self.stats["signature_rejected"] += 1
+                log.debug("%s from %s refused: %s", kind, address, refused)
+                return
+        self.stats["messages"] += 1
+        self.remember(index, address, now, signed=self._signing is not None and carries_signature(msg))
         handle(msg, index, address)
 
     def remember(self, link: int, address: Any, now: float, signed: bool = False) -> None:
@@ -330,8 +361,8 @@ class Transport:
         self.links = []
 
 
-def open_transport(connections: str | Sequence[str], sysid: int,
-                   stats: dict[str, int]) -> Transport:
+def open_transport(connections: str | Sequence[str], sysid: int, stats: dict[str, int],
+                   trusted_links: Sequence[int] = ()) -> Transport:
     """The one factory: a `Transport` over a link for each connection string (all closed again
     if one cannot be opened)."""
     specs = [connections] if isinstance(connections, str) else list(connections)
@@ -343,4 +374,4 @@ def open_transport(connections: str | Sequence[str], sysid: int,
         for link in links:
             link.close()
         raise
-    return Transport(links, sysid, stats)
+    return Transport(links, sysid, stats, trusted_links)
