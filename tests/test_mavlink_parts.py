@@ -23,7 +23,7 @@ from autopilot.mavlink.telemetry import (
 )
 from autopilot.modes import Identity, Mode
 from autopilot.params import Gains
-from link.mavlink.transport import addressed_to
+from link.mavlink.transport import addressed_to, open_transport
 from link.wire import VehicleState
 from tests.test_flight_state import READY, flight_state
 
@@ -178,3 +178,14 @@ def test_only_messages_for_this_system_and_component_are_addressed_to_it() -> No
     assert not addressed_to(command_long(2, 1), 1) and not addressed_to(command_long(1, 190), 1)
     assert addressed_to(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3), 1)
     assert not addressed_to(mavlink.MAVLink_manual_control_message(2, 0, 0, 500, 0, 0), 1)
+
+
+def test_a_connection_string_without_a_port_is_refused_naming_it() -> None:
+    stats: dict[str, int] = {}
+    with pytest.raises(ValueError, match="connection 'udpin:127.0.0.1': expected HOST:PORT"):
+        open_transport(["udpout:127.0.0.1:14550", "udpin:127.0.0.1"], 1, stats)
+    transport = open_transport("udpin:127.0.0.1:0", 1, stats)
+    try:
+        assert transport.local_addresses[0][0] == "127.0.0.1" and stats["messages"] == 0
+    finally:
+        transport.close()
