@@ -15,42 +15,20 @@ from autopilot.mavlink.telemetry import TelemetrySnapshot
 from autopilot.mission import ned_to_geodetic
 from autopilot.params import Gains
 from link.wire import VehicleState
+from tests import vehicle_session as vs
 from tests.stations import RawStation
-from tests.vehicle_session import (
-    ACCEPTED,
-    DENIED,
-    HOME,
-    SNAPSHOT,
-    UNSUPPORTED,
-    Running,
-    clocked_vehicle,
-    command,
-    deliver,
-    running_vehicle,
-    statustexts,
-    wait_for,
-)
 
-
-@pytest.fixture
-def ardusub(tmp_path: Path):
-    yield from running_vehicle(tmp_path, "ardusub")
-
-
-@pytest.fixture
-def generic(tmp_path: Path):
-    yield from running_vehicle(tmp_path, "generic")
-
+ardusub = vs.ardusub  # the fixture
 
 
 def test_stream_rates_follow_the_injected_clock(tmp_path: Path) -> None:
-    vehicle, station, clock = clocked_vehicle(tmp_path)
+    vehicle, station, clock = vs.clocked_vehicle(tmp_path)
     try:
         station.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
         time.sleep(0.05)  # let the datagram land; no other waiting: time is the fake clock's
         for step in range(101):  # 5 s of 20 Hz polls
             clock.t = 1000.0 + 0.05 * step
-            vehicle.update_telemetry(SNAPSHOT)
+            vehicle.update_telemetry(vs.SNAPSHOT)
             vehicle.poll()
         kinds = [m.get_type() for m in station.received()]
         assert kinds.count("HEARTBEAT") == 6  # t = 0, 1, ..., 5 s
@@ -63,18 +41,17 @@ def test_stream_rates_follow_the_injected_clock(tmp_path: Path) -> None:
         vehicle.close()
 
 
-
 def test_statustext_below_critical_is_rate_limited_and_the_suppressed_count_announced(tmp_path: Path) -> None:
-    vehicle, station, clock = clocked_vehicle(tmp_path)
+    vehicle, station, clock = vs.clocked_vehicle(tmp_path)
     try:
-        deliver(vehicle, station, mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))  # and its first heartbeat
+        vs.deliver(vehicle, station, mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))  # and its first heartbeat
         for n in range(100):  # a burst of refusals, all at one instant
             vehicle.statustext(mavlink.MAV_SEVERITY_WARNING, f"refused {n}")
-        texts = statustexts(station.received())
+        texts = vs.statustexts(station.received())
         assert texts == [f"refused {n}" for n in range(TEXT_BURST)]
         assert vehicle.stats["statustext_suppressed"] == 100 - TEXT_BURST
         vehicle.statustext(mavlink.MAV_SEVERITY_CRITICAL, "depth limit")  # never held back
-        texts = statustexts(station.received())
+        texts = vs.statustexts(station.received())
         assert texts == [f"{100 - TEXT_BURST} messages suppressed (rate limit)", "depth limit"]
         clock.t += 1.0  # one second (seen by the next poll) refills TEXT_RATE tokens
         vehicle.poll()
@@ -83,7 +60,7 @@ def test_statustext_below_critical_is_rate_limited_and_the_suppressed_count_anno
         clock.t += 1.0
         vehicle.poll()
         vehicle.statustext(mavlink.MAV_SEVERITY_INFO, "after")
-        texts = statustexts(station.received())
+        texts = vs.statustexts(station.received())
         assert texts == [f"later {n}" for n in range(int(TEXT_RATE))] + ["5 messages suppressed (rate limit)", "after"]
         assert vehicle.stats["statustext_suppressed"] == 100 - TEXT_BURST + 5
     finally:
@@ -91,9 +68,8 @@ def test_statustext_below_critical_is_rate_limited_and_the_suppressed_count_anno
         vehicle.close()
 
 
-
 def test_a_snapshot_of_nans_never_breaks_poll(tmp_path: Path) -> None:
-    vehicle, station, clock = clocked_vehicle(tmp_path)
+    vehicle, station, clock = vs.clocked_vehicle(tmp_path)
     nan = math.nan
     try:
         station.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
@@ -112,12 +88,11 @@ def test_a_snapshot_of_nans_never_breaks_poll(tmp_path: Path) -> None:
         vehicle.close()
 
 
-
 def test_a_corrupt_state_file_is_announced(tmp_path: Path) -> None:
     (tmp_path / "mission.json").write_text('{"schema": "auv-autopilot/mission", "payl')
-    vehicle, station, _ = clocked_vehicle(tmp_path)
+    vehicle, station, _ = vs.clocked_vehicle(tmp_path)
     try:
-        texts = statustexts(deliver(vehicle, station, mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)))
+        texts = vs.statustexts(vs.deliver(vehicle, station, mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)))
         assert any("mission.json" in t for t in texts), texts
         assert len(vehicle.mission) == 0 and list(tmp_path.glob("mission.json.corrupt-*"))
     finally:
@@ -134,10 +109,10 @@ def test_a_corrupt_state_file_is_announced(tmp_path: Path) -> None:
 def test_heartbeat_announces_a_submarine_autopilot_on_mavlink2(tmp_path: Path, identity: str,
                                                                autopilot: int,
                                                                manual: int) -> None:
-    running = Running(tmp_path, identity)
+    running = vs.Running(tmp_path, identity)
     try:
         conn = running.client()
-        hb = wait_for(conn, "HEARTBEAT")
+        hb = vs.wait_for(conn, "HEARTBEAT")
         assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
         assert (hb.type, hb.autopilot, hb.mavlink_version) == (12, autopilot, 3)
         assert hb.base_mode == mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -148,26 +123,24 @@ def test_heartbeat_announces_a_submarine_autopilot_on_mavlink2(tmp_path: Path, i
         running.close()
 
 
-
-def test_home_position_is_sent_on_both_kinds_of_request(ardusub: Running) -> None:
+def test_home_position_is_sent_on_both_kinds_of_request(ardusub: vs.Running) -> None:
     conn = ardusub.client()
-    assert command(conn, 410, target=(1, 0)).result == ACCEPTED  # MAVProxy: compid 0 (R1.6)
-    home = wait_for(conn, "HOME_POSITION")
+    assert vs.command(conn, 410, target=(1, 0)).result == vs.ACCEPTED  # MAVProxy: compid 0 (R1.6)
+    home = vs.wait_for(conn, "HOME_POSITION")
     assert (home.latitude, home.longitude, home.altitude) == (430000000, 50000000, 0)
-    assert command(conn, 512, 242.0).result == ACCEPTED  # MAVSDK
-    assert wait_for(conn, "HOME_POSITION") is not None
+    assert vs.command(conn, 512, 242.0).result == vs.ACCEPTED  # MAVSDK
+    assert vs.wait_for(conn, "HOME_POSITION") is not None
 
 
-
-def test_message_intervals_follow_set_message_interval(ardusub: Running) -> None:
+def test_message_intervals_follow_set_message_interval(ardusub: vs.Running) -> None:
     conn = ardusub.client()
-    assert command(conn, 511, 30.0, 20000.0).result == ACCEPTED  # ATTITUDE at 50 Hz
-    assert command(conn, 511, 33.0, -1.0).result == ACCEPTED  # GLOBAL_POSITION_INT off
-    assert command(conn, 511, 0.0, -1.0).result == DENIED  # heartbeat stays
-    assert command(conn, 511, 0.0, 2e6).result == DENIED  # and stays at 1 Hz or faster
-    assert command(conn, 511, 9999.0, 1e6).result == UNSUPPORTED
+    assert vs.command(conn, 511, 30.0, 20000.0).result == vs.ACCEPTED  # ATTITUDE at 50 Hz
+    assert vs.command(conn, 511, 33.0, -1.0).result == vs.ACCEPTED  # GLOBAL_POSITION_INT off
+    assert vs.command(conn, 511, 0.0, -1.0).result == vs.DENIED  # heartbeat stays
+    assert vs.command(conn, 511, 0.0, 2e6).result == vs.DENIED  # and stays at 1 Hz or faster
+    assert vs.command(conn, 511, 9999.0, 1e6).result == vs.UNSUPPORTED
     conn.mav.command_long_send(1, 1, 510, 0, 30.0, 0, 0, 0, 0, 0, 0)
-    assert wait_for(conn, "MESSAGE_INTERVAL", lambda m: m.message_id == 30).interval_us == 20000
+    assert vs.wait_for(conn, "MESSAGE_INTERVAL", lambda m: m.message_id == 30).interval_us == 20000
     time.sleep(0.2)
     counts = {"ATTITUDE": 0, "GLOBAL_POSITION_INT": 0}
     end = time.monotonic() + 1.0
@@ -176,55 +149,53 @@ def test_message_intervals_follow_set_message_interval(ardusub: Running) -> None
         if msg is not None:
             counts[msg.get_type()] += 1
     assert counts["ATTITUDE"] >= 30 and counts["GLOBAL_POSITION_INT"] == 0
-    assert command(conn, 511, 33.0, 0.0).result == ACCEPTED  # back to the default
-    assert wait_for(conn, "GLOBAL_POSITION_INT") is not None
+    assert vs.command(conn, 511, 33.0, 0.0).result == vs.ACCEPTED  # back to the default
+    assert vs.wait_for(conn, "GLOBAL_POSITION_INT") is not None
 
 
-
-def test_telemetry_carries_the_snapshot(ardusub: Running) -> None:
+def test_telemetry_carries_the_snapshot(ardusub: vs.Running) -> None:
     conn = ardusub.client()
-    s = SNAPSHOT.state
-    pos = wait_for(conn, "GLOBAL_POSITION_INT")
-    lat, lon = ned_to_geodetic(s.x, s.y, HOME)
+    s = vs.SNAPSHOT.state
+    pos = vs.wait_for(conn, "GLOBAL_POSITION_INT")
+    lat, lon = ned_to_geodetic(s.x, s.y, vs.HOME)
     assert (pos.lat, pos.lon) == (round(lat * 1e7), round(lon * 1e7))
     assert pos.relative_alt == -55000 and pos.alt == -55000 and pos.hdg == 13500
-    local = wait_for(conn, "LOCAL_POSITION_NED")
+    local = vs.wait_for(conn, "LOCAL_POSITION_NED")
     assert (local.x, local.y, local.z) == (90.0, -5.0, 55.0)
-    att = wait_for(conn, "ATTITUDE")
+    att = vs.wait_for(conn, "ATTITUDE")
     assert abs(att.pitch - 0.02) < 1e-6 and abs(att.yaw - 3 * math.pi / 4) < 1e-6
-    nav = wait_for(conn, "NAV_CONTROLLER_OUTPUT")
+    nav = vs.wait_for(conn, "NAV_CONTROLLER_OUTPUT")
     assert abs(nav.xtrack_error - 1.25) < 1e-6 and nav.wp_dist == 42
     g = Gains()  # servo and throttle are scaled by the LIM_TAU_* defaults
-    servo = wait_for(conn, "SERVO_OUTPUT_RAW")
+    servo = vs.wait_for(conn, "SERVO_OUTPUT_RAW")
     assert (servo.servo1_raw, servo.servo2_raw, servo.servo3_raw) == tuple(
         round(1500 + 500 * tau / limit) for tau, limit in ((1000.0, g.tau_u_max), (-2500.0, g.tau_q_max),
                                                            (5000.0, g.tau_r_max)))
-    act = wait_for(conn, "ACTUATOR_OUTPUT_STATUS")
+    act = vs.wait_for(conn, "ACTUATOR_OUTPUT_STATUS")
     assert act.actuator[:3] == [1000.0, -2500.0, 5000.0] and act.active == 0b111
-    hud = wait_for(conn, "VFR_HUD")
+    hud = vs.wait_for(conn, "VFR_HUD")
     assert hud.alt == -55.0 and hud.heading == 135 and hud.throttle == round(100 * 1000.0 / g.tau_u_max)
-    status = wait_for(conn, "SYS_STATUS")
+    status = vs.wait_for(conn, "SYS_STATUS")
     assert status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK
     assert status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_GEOFENCE
-    assert wait_for(conn, "EXTENDED_SYS_STATE").landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
-    assert wait_for(conn, "MISSION_CURRENT").mission_state == mavlink.MISSION_STATE_NO_MISSION
-
+    assert vs.wait_for(conn, "EXTENDED_SYS_STATE").landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+    assert vs.wait_for(conn, "MISSION_CURRENT").mission_state == mavlink.MISSION_STATE_NO_MISSION
 
 
 def test_every_new_station_is_told_of_a_corrupt_state_file_and_the_active_conditions(tmp_path: Path) -> None:
     """Issue 12: a corrupt state file was announced once; a station that connected later never
     knew the vehicle had started from defaults."""
     (tmp_path / "mission.json").write_text("{corrupt")
-    vehicle, first, clock = clocked_vehicle(tmp_path)
+    vehicle, first, clock = vs.clocked_vehicle(tmp_path)
     gcs = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
     try:
         clock.t += 10.0
-        assert any("mission.json is corrupt" in t for t in statustexts(deliver(vehicle, first, gcs)))
+        assert any("mission.json is corrupt" in t for t in vs.statustexts(vs.deliver(vehicle, first, gcs)))
         vehicle.set_condition("navigation", mavlink.MAV_SEVERITY_CRITICAL, "navigation state lost")
         clock.t += 60.0  # long after: the rate limit has refilled
         later = RawStation(first.port)
         try:
-            texts = statustexts(deliver(vehicle, later, gcs))
+            texts = vs.statustexts(vs.deliver(vehicle, later, gcs))
         finally:
             later.close()
         assert any("mission.json is corrupt" in t for t in texts), texts

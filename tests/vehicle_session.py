@@ -19,6 +19,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 os.environ["MAVLINK20"] = "1"  # pymavlink.mavutil picks its wire protocol from this
 from pymavlink import mavutil, mavwp  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
@@ -107,10 +109,20 @@ class Running:
 
 
 def running_vehicle(tmp_path: Path, identity: str) -> Iterator[Running]:
-    """For a fixture: a `Running` vehicle of `identity`, closed after the test."""
+    """A `Running` vehicle of `identity`, closed after the test."""
     running = Running(tmp_path, identity)
     yield running
     running.close()
+
+
+@pytest.fixture
+def ardusub(tmp_path: Path) -> Iterator[Running]:
+    yield from running_vehicle(tmp_path, "ardusub")
+
+
+@pytest.fixture
+def generic(tmp_path: Path) -> Iterator[Running]:
+    yield from running_vehicle(tmp_path, "generic")
 
 
 def wait_for(conn: Any, kind: str | list[str], pred: Callable[[Any], bool] = lambda m: True,
