@@ -11,18 +11,9 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.mavlink.events import CurrentItemSet, MissionReplaced
 from autopilot.mission import Home, Mission, MissionStore, ned_to_geodetic
-from autopilot.mission_protocol import (
-    ACTIVE,
-    NO_MISSION,
-    NOT_STARTED,
-    CurrentItemSet,
-    MissionProtocol,
-    MissionReplaced,
-    Notice,
-    Outgoing,
-    Peer,
-)
+from autopilot.mission_protocol import ACTIVE, NO_MISSION, NOT_STARTED, MissionProtocol, Notice, Outgoing, Peer
 from autopilot.params import VehicleConfig
 
 HOME = Home(43.0, 5.0, 0.0)

@@ -15,7 +15,7 @@ Benchmarks (BENCHMARKS, in order):
 - lockstep, jitter, roundtrip: the 3-process helix over CAN (`tools.launch`) in lockstep, and in
   real time at 10x (loop period percentiles, overruns, state-to-command round trip);
 - mission, telemetry: a 100-item MAVLink mission upload over UDP loopback
-  (`autopilot.mavlink_vehicle`) and the per-step cost of Rerun telemetry (`link.rerun_telemetry`).
+  (`autopilot.mavlink.vehicle`) and the per-step cost of Rerun telemetry (`link.rerun_telemetry`).
 A benchmark whose module cannot be imported here is skipped with the reason; one that raises is
 reported as failed (exit status 1) and the others still run.
 
@@ -578,7 +578,7 @@ def bench_mission_upload(repeats: int, count: int = 100) -> list[Figure]:
     the control loop would: wall time from MISSION_COUNT to MISSION_ACK (persistence included)."""
     import threading
 
-    vehicle_mod = require("autopilot.mavlink_vehicle", "the MAVLink vehicle")
+    vehicle_mod = require("autopilot.mavlink.vehicle", "the MAVLink vehicle")
     mission_mod = require("autopilot.mission", "mission items")
     mavutil = require("pymavlink.mavutil", "the ground-station side")
     mavlink = require("pymavlink.dialects.v20.ardupilotmega", "MAVLink 2 messages")
