@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.control import NAN_GUIDANCE, Controller, ControlOutput, saturate
+from autopilot.control import Controller, ControlOutput, saturate
 from autopilot.mavlink_vehicle import (
     ArmedChanged,
     ManualInput,
@@ -265,8 +265,7 @@ class MissionBrain:
         if self._watch_attitude(state, controlled):
             self._progress = None  # recovery time is not the mission's progress
             wrench = recovery_wrench(state, self.controller.model, self.controller.gains, self.speed_d())
-            cs = self.controller.state
-            out = ControlOutput(NAN_GUIDANCE, cs.path_index, cs.w, *(math.nan,) * 13, wrench)
+            out = self.controller.held_output(wrench, self.speed_d(), self.current_item)
         elif not self.vehicle.armed:
             wrench = ZERO_WRENCH
         elif self.mode is Mode.MANUAL:
@@ -421,7 +420,7 @@ class MissionBrain:
         leg = self._leg()
         if leg is None:
             return None
-        out = self.controller.step(state, self.speed_d(), periods)
+        out = self.controller.step(state, self.speed_d(), periods, leg.seq)
         if self.hold is not None:
             if t >= self.hold.until:
                 self._leg_done(leg)
@@ -478,11 +477,11 @@ class MissionBrain:
                       r=s.r, tau_u=wrench.tau_u, tau_q=wrench.tau_q, tau_r=wrench.tau_r, failsafe=self.failsafe)
         if out is not None and math.isfinite(out.guidance.x_e):
             g = out.guidance
-            segment: Segment = self.controller.path.segments[out.path_index]
+            segment: Segment = out.path.segments[out.path_index]
             # along the path, as a ground station means it: a helix's end point is often close in
             # a straight line while turns remain; x_e (eq 6) > 0 is the vehicle ahead of the target
             left = segment.distance_left(out.w) - g.x_e
-            values.update(speed_d=self.speed_d(),
+            values.update(speed_d=out.speed_d,
                           theta_d=g.theta_d, psi_d=g.psi_d, cross_track=g.y_e, vertical_track=g.z_e,
                           wp_dist=max(0.0, left) if math.isfinite(left) else math.nan)
         self.vehicle.update_telemetry(TelemetrySnapshot(**values))

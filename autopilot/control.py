@@ -85,7 +85,11 @@ NAN_GUIDANCE = Guidance(*(math.nan,) * len(Guidance._fields))
 
 
 class ControlOutput(NamedTuple):
-    """Everything one control step computed: guidance, law signals and the wrench."""
+    """Everything one control step decided: guidance, law signals and the wrench, with the
+    desired resultant speed U_d it used, the path it followed (the virtual target was at
+    `path_index`, `w` of it) and the mission item it flew (-1: none). The record of a step
+    (`autopilot.record.record_row`) and the MAVLink telemetry read these, never a value
+    worked out again elsewhere."""
 
     guidance: Guidance
     path_index: int
@@ -104,6 +108,9 @@ class ControlOutput(NamedTuple):
     f_q: float
     f_r: float
     wrench: Wrench
+    speed_d: float = math.nan
+    path: PathSequence | None = None
+    item: int = -1
 
 
 def filtered_rate(rate: float, change: float, keep: float, gain: float) -> float:
@@ -175,13 +182,15 @@ class Controller:
     Every equation is the same function either way, given `autopilot.elementwise.SCALAR` or `ARRAY`.
     """
 
-    def __init__(self, path: PathSequence, gains: Gains | None = None, dt: float = 0.02,
+    def __init__(self, path: PathSequence | None = None, gains: Gains | None = None, dt: float = 0.02,
                  model: VehicleParams = TABLE7, controller: str = SINGLE_INPUT, batch: int | None = None) -> None:
+        """`path`: the path to follow; None until a brain gives one (`set_path`) before the
+        first `step`."""
         if not dt > 0.0:
             raise ValueError(f"control period must be > 0 s, got {dt}")
         if controller not in (SINGLE_INPUT, DOUBLE_INPUT):
             raise ValueError(f"controller must be {SINGLE_INPUT!r} or {DOUBLE_INPUT!r}")
-        if batch is not None and (controller != SINGLE_INPUT or len(path.segments) != 1):
+        if batch is not None and (controller != SINGLE_INPUT or path is None or len(path.segments) != 1):
             raise ValueError("a batch runs the single-input controller on a one-segment path")
         self.path = path
         self.dt = dt
@@ -217,29 +226,29 @@ class Controller:
         of the disturbance) and the path position are kept."""
         self.state.started = False
 
-    def step(self, state: VehicleState, speed_d: float | None = None, periods: int = 1) -> ControlOutput:
-        """One control period on the sampled `state`; returns the saturated wrench and all
-        intermediate signals. `speed_d` overrides the desired resultant speed U_d [m/s].
-        `periods` > 1 says samples were missed (a real-time loop that fell behind): filters,
-        integrals and the path parameter then advance by that many control periods.
-
-        On the first sample after a (re)start there is no previous sample: the derivatives are
-        0, the integrals advance by k_f f dt and the wrench is not extrapolated."""
+    def step(self, state: VehicleState, speed_d: float | None = None, periods: int = 1,
+             item: int = -1) -> ControlOutput:
+        """One control period on the sampled `state`: the saturated wrench and every signal of
+        the step (ControlOutput). `speed_d` overrides the desired resultant speed U_d [m/s];
+        `item` is the mission item flown, carried into the output. `periods` > 1: samples were
+        missed (a real-time loop fell behind), filters, integrals and the path parameter advance
+        by that many control periods. The first sample after a (re)start has no previous one:
+        derivatives 0, integrals advance by k_f f dt, the wrench is not extrapolated."""
         g, cs, xp = self.gains, self.state, self._xp
+        speed_d = g.speed if speed_d is None else speed_d
         if self.batch is None and not math.isfinite(sum(state)):
-            # a non-finite sample: command nothing and keep every memory as it was
-            return ControlOutput(NAN_GUIDANCE, cs.path_index, cs.w, *(math.nan,) * 13, ZERO_WRENCH)
+            return self.held_output(ZERO_WRENCH, speed_d, item)  # command nothing, keep every memory
+        if self.path is None:
+            raise RuntimeError("Controller.step: no path to follow (set_path first)")
         segment = self.path.segments[cs.path_index]
         gd = guidance((state.x, state.y, state.z), state.u, state.v, state.w, segment.position(cs.w, xp),
-                      segment.derivative(cs.w, xp), g, g.speed if speed_d is None else speed_d, xp)
+                      segment.derivative(cs.w, xp), g, speed_d, xp)
         theta_d, psi_d, u_d = gd.theta_d, gd.psi_d, gd.u_d
         e_theta = wrap_angle(theta_d - state.theta)                                 # eq (20)
         e_psi = wrap_angle(psi_d - state.psi)
-        started = cs.started
-        if started:
-            keep, gain = (self._keep, self._gain) if periods == 1 else \
-                filter_coefficients(g.deriv_tau, periods * self.dt, xp)
-            x0, d0 = cs.samples, cs.rates
+        keep, gain = self._filter(periods)
+        x0, d0 = cs.samples, cs.rates
+        if cs.started:
             theta_d_dot = filtered_rate(d0[0], wrap_angle(theta_d - x0[0]), keep, gain)
             psi_d_dot = filtered_rate(d0[1], wrap_angle(psi_d - x0[1]), keep, gain)
         else:
@@ -251,13 +260,7 @@ class Controller:
         q_d, r_d = xp.saturate(q_d, g.rate_max), xp.saturate(r_d, g.rate_max)
         e_u, e_q, e_r = u_d - state.u, q_d - state.q, r_d - state.r                 # eq (22)
         samples = (theta_d, psi_d, e_u, e_q, e_r, u_d, q_d, r_d)
-        if started:
-            rates = (theta_d_dot, psi_d_dot, filtered_rate(d0[2], e_u - x0[2], keep, gain),
-                     filtered_rate(d0[3], e_q - x0[3], keep, gain), filtered_rate(d0[4], e_r - x0[4], keep, gain),
-                     filtered_rate(d0[5], u_d - x0[5], keep, gain), filtered_rate(d0[6], q_d - x0[6], keep, gain),
-                     filtered_rate(d0[7], r_d - x0[7], keep, gain))
-        else:
-            rates = NO_RATES
+        rates = (theta_d_dot, psi_d_dot, *self._signal_rates(samples, keep, gain)) if cs.started else NO_RATES
         cs.samples, cs.rates = samples, rates
         dt = self.dt * periods
         d_u, d_q, d_r, f_u, f_q, f_r = self._fuzzy(e_u, e_q, e_r, rates[2], rates[3], rates[4])
@@ -266,7 +269,31 @@ class Controller:
         cs.path_index, cs.w = self._advance(index, w + gd.w_dot * dt)               # eq (10)
         cs.started = True
         return _new_tuple(ControlOutput, (gd, index, w, e_theta, e_psi, q_d, r_d, e_u, e_q, e_r,  # = ControlOutput(...)
-                                          d_u, d_q, d_r, f_u, f_q, f_r, wrench))
+                                          d_u, d_q, d_r, f_u, f_q, f_r, wrench, speed_d, self.path, item))
+
+    def held_output(self, wrench: Wrench, speed_d: float, item: int = -1) -> ControlOutput:
+        """The output of a step this controller did not compute (a non-finite sample, another
+        law such as the attitude recovery flying the vehicle): no guidance or law signals (NaN),
+        `wrench` as commanded, the path position where it is."""
+        cs = self.state
+        return ControlOutput(NAN_GUIDANCE, cs.path_index, cs.w, *(math.nan,) * 13, wrench, speed_d, self.path, item)
+
+    def _filter(self, periods: int) -> tuple[float, float]:
+        """(keep, gain) of the filtered derivatives over `periods` control periods."""
+        if periods == 1:
+            return self._keep, self._gain
+        return filter_coefficients(self.gains.deriv_tau, periods * self.dt, self._xp)
+
+    def _signal_rates(self, samples: tuple, keep: float, gain: float) -> tuple[float, ...]:
+        """The filtered derivatives of e_u, e_q, e_r, u_d, q_d, r_d (FILTERED[2:]) from their
+        new `samples` and the last ones."""
+        x0, d0 = self.state.samples, self.state.rates
+        return (filtered_rate(d0[2], samples[2] - x0[2], keep, gain),
+                filtered_rate(d0[3], samples[3] - x0[3], keep, gain),
+                filtered_rate(d0[4], samples[4] - x0[4], keep, gain),
+                filtered_rate(d0[5], samples[5] - x0[5], keep, gain),
+                filtered_rate(d0[6], samples[6] - x0[6], keep, gain),
+                filtered_rate(d0[7], samples[7] - x0[7], keep, gain))
 
     def _fuzzy(self, e_u: float, e_q: float, e_r: float, e_u_dot: float, e_q_dot: float,
                e_r_dot: float) -> tuple[float, ...]:
@@ -319,4 +346,4 @@ class Controller:
 
     @property
     def finished(self) -> bool:
-        return self.path.finished(self.state.path_index, self.state.w)
+        return self.path is not None and self.path.finished(self.state.path_index, self.state.w)

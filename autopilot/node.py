@@ -49,7 +49,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.control import Controller, ControlOutput
 from autopilot.kernel.loop import LOCKSTEP_GIL_WAIT, CanEndpoint, CsvLog, Every, LoopStats, Pacer, percentile
 from autopilot.kernel.runtime import favour_the_control_thread
-from autopilot.record import COLUMNS, record_row
+from autopilot.record import COLUMNS, step_row
 from link.can.contract import (
     ActuatorFlags,
     ActuatorFrame,
@@ -193,8 +193,7 @@ class AutopilotNode:
 
     def __init__(self, bus, brain: Brain, period: float = 0.02, profile: str = "fd", lockstep: bool = True,
                  speedup: float = 1.0, stale_periods: float = 2.5, lockstep_timeout: float = 1.0,
-                 log_path: Path | None = None, path_of: Callable[[], object] | None = None,
-                 clock: Callable[[], float] = time.monotonic, telemetry=None) -> None:
+                 log_path: Path | None = None, clock: Callable[[], float] = time.monotonic, telemetry=None) -> None:
         self.bus = bus
         self.brain = brain
         self.period = period
@@ -239,7 +238,6 @@ class AutopilotNode:
         self.brain_errors = 0
         self._vehicle = getattr(brain, "vehicle", None)  # its SYS_STATUS shows the loop's load
         self._work = 0.0  # real time: the last iteration's work over the interval
-        self._path_of = path_of
         self.csv = CsvLog(log_path, COLUMNS)
 
     # ---------------------------------------------------------------- wire
@@ -335,19 +333,21 @@ class AutopilotNode:
         self._send_actuator(frame.counter, t, wrench)
         self.last_counter, self.last_t = frame.counter, t
         self.stats.steps += 1
-        if self.telemetry is not None and out is not None and self._path_of is not None:
-            path = self._path_of()
-            if path is not self._logged_path:
-                self._logged_path = path
-                self.telemetry.log_path(path, t=t)
-            self.telemetry.autopilot_step(t, out, self.brain_speed(), state)
-        if self.csv.enabled and out is not None and self._path_of is not None:
-            self.csv.append(record_row(t, state, out, self._path_of(), self.brain_speed(),
-                                       getattr(self.brain, "current_item", -1)))
+        if out is not None:
+            self._record(t, state, out)
 
-    def brain_speed(self) -> float:
-        controller = getattr(self.brain, "controller", None)
-        return controller.gains.speed if controller is not None else math.nan
+    def _record(self, t: float, state: VehicleState, out: ControlOutput) -> None:
+        """The step's record, built once (`autopilot.record.step_row`), to the CSV and Rerun."""
+        telemetry = self.telemetry
+        if telemetry is None and not self.csv.enabled:
+            return
+        row = step_row(t, state, out)
+        self.csv.append(row)
+        if telemetry is not None:
+            if out.path is not self._logged_path:
+                self._logged_path = out.path
+                telemetry.log_path(out.path, t=t)
+            telemetry.record(row)
 
     def _on_state(self, frame: StateFrame, now: float) -> bool:
         """Handle a state frame; True when the brain says the run is finished."""

@@ -29,7 +29,6 @@ from autopilot.modes import Identity
 from autopilot.node import AutopilotNode, PathFollower
 from autopilot.param_store import parse_param_assignments
 from autopilot.params import Gains
-from autopilot.path import Line, PathSequence
 from autopilot.scenario import path_from_dicts
 from link.can.bus import add_can_arguments, open_checked_bus
 from link.mavlink.signing import key_from_file, key_from_text
@@ -121,8 +120,7 @@ def main(argv: list[str] | None = None) -> int:
                 vehicle.tlog = tlog = TelemetryLog(tlog_path)
             except OSError as exc:
                 raise ValueError(f"--tlog {tlog_path}: cannot write it ({exc.strerror or exc})") from None
-            placeholder = PathSequence((Line((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), extend=True),))
-            controller = Controller(placeholder, vehicle.params.gains(), period, controller=args.controller)
+            controller = Controller(None, vehicle.params.gains(), period, controller=args.controller)
             brain = MissionBrain(vehicle, controller)
         bus = open_checked_bus(args)
         telemetry = open_telemetry(args, "autopilot")
@@ -134,8 +132,7 @@ def main(argv: list[str] | None = None) -> int:
             tlog.close()
         return 2
     node = AutopilotNode(bus, brain, period, bus.profile, args.lockstep, args.speedup, args.stale_periods,
-                         log_path=args.run_dir / "autopilot.csv", path_of=lambda: controller.path,
-                         telemetry=telemetry)
+                         log_path=args.run_dir / "autopilot.csv", telemetry=telemetry)
     if telemetry is not None:
         telemetry.log_blueprint()
         telemetry.mode(0.0, getattr(brain, "mode", "AUTO"))

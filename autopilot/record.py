@@ -1,4 +1,7 @@
-"""What the autopilot knows at each control step, as one flat row (CSV, tests, telemetry)."""
+"""What the autopilot knows at each control step, as one flat row (CSV, tests, telemetry).
+
+The node builds the row once per step from the step's `ControlOutput` (which carries the path,
+U_d and mission item the step used) and the CSV and the Rerun telemetry both take that row."""
 
 from __future__ import annotations
 
@@ -20,12 +23,22 @@ COLUMNS = (
 )
 
 
-def record_row(t: float, s: VehicleState, out: ControlOutput, path: PathSequence,
+NO_TARGET = (math.nan, math.nan, math.nan)
+
+
+def step_row(t: float, s: VehicleState, out: ControlOutput) -> tuple[float, ...]:
+    """The row of one control step from what the step decided: the path, U_d and item its
+    output carries."""
+    return record_row(t, s, out, out.path, out.speed_d, out.item)
+
+
+def record_row(t: float, s: VehicleState, out: ControlOutput, path: PathSequence | None,
                speed_d: float, item: int = -1) -> tuple[float, ...]:
-    """One row of COLUMNS from a state sample and the control output computed on it; `item` is
-    the mission item being flown (-1 outside a mission)."""
+    """One row of COLUMNS from a state sample and the control output computed on it, the path
+    it followed (None: no target, NaN), its desired speed U_d [m/s] and the mission item being
+    flown (-1 outside a mission)."""
     g = out.guidance
-    xp_, yp_, zp_ = path.segments[out.path_index].position(out.w)
+    xp_, yp_, zp_ = path.segments[out.path_index].position(out.w) if path is not None else NO_TARGET
     chi, ups = azimuth_elevation(*kinematics(s)[:3])                                  # eq (19)
     off_track = math.sqrt(g.x_e * g.x_e + g.y_e * g.y_e + g.z_e * g.z_e)
     return (t, *s, out.path_index, out.w, xp_, yp_, zp_, g.x_e, g.y_e, g.z_e, off_track,

@@ -77,7 +77,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -103,6 +103,16 @@ PLANT_COLUMNS = (
     "t", "x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r",
     "tau_u", "tau_q", "tau_r", "tau_Eu", "tau_Ev", "tau_Ew", "tau_Eq", "tau_Er",
 )
+
+
+class _Pending(NamedTuple):
+    """A step handed over by `autopilot_step`: its row is built by the sender thread."""
+
+    t: float
+    state: Any
+    output: Any
+    path: Any
+    speed_d: float
 
 
 @dataclass(frozen=True)
@@ -402,8 +412,21 @@ class RerunTelemetry:
         if self._path is None:
             self._require("autopilot")
             raise RuntimeError("call log_path(path) before autopilot_step()")
+        self._add_autopilot_row(_Pending(t, state, output, self._path, speed_d))
+
+    def record(self, row: tuple[float, ...]) -> None:
+        """One control step's record as the node built it (a row of `autopilot.record.COLUMNS`,
+        on the path last given to `log_path`). Costs the caller one list append."""
+        if not self._active:
+            return
+        if self._path is None:
+            self._require("autopilot")
+            raise RuntimeError("call log_path(path) before record()")
+        self._add_autopilot_row(row)
+
+    def _add_autopilot_row(self, row: tuple) -> None:
         rows = self._autopilot_rows
-        rows.append((t, state, output, self._path, speed_d))
+        rows.append(row)
         if len(rows) >= self.flush_every and self._due("autopilot", len(rows)):
             self._autopilot_rows = []
             self._hand_over(self._send_autopilot, rows)
@@ -559,8 +582,7 @@ class RerunTelemetry:
 
     def _send_autopilot(self, rows: list[tuple]) -> None:
         record_row = self._record_row
-        data = np.array([record_row(t, s, out, path, speed_d)
-                         for t, s, out, path, speed_d in rows], dtype=float)
+        data = np.array([record_row(*row) if type(row) is _Pending else row for row in rows], dtype=float)
         col = self._record_index
         columns = {name: data[:, i] for name, i in col.items()}
         position = data[:, [col["x"], col["y"], col["z"]]]
