@@ -39,16 +39,15 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.control import Controller, ControlOutput
-from autopilot.kernel.loop import LOCKSTEP_GIL_WAIT, CanEndpoint, CsvLog, Every, LoopStats, Pacer, percentile
-from autopilot.kernel.runtime import favour_the_control_thread
+from autopilot.control import ControlOutput
+from autopilot.kernel.loop import Every, Pacer, TimingWatch, percentile
+from autopilot.kernel.node import NodeLoop
 from autopilot.record import COLUMNS, step_row
 from link.can.contract import (
     ActuatorFlags,
@@ -62,7 +61,6 @@ from link.can.contract import (
     StatusFrame,
     clamp_actuator,
     encode_actuator,
-    encode_status,
 )
 from link.wire import ZERO_WRENCH, VehicleState, Wrench
 
@@ -75,44 +73,20 @@ FOREIGN_HOLD = 5.0  # s without a foreign actuator command before the "bus" cond
 ERROR_HOLD = 1.0  # s without an error before "control" / "software" clear; also the log interval
 
 
-class TimingWatch:
-    """Real time: can the loop keep its period? Each period is late when it overran (its own work
-    took longer than the interval) or missed its deadline (`autopilot.kernel.loop.Pacer` counts both). More
-    than `trip` of the last `window` periods late: it cannot (`add` returns True once); it can
-    again (`add` returns False once) when no more than `recover` of them are late. `load` is the
-    mean work over the interval of the same periods (1.0 = the whole period)."""
+class LoopReport(Protocol):
+    """Where the loop's own figures go (the MAVLink vehicle: SYS_STATUS's load, the run's stats)."""
 
-    def __init__(self, window: int = 50, trip: float = 0.2, recover: float = 0.04) -> None:
-        self.window, self.trip, self.recover = window, trip, recover
-        self._late: deque[bool] = deque(maxlen=window)
-        self._load: deque[float] = deque(maxlen=window)
-        self.failing = False
+    stats: dict[str, int]
 
-    @property
-    def late_fraction(self) -> float:
-        """Late periods among the last `window` (those not yet run count as on time)."""
-        return sum(self._late) / self.window
-
-    @property
-    def load(self) -> float:
-        return sum(self._load) / len(self._load) if self._load else 0.0
-
-    def add(self, late: bool, work_fraction: float) -> bool | None:
-        """One period: True when the loop starts failing its period, False when it recovers,
-        None when nothing changed."""
-        self._late.append(late)
-        self._load.append(work_fraction)
-        if not self.failing and self.late_fraction > self.trip:
-            self.failing = True
-            return True
-        if self.failing and self.late_fraction <= self.recover:
-            self.failing = False
-            return False
-        return None
+    def set_loop_load(self, fraction: float) -> None: ...
 
 
 class Brain(Protocol):
-    """What the node asks of whatever decides the forces (path follower, MAVLink vehicle)."""
+    """What the node asks of whatever decides the forces (path follower, MAVLink vehicle).
+    `step` returns the wrench and the controller's output (None: no law ran, no record);
+    `vehicle` takes the loop's load and figures (None: nobody to tell)."""
+
+    vehicle: LoopReport | None
 
     def step(self, t: float, state: VehicleState, periods: int = 1) -> tuple[Wrench, ControlOutput | None]: ...
 
@@ -139,85 +113,28 @@ class Brain(Protocol):
     def armed(self) -> bool: ...
 
 
-class PathFollower:
-    """The brain of a scenario run: follow a fixed path with the paper's controller until
-    `duration` [s] (no MAVLink; the vehicle counts as armed)."""
-
-    armed = True
-
-    def __init__(self, controller: Controller, duration: float | None = None) -> None:
-        self.controller = controller
-        self.duration = duration
-        self._conditions: dict[str, int] = {}
-
-    def step(self, t: float, state: VehicleState, periods: int = 1) -> tuple[Wrench, ControlOutput | None]:
-        out = self.controller.step(state, periods=periods)
-        return out.wrench, out
-
-    def plant_lost(self, t: float) -> None:
-        log.warning("t=%.2f s: navigation state lost: zero forces", t)
-
-    def plant_back(self, t: float, restarted: bool) -> None:
-        log.info("t=%.2f s: navigation state back%s", t, " (plant restarted)" if restarted else "")
-        if restarted:  # a new plant: integrals and filters of the old one no longer apply
-            self.controller.reset()
-
-    def finished(self, t: float) -> bool:
-        return self.duration is not None and t >= self.duration - 1e-9
-
-    def poll(self, now: float) -> None:
-        return None
-
-    def observe(self, t: float, state: VehicleState) -> None:
-        return None
-
-    def plant_ended(self, t: float) -> bool:
-        """The plant finished the scenario: so does the run."""
-        return True
-
-    def idle(self, seconds: float) -> None:
-        time.sleep(seconds)
-
-    def condition(self, key: str, severity: int | None, text: str) -> None:
-        """No ground station to tell: log each change."""
-        if severity is None:
-            if self._conditions.pop(key, None) is not None:
-                log.info("%s", text)
-        elif self._conditions.get(key) != severity:
-            self._conditions[key] = severity
-            log.log(logging.ERROR if severity <= CRITICAL else logging.WARNING, "%s", text)
-
-
-class AutopilotNode:
+class AutopilotNode(NodeLoop):
     """One autopilot process's loop over a python-can bus (see module docstring)."""
+
+    role = "autopilot"
+    node_id = NodeId.AUTOPILOT
 
     def __init__(self, bus, brain: Brain, period: float = 0.02, profile: str = "fd", lockstep: bool = True,
                  speedup: float = 1.0, stale_periods: float = 2.5, lockstep_timeout: float = 1.0,
                  log_path: Path | None = None, clock: Callable[[], float] = time.monotonic, telemetry=None) -> None:
-        self.bus = bus
+        super().__init__(bus, period, profile, lockstep, speedup, log_path, COLUMNS, clock, telemetry, log)
         self.brain = brain
-        self.period = period
-        self.profile = profile
-        self.lockstep = lockstep
-        self.speedup = speedup
         # at speedup 1 the 2.5 periods (50 ms) apply as such. Above it the plant waits for our
         # command up to 100 ms of wall time before it steps on (the speedup is a ceiling,
         # docs/realtime.md), so a state can be that late without anything being lost: a floor of
         # 250 ms keeps a loaded machine's scheduling from reading as a lost plant
         self.stale_wall = max(stale_periods * period / speedup, 0.05 if speedup <= 1.0 else 0.25)
         self.lockstep_timeout = lockstep_timeout
-        self.clock = clock
-        self.telemetry = telemetry
         self._logged_path = None
-        self.stats = LoopStats("autopilot", "lockstep" if lockstep else f"realtime x{speedup:g}")
-        self.link = CanEndpoint(bus, profile, self.stats, log)
-        self.faults = 0  # RX_TIMEOUT; the link adds TX_FAILED and RX_REJECTED
         self.last_counter: int | None = None
         self.last_t = 0.0
         self.lost = False
-        self.lost_events = 0
-        self.zero_commands = 0
-        self.restarts = 0
+        self.lost_events = self.zero_commands = self.restarts = 0
         self.detect_delays: list[float] = []
         self.compute_times: list[float] = []
         self.sample_waits: list[float] = []  # real time: wake-up to the plant's sample (or give-up)
@@ -227,7 +144,6 @@ class AutopilotNode:
         self.foreign_commands = 0  # ActuatorCommand frames from another sender (_foreign_command)
         self._foreign_at = -math.inf
         self._plant_mode: int | None = None
-        self._last_status = -math.inf
         self.conditions: dict[str, int] = {}  # what the node told the brain: key -> severity
         self._repeat_since: float | None = None  # lockstep: the plant re-announces an answered counter
         self.timing = TimingWatch()
@@ -236,14 +152,9 @@ class AutopilotNode:
         self._errors: dict[str, float] = {}  # "control" / "software": time of the last error
         self._error_logged: dict[str, float] = {}
         self.brain_errors = 0
-        self._vehicle = getattr(brain, "vehicle", None)  # its SYS_STATUS shows the loop's load
         self._work = 0.0  # real time: the last iteration's work over the interval
-        self.csv = CsvLog(log_path, COLUMNS)
 
     # ---------------------------------------------------------------- wire
-    def _send(self, messages) -> None:
-        self.link.send(messages)
-
     def _send_actuator(self, counter: int, t: float, wrench: Wrench) -> None:
         flags = ActuatorFlags.LOCKSTEP if self.lockstep else 0
         if self.brain.armed:
@@ -302,11 +213,7 @@ class AutopilotNode:
 
     def _status(self, now: float) -> None:
         self._watch_foreign(now)
-        if now - self._last_status >= 1.0:
-            self._last_status = now
-            mode = NodeMode.FAULT if self.lost else NodeMode.RUNNING
-            self._send(encode_status(self.profile, NodeId.AUTOPILOT, mode, self.faults | self.link.faults,
-                                     self.link.decoder.rejected_total))
+        self._send_status(now, NodeMode.FAULT if self.lost else NodeMode.RUNNING)
 
     def _receive(self, timeout: float):
         return self.link.receive(timeout)
@@ -440,42 +347,27 @@ class AutopilotNode:
         self.zero_commands += 1
 
     # ------------------------------------------------------------------ loops
-    def run(self, should_stop: Callable[[], bool] = lambda: False) -> LoopStats:
-        if self.lockstep and self.telemetry is not None:
-            # the Rerun sender thread builds a batch in Python for a few ms now and then: a frame
-            # arriving meanwhile would wait for the GIL up to the default 5 ms switch interval, on
-            # the lockstep chain (issue 15); real time gets the same from autopilot.kernel.runtime.run_node
-            favour_the_control_thread(LOCKSTEP_GIL_WAIT * 20)
-        start = self.clock()
-        cpu_start = time.process_time()
-        try:
-            if self.lockstep:
-                self._run_lockstep(should_stop)
-            else:
-                self._run_realtime(should_stop)
-        finally:
-            self.csv.flush()
-            self.stats.wall_time_s = self.clock() - start
-            self.stats.sim_time_s = self.last_t
-            self.stats.extra = {
-                "loop_cpu_s": time.process_time() - cpu_start,  # the process's, every thread
-                "plant_lost_events": self.lost_events,
-                "zero_force_commands": self.zero_commands,
-                "plant_restarts": self.restarts,
-                "foreign_commands": self.foreign_commands,
-                "plant_lost_detect_ms": [d * 1e3 for d in self.detect_delays],
-                "compute_p50_ms": percentile(self.compute_times, 0.5) * 1e3,
-                "compute_p99_ms": percentile(self.compute_times, 0.99) * 1e3,
-                "sample_wait_p50_ms": percentile(self.sample_waits, 0.5) * 1e3,
-                "sample_wait_p99_ms": percentile(self.sample_waits, 0.99) * 1e3,
-                "sample_wait_max_ms": max(self.sample_waits, default=math.nan) * 1e3,
-                "rejected_by_reason": self.link.rejected_by_reason(),
-                "clamped_commands": self.clamped_commands,
-                "brain_errors": self.brain_errors,
-                "conditions": dict(self.conditions),
-                "mavlink": dict(getattr(getattr(self.brain, "vehicle", None), "stats", {}) or {}),
-            }
-        return self.stats
+    def sim_time(self) -> float:
+        return self.last_t
+
+    def extra_stats(self) -> dict:
+        vehicle = self.brain.vehicle
+        return {
+            "plant_lost_events": self.lost_events,
+            "zero_force_commands": self.zero_commands,
+            "plant_restarts": self.restarts,
+            "foreign_commands": self.foreign_commands,
+            "plant_lost_detect_ms": [d * 1e3 for d in self.detect_delays],
+            "compute_p50_ms": percentile(self.compute_times, 0.5) * 1e3,
+            "compute_p99_ms": percentile(self.compute_times, 0.99) * 1e3,
+            "sample_wait_p50_ms": percentile(self.sample_waits, 0.5) * 1e3,
+            "sample_wait_p99_ms": percentile(self.sample_waits, 0.99) * 1e3,
+            "sample_wait_max_ms": max(self.sample_waits, default=math.nan) * 1e3,
+            "clamped_commands": self.clamped_commands,
+            "brain_errors": self.brain_errors,
+            "conditions": dict(self.conditions),
+            "mavlink": dict(vehicle.stats) if vehicle is not None else {},
+        }
 
     def _run_lockstep(self, should_stop: Callable[[], bool]) -> None:
         last_state = self.clock()
@@ -549,8 +441,8 @@ class AutopilotNode:
     def _watch_timing(self, late: bool) -> None:
         """Real time, after each wake-up: was the last period late (Pacer), and what was its work."""
         change = self.timing.add(late, self._work)
-        if self._vehicle is not None and hasattr(self._vehicle, "set_loop_load"):
-            self._vehicle.set_loop_load(self.timing.load)
+        if self.brain.vehicle is not None:
+            self.brain.vehicle.set_loop_load(self.timing.load)
         if self.timing.failing:
             self._condition("timing", CRITICAL,
                             f"control loop cannot keep its {self.period * 1e3:g} ms period: "

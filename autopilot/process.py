@@ -7,30 +7,20 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from functools import partial
 from pathlib import Path
 
 from autopilot.brain import MissionBrain
 from autopilot.control import DOUBLE_INPUT, SINGLE_INPUT, Controller
-from autopilot.kernel.runtime import (
-    CommandParser,
-    StopFlag,
-    TelemetryLogHandler,
-    add_rerun_arguments,
-    add_run_arguments,
-    built_in_scenarios,
-    make_run_dir,
-    open_telemetry,
-    read_scenario,
-    run_node,
-    setup_logging,
-)
+from autopilot.kernel import runtime
 from autopilot.mavlink_vehicle import DEFAULT_CONNECTIONS, MavlinkVehicle
 from autopilot.modes import Identity
-from autopilot.node import AutopilotNode, PathFollower
+from autopilot.node import AutopilotNode
 from autopilot.param_store import parse_param_assignments
 from autopilot.params import Gains
+from autopilot.path_follower import PathFollower
 from autopilot.scenario import path_from_dicts
-from link.can.bus import add_can_arguments, open_checked_bus
+from link.can.bus import open_checked_bus
 from link.mavlink.signing import key_from_file, key_from_text
 from link.mavlink.tlog import TelemetryLog
 
@@ -38,10 +28,8 @@ log = logging.getLogger("autopilot")
 
 
 def parser() -> argparse.ArgumentParser:
-    p = CommandParser(prog="auv-autopilot", description=__doc__)
-    add_run_arguments(p, scenario_required=False)
-    add_can_arguments(p)
-    add_rerun_arguments(p)
+    p = runtime.CommandParser(prog="auv-autopilot", description=__doc__)
+    runtime.add_process_arguments(p, scenario_required=False)
     m = p.add_argument_group("MAVLink vehicle")
     m.add_argument("--mavlink", action="append", default=None, metavar="CONNECTION",
                    help=f"pymavlink connection string, repeatable (default: {' and '.join(DEFAULT_CONNECTIONS)})")
@@ -95,53 +83,68 @@ def open_vehicle(args: argparse.Namespace, overrides: dict[str, float]) -> Mavli
     return vehicle
 
 
+def open_mission_brain(args: argparse.Namespace, overrides: dict[str, float], period: float) -> MissionBrain:
+    """The MAVLink vehicle, writing its telemetry log, and the brain that flies it (the vehicle is
+    closed again when the log cannot be written)."""
+    vehicle = open_vehicle(args, overrides)
+    tlog_path = args.tlog or args.run_dir / "autopilot.tlog"
+    try:
+        vehicle.tlog = TelemetryLog(tlog_path)
+    except OSError as exc:
+        vehicle.close()
+        raise ValueError(f"--tlog {tlog_path}: cannot write it ({exc.strerror or exc})") from None
+    return MissionBrain(vehicle, Controller(None, vehicle.params.gains(), period, controller=args.controller))
+
+
+def follow_scenario(args: argparse.Namespace, scenario: dict, overrides: dict[str, float], period: float,
+                    duration: float | None) -> PathFollower:
+    """--follow-scenario: the scenario's path flown from the start, no MAVLink."""
+    if "path" not in scenario:
+        raise ValueError("--follow-scenario needs a --scenario with a path")
+    gains = Gains().with_params(**overrides)
+    return PathFollower(Controller(path_from_dicts(scenario["path"]), gains, period, controller=args.controller),
+                        duration)
+
+
+def close_vehicle(vehicle: MavlinkVehicle) -> None:
+    vehicle.close()
+    vehicle.tlog.close()
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    setup_logging("autopilot", args.log_level)
-    stop = StopFlag()
-    vehicle = None
-    tlog = None
+    runtime.setup_logging("autopilot", args.log_level)
+    stop = runtime.StopFlag()
+    brain: MissionBrain | PathFollower | None = None
     try:
-        make_run_dir(args.run_dir)
-        scenario = read_scenario(args.scenario, built_in_scenarios()) if args.scenario is not None else {}
-        period = args.control_period or float(scenario.get("control_period", 0.02))
-        duration = args.duration if args.duration is not None else scenario.get("duration")
+        from tools.scenarios import built_in_scenarios  # the paper's cases by name: the commands' edge
+
+        scenario, period, duration = runtime.open_run(args, built_in_scenarios())
         overrides = parse_param_assignments(args.param)
         if args.follow_scenario:
-            if "path" not in scenario:
-                raise ValueError("--follow-scenario needs a --scenario with a path")
-            gains = Gains().with_params(**overrides)
-            controller = Controller(path_from_dicts(scenario["path"]), gains, period, controller=args.controller)
-            brain = PathFollower(controller, None if duration is None else float(duration))
+            brain = follow_scenario(args, scenario, overrides, period, duration)
         else:
-            vehicle = open_vehicle(args, overrides)
-            tlog_path = args.tlog or args.run_dir / "autopilot.tlog"
-            try:
-                vehicle.tlog = tlog = TelemetryLog(tlog_path)
-            except OSError as exc:
-                raise ValueError(f"--tlog {tlog_path}: cannot write it ({exc.strerror or exc})") from None
-            controller = Controller(None, vehicle.params.gains(), period, controller=args.controller)
-            brain = MissionBrain(vehicle, controller)
+            brain = open_mission_brain(args, overrides, period)
         bus = open_checked_bus(args)
-        telemetry = open_telemetry(args, "autopilot")
+        telemetry = runtime.open_telemetry(args, "autopilot")
     except (ValueError, KeyError, TypeError, OSError) as exc:
         print(f"auv-autopilot: {exc}", file=sys.stderr)
-        if vehicle is not None:
-            vehicle.close()
-        if tlog is not None:
-            tlog.close()
+        if isinstance(brain, MissionBrain):
+            close_vehicle(brain.vehicle)
         return 2
+    vehicle = brain.vehicle  # None when following a scenario
     node = AutopilotNode(bus, brain, period, bus.profile, args.lockstep, args.speedup, args.stale_periods,
                          log_path=args.run_dir / "autopilot.csv", telemetry=telemetry)
     if telemetry is not None:
         telemetry.log_blueprint()
-        telemetry.mode(0.0, getattr(brain, "mode", "AUTO"))
-        brain.telemetry = telemetry
+        telemetry.mode(0.0, vehicle.mode if vehicle is not None else "AUTO")
         if vehicle is not None:
-            vehicle.telemetry = telemetry  # health conditions become Rerun events
-        logging.getLogger().addHandler(TelemetryLogHandler(telemetry, lambda: node.last_t))
-    return run_node("autopilot", node, bus, stop, args.run_dir, telemetry,
-                    closers=[vehicle.close, tlog.close] if vehicle is not None else [], rt_priority=args.rt_priority)
+            brain.telemetry = telemetry  # mode changes become Rerun events
+            vehicle.telemetry = telemetry  # and so do health conditions
+        logging.getLogger().addHandler(runtime.TelemetryLogHandler(telemetry, lambda: node.last_t))
+    closers = [partial(close_vehicle, vehicle)] if vehicle is not None else []
+    return runtime.run_node("autopilot", node, bus, stop, args.run_dir, telemetry, closers=closers,
+                            rt_priority=args.rt_priority)
 
 
 if __name__ == "__main__":

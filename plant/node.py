@@ -34,17 +34,8 @@ from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
-from autopilot.kernel.loop import (
-    LOCKSTEP_GIL_WAIT,
-    CanEndpoint,
-    CsvLog,
-    Every,
-    LoopStats,
-    Pacer,
-    SpeedupMeter,
-    percentile,
-)
-from autopilot.kernel.runtime import favour_the_control_thread
+from autopilot.kernel.loop import Every, Pacer, SpeedupMeter, percentile
+from autopilot.kernel.node import NodeLoop
 from link.can.contract import (
     STATE_FIELDS,
     STATE_MESSAGE,
@@ -57,7 +48,6 @@ from link.can.contract import (
     dbc_message,
     encode_lockstep,
     encode_state,
-    encode_status,
 )
 from link.wire import ZERO_WRENCH, VehicleState, Wrench
 from plant.actuators import VEHICLE_ACTUATORS, ActuatorLimits
@@ -68,7 +58,9 @@ log = logging.getLogger("plant")
 SECOND_SENDER_HOLD = 5.0  # s without conflicting commands before SECOND_SENDER clears
 SECOND_SENDER_CONFLICTS = 3  # conflicts within SECOND_SENDER_HOLD that make a second sender
 
-PLANT_COLUMNS = ("t", "x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r",
+#: Columns of the plant's CSV (plant.csv): time, the true state, the applied wrench and the
+#: counter of the command applied (-1: none, zero forces).
+PLANT_CSV_COLUMNS = ("t", "x", "y", "z", "theta", "psi", "u", "v", "w", "q", "r",
                  "tau_u", "tau_q", "tau_r", "command_counter")
 
 
@@ -100,8 +92,12 @@ def invalid_state(state: VehicleState) -> str | None:
     return None
 
 
-class PlantNode:
-    """One plant process's loop over a python-can bus (see module docstring)."""
+class PlantNode(NodeLoop):
+    """One plant process's loop over a python-can bus (see module docstring). Its `faults`:
+    RX_TIMEOUT, NON_FINITE and SECOND_SENDER."""
+
+    role = "plant"
+    node_id = NodeId.PLANT
 
     def __init__(self, bus, plant: Plant, period: float = 0.02, profile: str = "fd", lockstep: bool = True,
                  speedup: float = 1.0, command_timeout: float = 0.1, announce_interval: float = 0.25,
@@ -114,23 +110,14 @@ class PlantNode:
         or scheduler hiccup is not a lost autopilot). `clock` and `sleep` are the wall clock's
         (a test injects a simulated one)."""
         plant.substeps(period)  # validates period against the RK4 step
-        self.bus = bus
+        super().__init__(bus, period, profile, lockstep, speedup, log_path, PLANT_CSV_COLUMNS, clock, telemetry, log)
         self.plant = plant
-        self.period = period
-        self.profile = profile
-        self.lockstep = lockstep
-        self.speedup = speedup
         self.command_timeout = command_timeout
         self.announce_interval = announce_interval
         self.duration = duration
-        self.clock = clock
         self.sleep = sleep
-        self.telemetry = telemetry
         self.command_wait = max(command_timeout / speedup, 0.1) if command_wait is None else command_wait
         self.k = 0
-        self.stats = LoopStats("plant", "lockstep" if lockstep else f"realtime x{speedup:g}")
-        self.link = CanEndpoint(bus, profile, self.stats, log)
-        self.faults = 0  # RX_TIMEOUT and NON_FINITE; the link adds TX_FAILED and RX_REJECTED
         self.stale_commands = 0
         self.actuators = actuators  # what the vehicle's actuators can give (plant/actuators.py)
         self.saturated_commands = 0
@@ -147,13 +134,8 @@ class PlantNode:
         self.diverged: str | None = None
         self.round_trips: list[float] = []
         self._published_at: dict[int, float] = {}
-        self.csv = CsvLog(log_path, PLANT_COLUMNS)
-        self._last_status = -math.inf
 
     # ---------------------------------------------------------------- wire
-    def _send(self, messages) -> None:
-        self.link.send(messages)
-
     def publish_state(self) -> None:
         self._published_at.setdefault(self.k, self.clock())
         self._send(encode_state(self.profile, self.k, self.plant.t, published_values(self.plant.state)))
@@ -161,10 +143,7 @@ class PlantNode:
     def _status(self, now: float, mode: NodeMode) -> None:
         if self.faults & Fault.SECOND_SENDER and now - self._conflict_at > SECOND_SENDER_HOLD:
             self.faults &= ~Fault.SECOND_SENDER
-        if now - self._last_status >= 1.0:
-            self._last_status = now
-            self._send(encode_status(self.profile, NodeId.PLANT, mode, self.faults | self.link.faults,
-                                     self.link.decoder.rejected_total))
+        self._send_status(now, mode)
 
     def _receive(self, timeout: float) -> ActuatorFrame | None:
         frame = self.link.receive(timeout)
@@ -253,43 +232,31 @@ class PlantNode:
             if warning is not None:
                 log.warning("%s", warning)
 
-    def run(self, should_stop: Callable[[], bool] = lambda: False) -> LoopStats:
-        if self.lockstep and self.telemetry is not None:
-            # the Rerun sender thread builds a batch in Python for a few ms now and then: a frame
-            # arriving meanwhile would wait for the GIL up to the default 5 ms switch interval, on
-            # the lockstep chain (issue 15); real time gets the same from autopilot.kernel.runtime.run_node
-            favour_the_control_thread(LOCKSTEP_GIL_WAIT * 20)
-        start = self.clock()
-        cpu_start = time.process_time()
+    def sim_time(self) -> float:
+        return self.plant.t
+
+    def _starting(self, start: float) -> None:
         if self.lockstep:
             self.meter = SpeedupMeter(None, start, self.plant.t)
-        try:
-            if self.lockstep:
-                self._run_lockstep(should_stop)
-            else:
-                self._run_realtime(should_stop)
-        finally:
-            self.csv.flush()
-            self.stats.wall_time_s = self.clock() - start
-            self.stats.sim_time_s = self.plant.t
-            if self.meter is not None:
-                self.meter.record(self.clock(), self.plant.t)
-                self.stats.take_speedup(self.meter)
-            self.stats.extra = {
-                "loop_cpu_s": time.process_time() - cpu_start,  # the process's, every thread
-                "stale_commands": self.stale_commands,
-                "saturated_commands": self.saturated_commands,
-                "conflicting_commands": self.conflicting_commands,
-                "command_waits": self.command_waits,
-                "command_wait_s": self.command_wait_time,
-                "command_stalls": self.command_stalls,
-                "diverged": self.diverged,
-                "round_trip_p50_ms": percentile(self.round_trips, 0.5) * 1e3,
-                "round_trip_p99_ms": percentile(self.round_trips, 0.99) * 1e3,
-                "rejected_by_reason": self.link.rejected_by_reason(),
-            }
-            self._send(encode_lockstep(self.profile, self.k, LockstepCommand.END, self.period))
-        return self.stats
+
+    def extra_stats(self) -> dict:
+        return {
+            "stale_commands": self.stale_commands,
+            "saturated_commands": self.saturated_commands,
+            "conflicting_commands": self.conflicting_commands,
+            "command_waits": self.command_waits,
+            "command_wait_s": self.command_wait_time,
+            "command_stalls": self.command_stalls,
+            "diverged": self.diverged,
+            "round_trip_p50_ms": percentile(self.round_trips, 0.5) * 1e3,
+            "round_trip_p99_ms": percentile(self.round_trips, 0.99) * 1e3,
+        }
+
+    def _stopped(self) -> None:
+        if self.meter is not None:
+            self.meter.record(self.clock(), self.plant.t)
+            self.stats.take_speedup(self.meter)
+        self._send(encode_lockstep(self.profile, self.k, LockstepCommand.END, self.period))
 
     def _accept_round_trip(self, frame: ActuatorFrame) -> None:
         sent = self._published_at.get(frame.counter)

@@ -7,21 +7,8 @@ import dataclasses
 import logging
 import sys
 
-from autopilot.kernel.runtime import (
-    CommandParser,
-    StopFlag,
-    TelemetryLogHandler,
-    add_rerun_arguments,
-    add_run_arguments,
-    built_in_scenarios,
-    make_run_dir,
-    open_telemetry,
-    positive_float,
-    read_scenario,
-    run_node,
-    setup_logging,
-)
-from link.can.bus import add_can_arguments, open_checked_bus
+from autopilot.kernel import runtime
+from link.can.bus import open_checked_bus
 from plant.environment import KINDS, Environment, PaperEnvironment, environment_from_options
 from plant.node import PlantNode
 from plant.scenario import PlantSetup
@@ -30,13 +17,11 @@ log = logging.getLogger("plant")
 
 
 def parser() -> argparse.ArgumentParser:
-    p = CommandParser(prog="auv-plant", description=__doc__)
-    add_run_arguments(p)
-    add_can_arguments(p)
-    add_rerun_arguments(p)
-    p.add_argument("--command-timeout", type=positive_float, default=0.1,
+    p = runtime.CommandParser(prog="auv-plant", description=__doc__)
+    runtime.add_process_arguments(p)
+    p.add_argument("--command-timeout", type=runtime.positive_float, default=0.1,
                    help="real time: zero forces after this many simulated seconds without a command")
-    p.add_argument("--announce-interval", type=positive_float, default=0.25,
+    p.add_argument("--announce-interval", type=runtime.positive_float, default=0.25,
                    help="lockstep: re-publish the waiting state every N wall seconds")
     add_environment_arguments(p)
     return p
@@ -74,34 +59,33 @@ def main(argv: list[str] | None = None) -> int:
         environment = environment_from_args(args)
     except ValueError as exc:
         p.error(str(exc))  # exits 2
-    setup_logging("plant", args.log_level)
-    stop = StopFlag()
+    runtime.setup_logging("plant", args.log_level)
+    stop = runtime.StopFlag()
     try:
-        make_run_dir(args.run_dir)
-        scenario = read_scenario(args.scenario, built_in_scenarios())
+        from tools.scenarios import built_in_scenarios  # the paper's cases by name: the commands' edge
+
+        scenario, period, duration = runtime.open_run(args, built_in_scenarios())
         try:
             setup = PlantSetup.from_dict(scenario.get("plant"))
         except ValueError as exc:
             raise ValueError(f"scenario file {args.scenario}: \"plant\": {exc}") from None
         if environment is not None:
             setup = dataclasses.replace(setup, environment=environment)
-        period = args.control_period or float(scenario.get("control_period", 0.02))
-        duration = args.duration if args.duration is not None else scenario.get("duration")
         plant = setup.build()
         water = setup.profile if isinstance(setup.environment, PaperEnvironment) else setup.environment
         log.info("water: %s", water)
         bus = open_checked_bus(args)
-        telemetry = open_telemetry(args, "plant")
+        telemetry = runtime.open_telemetry(args, "plant")
     except (ValueError, KeyError, TypeError, OSError) as exc:
         print(f"auv-plant: {exc}", file=sys.stderr)
         return 2
     node = PlantNode(bus, plant, period, bus.profile, args.lockstep, args.speedup, args.command_timeout,
-                     args.announce_interval, None if duration is None else float(duration),
+                     args.announce_interval, duration,
                      args.run_dir / "plant.csv", telemetry=telemetry)
     if telemetry is not None:
         telemetry.plant_step(0.0, plant.state, (0.0, 0.0, 0.0), plant.disturbance(0.0))
-        logging.getLogger().addHandler(TelemetryLogHandler(telemetry, lambda: node.plant.t))
-    return run_node("plant", node, bus, stop, args.run_dir, telemetry, rt_priority=args.rt_priority)
+        logging.getLogger().addHandler(runtime.TelemetryLogHandler(telemetry, lambda: node.plant.t))
+    return runtime.run_node("plant", node, bus, stop, args.run_dir, telemetry, rt_priority=args.rt_priority)
 
 
 if __name__ == "__main__":

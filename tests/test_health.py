@@ -21,6 +21,7 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavwp  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
+from autopilot.kernel.loop import TimingWatch  # noqa: E402
 from autopilot.mavlink_vehicle import (  # noqa: E402
     TEXT_BURST,
     MavlinkVehicle,
@@ -29,7 +30,7 @@ from autopilot.mavlink_vehicle import (  # noqa: E402
 )
 from autopilot.mission import Home, Mission, MissionItem  # noqa: E402
 from autopilot.modes import Identity, Mode, custom_mode  # noqa: E402
-from autopilot.node import AutopilotNode, TimingWatch  # noqa: E402
+from autopilot.node import AutopilotNode  # noqa: E402
 from link.can.contract import (  # noqa: E402
     ActuatorFrame,
     Decoder,
@@ -300,6 +301,8 @@ class PlantBus:
 
 class RecordingBrain:
     """Stands in for MissionBrain in the node's unit tests: fixed forces, conditions recorded."""
+
+    vehicle = None  # no MAVLink vehicle to report the loop's load to
 
     def __init__(self, clock: FakeClock, wrench: Wrench = FORCES) -> None:
         self.clock = clock

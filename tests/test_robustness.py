@@ -34,8 +34,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.control import Controller
 from autopilot.modes import ARDUSUB_NUMBERS, Identity, Mode, custom_mode
-from autopilot.node import AutopilotNode, PathFollower
+from autopilot.node import AutopilotNode
 from autopilot.params import Gains
+from autopilot.path_follower import PathFollower
 from autopilot.scenario import path_from_dicts
 from link.can.contract import encode_actuator, encode_state
 from link.mavlink.signing import key_from_text

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import logging
 import math
 import statistics
 import time
 from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 #: lockstep: the longest a node's loop waits for the GIL while its Rerun sender thread runs Python
@@ -179,11 +178,41 @@ class LoopStats:
         self.achieved_speedup = meter.overall
         self.achieved_speedup_recent = meter.recent
 
-    def write(self, path: Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(json_safe(asdict(self)), indent=2, default=float, allow_nan=False))
-        tmp.replace(path)
+
+class TimingWatch:
+    """Real time: can the loop keep its period? Each period is late when it overran (its own work
+    took longer than the interval) or missed its deadline (`Pacer` counts both). More
+    than `trip` of the last `window` periods late: it cannot (`add` returns True once); it can
+    again (`add` returns False once) when no more than `recover` of them are late. `load` is the
+    mean work over the interval of the same periods (1.0 = the whole period)."""
+
+    def __init__(self, window: int = 50, trip: float = 0.2, recover: float = 0.04) -> None:
+        self.window, self.trip, self.recover = window, trip, recover
+        self._late: deque[bool] = deque(maxlen=window)
+        self._load: deque[float] = deque(maxlen=window)
+        self.failing = False
+
+    @property
+    def late_fraction(self) -> float:
+        """Late periods among the last `window` (those not yet run count as on time)."""
+        return sum(self._late) / self.window
+
+    @property
+    def load(self) -> float:
+        return sum(self._load) / len(self._load) if self._load else 0.0
+
+    def add(self, late: bool, work_fraction: float) -> bool | None:
+        """One period: True when the loop starts failing its period, False when it recovers,
+        None when nothing changed."""
+        self._late.append(late)
+        self._load.append(work_fraction)
+        if not self.failing and self.late_fraction > self.trip:
+            self.failing = True
+            return True
+        if self.failing and self.late_fraction <= self.recover:
+            self.failing = False
+            return False
+        return None
 
 
 class SpeedupMeter:

@@ -213,11 +213,29 @@ def read_scenario(path: Path, named: dict[str, Any] | None = None) -> dict[str, 
     return data
 
 
-def built_in_scenarios() -> dict[str, Any]:
-    """The scenarios `--scenario` accepts by name: the paper's cases (tools/cases.py)."""
-    from tools.cases import CASES, case_to_scenario
+def scenario_timing(args: argparse.Namespace, scenario: dict[str, Any]) -> tuple[float, float | None]:
+    """The control period [s] and duration [s of simulated time, None: until stopped] of a run:
+    the flags' (--control-period, --duration), else the scenario's (else 0.02 s, none)."""
+    period = args.control_period or float(scenario.get("control_period", 0.02))
+    duration = args.duration if args.duration is not None else scenario.get("duration")
+    return period, None if duration is None else float(duration)
 
-    return {name: (lambda case=case: case_to_scenario(case())) for name, case in CASES.items()}
+
+def open_run(args: argparse.Namespace, named: dict[str, Any]) -> tuple[dict[str, Any], float, float | None]:
+    """Create the run folder, read --scenario (a file or one of `named`; none given: {}) and take
+    the run's control period and duration from the flags or it (`scenario_timing`)."""
+    make_run_dir(args.run_dir)
+    scenario = read_scenario(args.scenario, named) if args.scenario is not None else {}
+    return (scenario, *scenario_timing(args, scenario))
+
+
+def add_process_arguments(parser: argparse.ArgumentParser, scenario_required: bool = True) -> None:
+    """What every process takes: the run (clock, folder, scenario), the CAN bus and Rerun."""
+    from link.can.bus import add_can_arguments
+
+    add_run_arguments(parser, scenario_required=scenario_required)
+    add_can_arguments(parser)
+    add_rerun_arguments(parser)
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
