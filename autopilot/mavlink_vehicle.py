@@ -171,7 +171,7 @@ CONDITION_UNHEALTHY: dict[str, int] = {
     "attitude": mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION,
     "failsafe": _CONTROL,
 }
-# Rerun event level of a MAV_SEVERITY_* (link.rerun_telemetry.LEVELS)
+# Rerun event level of a MAV_SEVERITY_* (link.rerun_sink.LEVELS)
 _EVENT_LEVEL = {mavlink.MAV_SEVERITY_EMERGENCY: "CRITICAL", mavlink.MAV_SEVERITY_ALERT: "CRITICAL",
                 mavlink.MAV_SEVERITY_CRITICAL: "CRITICAL", mavlink.MAV_SEVERITY_ERROR: "ERROR",
                 mavlink.MAV_SEVERITY_WARNING: "WARN"}

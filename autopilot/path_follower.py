@@ -41,10 +41,10 @@ class PathFollower:
         return self.duration is not None and t >= self.duration - 1e-9
 
     def poll(self, now: float) -> None:
-        return None
+        """No ground station to serve."""
 
     def observe(self, t: float, state: VehicleState) -> None:
-        return None
+        """Every sample is stepped (the vehicle counts as armed): nothing only to watch."""
 
     def plant_ended(self, t: float) -> bool:
         """The plant finished the scenario: so does the run."""

@@ -20,6 +20,7 @@ from autopilot.param_store import parse_param_assignments
 from autopilot.params import Gains
 from autopilot.path_follower import PathFollower
 from autopilot.scenario import path_from_dicts
+from autopilot.telemetry import AutopilotTelemetry
 from link.can.bus import open_checked_bus
 from link.mavlink.signing import key_from_file, key_from_text
 from link.mavlink.tlog import TelemetryLog
@@ -126,7 +127,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             brain = open_mission_brain(args, overrides, period)
         bus = open_checked_bus(args)
-        telemetry = runtime.open_telemetry(args, "autopilot")
+        sink = runtime.open_telemetry(args, "autopilot")
+        telemetry = AutopilotTelemetry(sink) if sink is not None else None
     except (ValueError, KeyError, TypeError, OSError) as exc:
         print(f"auv-autopilot: {exc}", file=sys.stderr)
         if isinstance(brain, MissionBrain):

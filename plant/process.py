@@ -12,6 +12,7 @@ from link.can.bus import open_checked_bus
 from plant.environment import KINDS, Environment, PaperEnvironment, environment_from_options
 from plant.node import PlantNode
 from plant.scenario import PlantSetup
+from plant.telemetry import PlantTelemetry
 
 log = logging.getLogger("plant")
 
@@ -75,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
         water = setup.profile if isinstance(setup.environment, PaperEnvironment) else setup.environment
         log.info("water: %s", water)
         bus = open_checked_bus(args)
-        telemetry = runtime.open_telemetry(args, "plant")
+        sink = runtime.open_telemetry(args, "plant")
+        telemetry = PlantTelemetry(sink) if sink is not None else None
     except (ValueError, KeyError, TypeError, OSError) as exc:
         print(f"auv-plant: {exc}", file=sys.stderr)
         return 2

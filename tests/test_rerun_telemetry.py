@@ -17,16 +17,12 @@ if importlib.util.find_spec("rerun") is None:
 from autopilot.kernel.geometry import azimuth_elevation  # noqa: E402
 from autopilot.kernel.vehicle import kinematics  # noqa: E402
 from autopilot.path import Line, PathSequence  # noqa: E402
-from link.rerun_telemetry import (  # noqa: E402
-    APP_ID,
-    RerunTelemetry,
-    body_quaternion,
-    expected_entities,
-    los_vectors,
-    new_recording_id,
-)
+from autopilot.telemetry import los_vectors  # noqa: E402
+from link.rerun_sink import APP_ID, new_recording_id  # noqa: E402
 from link.wire import VehicleState
+from plant.telemetry import body_quaternion  # noqa: E402
 from tools.cases import helix_case  # noqa: E402
+from tools.recording import RerunTelemetry, expected_entities  # noqa: E402
 from tools.rerun_tools import (  # noqa: E402
     _free_port,
     cli_env,
@@ -361,3 +357,31 @@ def test_batch_bounds_that_cannot_work_are_refused(tmp_path):
         RerunTelemetry(role="plant", rrd_path=tmp_path / "p.rrd", flush_every=50, max_batch=10)
     with pytest.raises(ValueError, match="batch_wall"):
         RerunTelemetry(role="plant", rrd_path=tmp_path / "p.rrd", batch_wall=-1.0)
+
+
+def test_each_process_side_on_its_own_sink_records_the_nodes_rows_and_only_its_entities(tmp_path):
+    """As the processes build them: a role-agnostic sink each, the autopilot's side fed the rows
+    its node builds (one per step), the plant's side its samples."""
+    from autopilot.control import Controller
+    from autopilot.record import step_row
+    from autopilot.telemetry import AutopilotTelemetry
+    from link.rerun_sink import RerunSink
+    from plant.plant import Plant
+    from plant.telemetry import PlantTelemetry
+
+    case = helix_case()
+    pilot = AutopilotTelemetry(RerunSink("autopilot", rrd_path=tmp_path / "a.rrd", threaded=False))
+    truth = PlantTelemetry(RerunSink("plant", rrd_path=tmp_path / "p.rrd", threaded=False))
+    ctl, plant = Controller(case.path), Plant(case.initial, profile=case.profile)
+    pilot.log_path(case.path)
+    for k in range(60):
+        t, s = k * 0.02, plant.state
+        out = ctl.step(s)
+        pilot.record(step_row(t, s, out))
+        truth.plant_step(t, s, out.wrench, plant.disturbance(t))
+        plant.advance(out.wrench, 0.02)
+    pilot.close()
+    truth.close()
+    flown, true = summarize_rrd(tmp_path / "a.rrd").rows, summarize_rrd(tmp_path / "p.rrd").rows
+    assert flown["errors/track/off_track"] == flown["speed/U_d"] == 60 and "world/vehicle" not in flown
+    assert true["world/vehicle"] == true["disturbance/tau_Eu"] == 60 and "world/target" not in true

@@ -15,7 +15,7 @@ Benchmarks (BENCHMARKS, in order):
 - lockstep, jitter, roundtrip: the 3-process helix over CAN (`tools.launch`) in lockstep, and in
   real time at 10x (loop period percentiles, overruns, state-to-command round trip);
 - mission, telemetry: a 100-item MAVLink mission upload over UDP loopback
-  (`autopilot.mavlink_vehicle`) and the per-step cost of Rerun telemetry (`link.rerun_telemetry`).
+  (`autopilot.mavlink_vehicle`) and the per-step cost of Rerun telemetry (`tools.recording`).
 A benchmark whose module cannot be imported here is skipped with the reason; one that raises is
 reported as failed (exit status 1) and the others still run.
 
@@ -627,7 +627,7 @@ def bench_telemetry_step(repeats: int, steps: int = 1000) -> list[Figure]:
     """Rerun telemetry of one control step (autopilot_step + plant_step, role "inprocess", to an
     .rrd file): what the control loop pays with the background sender, and the whole cost with
     the batches built and sent inline (threaded=False)."""
-    tel_mod = require("link.rerun_telemetry", "Rerun telemetry")
+    tel_mod = require("tools.recording", "Rerun telemetry")
     require("rerun", "the Rerun SDK")
     case = helix_case()
     ctl = Controller(case.path)
@@ -790,7 +790,7 @@ added up and the other load moves it least): the whole Rerun recording was ~115 
 step (plant ~45, autopilot ~70: the sender thread and rerun's file writer), nearly all of it a
 fixed ~1.5 ms per batch of 50 steps, 40 batches a wall second in lockstep; the autopilot's CSV row
 cost 57 us (`csv.writer` formatting 50 floats), the plant's 18 us. Changed: a batch now waits
-until 0.25 s of wall time has passed since the last (`link/rerun_telemetry.py`: at most 20 x
+until 0.25 s of wall time has passed since the last (`link/rerun_sink.py`: at most 20 x
 `flush_every` steps; real time at 50 Hz batches as before), which leaves ~10 us per step; CSV
 rows of numbers are formatted by one `%` of a `%r` template (`autopilot/kernel/loop.py`, the same bytes, a
 third cheaper); the websockets read through a buffer, one `recv` for the frames that have arrived

@@ -26,7 +26,7 @@ import numpy as np
 from autopilot.kernel.runtime import CommandParser
 from autopilot.param_store import ParamRejected, ParamStore, parse_param_assignments
 from autopilot.record import COLUMNS
-from link.rerun_telemetry import new_recording_id
+from link.rerun_sink import new_recording_id
 from plant.process import add_environment_arguments
 from tools.cases import case_to_scenario, helix_case
 from tools.gcs import GcsError, GroundStation, Item, fly, read_mission

@@ -305,7 +305,7 @@ def run(args: argparse.Namespace) -> dict:
     scenario_path = args.run_dir / "scenario.json"
     scenario_path.write_text(json.dumps(scenario, indent=2))
     if not getattr(args, "no_rerun", False):
-        from link.rerun_telemetry import new_recording_id
+        from link.rerun_sink import new_recording_id
 
         args.recording_id = new_recording_id()
     fleet = Fleet(args.run_dir)

@@ -36,9 +36,10 @@ import numpy as np
 
 from autopilot.control import Controller
 from autopilot.params import Gains
-from link.rerun_telemetry import TIMELINE, RerunTelemetry, new_recording_id
+from link.rerun_sink import TIMELINE, new_recording_id
 from plant.plant import Plant
 from tools.cases import helix_case
+from tools.recording import RerunTelemetry
 
 
 class RerunToolError(RuntimeError):

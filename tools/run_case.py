@@ -71,7 +71,7 @@ def open_telemetry(args: argparse.Namespace, case_name: str):
         print("auv-case: rerun-sdk is not installed, no .rrd written (--no-rerun silences this)",
               file=sys.stderr)
         return None
-    from link.rerun_telemetry import RerunTelemetry
+    from tools.recording import RerunTelemetry
 
     telemetry = RerunTelemetry(role="inprocess", rrd_path=rrd, connect_url=args.rerun_connect,
                                recording_name=f"{case_name} ({args.controller}-input)",

@@ -45,7 +45,7 @@ def simulate(case: Case, gains: Gains | None = None, controller: str = SINGLE_IN
 
     `wire_float32` passes the state and the wrench through exactly what the CAN frames do to
     them (psi wrapped, float32 rounding): the reference a lockstep run over CAN must match.
-    `telemetry` is a `link.rerun_telemetry.RerunTelemetry` ("inprocess" role), or the pair
+    `telemetry` is a `tools.recording.RerunTelemetry` ("inprocess" role), or the pair
     (autopilot, plant) the two processes would hold: every step is logged to it.
     """
     gains = gains or Gains()

@@ -26,7 +26,7 @@ from autopilot.mavlink_vehicle import DEFAULT_CONNECTIONS, SIGNING_FILE
 from autopilot.mission import MissionStore
 from autopilot.modes import Identity
 from autopilot.param_store import ParamStore, parse_param_assignments
-from link.rerun_telemetry import new_recording_id
+from link.rerun_sink import new_recording_id
 from plant.process import add_environment_arguments
 from tools.cases import case_to_scenario, helix_case
 from tools.launch import (

@@ -29,13 +29,8 @@ class NodeLoop:
     def __init__(self, bus: Any, period: float, profile: str, lockstep: bool, speedup: float,
                  log_path: Path | None, columns: tuple[str, ...], clock: Callable[[], float],
                  telemetry: Any, log: logging.Logger) -> None:
-        self.bus = bus
-        self.period = period
-        self.profile = profile
-        self.lockstep = lockstep
-        self.speedup = speedup
-        self.clock = clock
-        self.telemetry = telemetry
+        self.bus, self.profile, self.telemetry = bus, profile, telemetry
+        self.period, self.lockstep, self.speedup, self.clock = period, lockstep, speedup, clock
         self.stats = LoopStats(self.role, "lockstep" if lockstep else f"realtime x{speedup:g}")
         self.link = CanEndpoint(bus, profile, self.stats, log)
         self.faults = 0

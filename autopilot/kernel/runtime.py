@@ -142,16 +142,14 @@ def add_rerun_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def open_telemetry(args: argparse.Namespace, role: str):
-    """The process's RerunTelemetry from the flags (None with --no-rerun); its log records of
-    INFO and above also go to the recording's text log."""
+    """The process's Rerun sink (`link.rerun_sink.RerunSink`) from the flags, None with
+    --no-rerun; the process adds what its role logs to it."""
     if args.no_rerun:
         return None
-    from link.rerun_telemetry import RerunTelemetry
+    from link.rerun_sink import RerunSink
 
-    telemetry = RerunTelemetry(recording_id=args.recording_id, role=role,
-                               rrd_path=args.rerun_rrd or args.run_dir / f"{role}.rrd",
-                               connect_url=args.rerun_connect)
-    return telemetry
+    return RerunSink(role, recording_id=args.recording_id, rrd_path=args.rerun_rrd or args.run_dir / f"{role}.rrd",
+                     connect_url=args.rerun_connect)
 
 
 class TelemetryLogHandler(logging.Handler):
