@@ -244,8 +244,9 @@ class AutopilotNode(NodeLoop):
             self._record(t, state, out)
 
     def _record(self, t: float, state: VehicleState, out: ControlOutput) -> None:
-        """The step's record, built once (`autopilot.record.step_row`), to the CSV and Rerun."""
-        telemetry = self.telemetry
+        """The step's record, built once (`autopilot.record.step_row`), to the CSV and Rerun (a
+        step on no path yet, e.g. the attitude recovery right after arming, to the CSV only)."""
+        telemetry = self.telemetry if out.path is not None else None
         if telemetry is None and not self.csv.enabled:
             return
         row = step_row(t, state, out)

@@ -4,21 +4,24 @@ and MAVLink telemetry report (issue 14: after a DO_CHANGE_SPEED the CSV's U_d sa
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.control import Controller
+from autopilot.control import Controller, ControlOutput
 from autopilot.modes import Mode
 from autopilot.node import AutopilotNode
 from autopilot.path import Line, PathSequence
+from autopilot.path_follower import PathFollower
 from autopilot.record import COLUMNS, step_row
 from link.can.contract import ActuatorFrame, Decoder, encode_state
-from link.wire import Wrench
+from link.wire import VehicleState, Wrench
 from plant.disturbance import NoProfile
 from plant.node import published_values
+from plant.plant import Plant
 from tests.vehicle_bench import PERIOD, Bench
 
 SPEED = 2.0  # the mission's DO_CHANGE_SPEED [m/s], NAV_SPEED stays 4.5
@@ -31,28 +34,33 @@ MISSION = [  # home; DO_CHANGE_SPEED; a waypoint 700 m north at 50 m depth
 
 
 class PlantOnTheBus:
-    """A python-can bus that is the bench's plant, for the node's lockstep loop in one thread:
-    every receive announces state k, command k advances the plant one period (and the bench's
-    clock); the ground station's heartbeat goes out once a simulated second."""
+    """A python-can bus that is `plant`, for the node's lockstep loop in one thread: every receive
+    announces state k, command k advances the plant one period and calls `stepped(k + 1)`."""
 
-    def __init__(self, bench: Bench) -> None:
-        self.bench = bench
+    def __init__(self, plant: Plant, stepped: Callable[[int], None] = lambda k: None) -> None:
+        self.plant, self.stepped = plant, stepped
         self.decoder = Decoder("fd")
         self.k = 0
 
     def send(self, msg: Any, timeout: float | None = None) -> bool:
         frame = self.decoder.feed(msg)
         if isinstance(frame, ActuatorFrame) and frame.counter == self.k:
-            self.bench.plant.advance(Wrench(frame.tau_u, frame.tau_q, frame.tau_r), PERIOD)
+            self.plant.advance(Wrench(frame.tau_u, frame.tau_q, frame.tau_r), PERIOD)
             self.k += 1
-            if int(self.bench.t) != int(self.k * PERIOD):
-                self.bench.send(self.bench.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
-                                                                0, 0, 0))
-            self.bench.t = round(self.k * PERIOD, 9)
+            self.stepped(self.k)
         return True
 
     def recv(self, timeout: float | None = None) -> Any:
-        return encode_state("fd", self.k, self.k * PERIOD, published_values(self.bench.plant.state))[0]
+        return encode_state("fd", self.k, self.k * PERIOD, published_values(self.plant.state))[0]
+
+
+def bench_clock(bench: Bench) -> Callable[[int], None]:
+    """Step k: the bench's simulated clock at k periods, the ground station's heartbeat once a second."""
+    def stepped(k: int) -> None:
+        if int(bench.t) != int(k * PERIOD):
+            bench.send(bench.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+        bench.t = round(k * PERIOD, 9)
+    return stepped
 
 
 def test_after_a_do_change_speed_item_the_csv_and_the_telemetry_say_the_speed_flown(tmp_path: Path) -> None:
@@ -63,7 +71,8 @@ def test_after_a_do_change_speed_item_the_csv_and_the_telemetry_say_the_speed_fl
         assert bench.arm() == mavlink.MAV_RESULT_ACCEPTED
         assert bench.set_mode(Mode.AUTO) == mavlink.MAV_RESULT_ACCEPTED
         assert bench.start_mission() == mavlink.MAV_RESULT_ACCEPTED
-        node = AutopilotNode(PlantOnTheBus(bench), bench.brain, PERIOD, log_path=csv, clock=lambda: bench.t)
+        node = AutopilotNode(PlantOnTheBus(bench.plant, bench_clock(bench)), bench.brain, PERIOD, log_path=csv,
+                             clock=lambda: bench.t)
         node.run(lambda: bench.t >= 30.0)
         bench.poll()
         nav = bench.take("NAV_CONTROLLER_OUTPUT")
@@ -107,3 +116,25 @@ def test_a_controller_without_a_path_waits_for_one() -> None:
         raise AssertionError("a step without a path must be refused")
     controller.set_path(PathSequence((Line((0.0, 0.0, 10.0), (100.0, 0.0, 10.0)),)))
     assert math.isfinite(controller.step(state).wrench.tau_u)
+
+
+class NoPathYet(PathFollower):
+    """A brain whose law has no path yet: each step is another law's (recovery) held output."""
+
+    def step(self, t: float, state: VehicleState, periods: int = 1) -> tuple[Wrench, ControlOutput]:
+        out = self.controller.held_output(Wrench(10.0, 0.0, 0.0), 4.5)
+        return out.wrench, out
+
+
+def test_a_step_on_no_path_goes_to_the_csv_and_not_to_rerun(tmp_path: Path) -> None:
+    from autopilot.telemetry import AutopilotTelemetry
+    from link.rerun_sink import RerunSink
+    from tools.cases import helix_case
+
+    telemetry = AutopilotTelemetry(RerunSink("autopilot", rrd_path=tmp_path / "a.rrd", threaded=False))
+    node = AutopilotNode(PlantOnTheBus(Plant(helix_case().initial)), NoPathYet(Controller(), 0.2), PERIOD,
+                         log_path=tmp_path / "a.csv", telemetry=telemetry)
+    node.run()
+    telemetry.close()
+    data = np.genfromtxt(tmp_path / "a.csv", delimiter=",", names=True)
+    assert len(data) == 11 and np.all(data["tau_u"] == 10.0) and np.all(np.isnan(data["x_p"]))
