@@ -21,12 +21,13 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavwp  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
+from autopilot.kernel.loop import TimingWatch  # noqa: E402
 from autopilot.mavlink.statustext import TEXT_BURST  # noqa: E402
 from autopilot.mavlink.telemetry import TelemetrySnapshot, system_status  # noqa: E402
 from autopilot.mavlink.vehicle import MavlinkVehicle  # noqa: E402
 from autopilot.mission import Home, Mission, MissionItem  # noqa: E402
 from autopilot.modes import Identity, Mode, custom_mode  # noqa: E402
-from autopilot.node import AutopilotNode, TimingWatch  # noqa: E402
+from autopilot.node import AutopilotNode  # noqa: E402
 from link.can.contract import (  # noqa: E402
     ActuatorFrame,
     Decoder,
@@ -297,6 +298,8 @@ class PlantBus:
 
 class RecordingBrain:
     """Stands in for MissionBrain in the node's unit tests: fixed forces, conditions recorded."""
+
+    vehicle = None  # no MAVLink vehicle to report the loop's load to
 
     def __init__(self, clock: FakeClock, wrench: Wrench = FORCES) -> None:
         self.clock = clock

@@ -75,7 +75,7 @@ DEFAULT_CONNECTIONS = ("udpout:127.0.0.1:14550", "udpin:127.0.0.1:14551")
 VEHICLE_STATS = ("datagrams", "messages", "bad_frames", "unknown_messages", "ignored", "handler_errors",
                  "send_errors", "telemetry_errors", "dropped_frames", "signature_rejected",
                  "statustext_suppressed", "budget_exhausted")
-# Rerun event level of a MAV_SEVERITY_* (link.rerun_telemetry.LEVELS)
+# Rerun event level of a MAV_SEVERITY_* (link.rerun_sink.LEVELS)
 _EVENT_LEVEL = {mavlink.MAV_SEVERITY_EMERGENCY: "CRITICAL", mavlink.MAV_SEVERITY_ALERT: "CRITICAL",
                 mavlink.MAV_SEVERITY_CRITICAL: "CRITICAL", mavlink.MAV_SEVERITY_ERROR: "ERROR",
                 mavlink.MAV_SEVERITY_WARNING: "WARN"}
