@@ -20,7 +20,8 @@ import pytest
 
 from link.can import contract as cc
 from link.can.bus import add_can_arguments, bus_from_args, open_bus, resolve_config
-from link.can.contract import Decoder, encode_actuator, encode_state, encode_status
+from link.can.contract import encode_actuator, encode_state, encode_status
+from link.can.decoder import Decoder
 from link.can.hub import Hub, start_hub
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -155,11 +156,11 @@ def test_frames_for_a_client_that_reads_late_wait_in_the_hub_and_arrive_all_in_o
 def test_the_client_websocket_masks_frames_that_python_can_remote_reads_back_unchanged(length: int) -> None:
     from can_remote.websocket import WebSocket
 
-    from link.can.bus import _MaskingWebSocket
+    from link.can.websocket import MaskingWebSocket
 
     near, far = socket.socketpair()
     try:
-        sender = _MaskingWebSocket(None, "can.binary+json.v1", sock=near)
+        sender = MaskingWebSocket(None, "can.binary+json.v1", sock=near)
         sender.mask = True
         reader = WebSocket(None, "can.binary+json.v1", sock=far)  # python-can-remote's own server side
         payload = bytearray(os.urandom(length))
@@ -174,11 +175,11 @@ def test_the_client_websocket_masks_frames_that_python_can_remote_reads_back_unc
 
 
 def test_a_remote_bus_sends_through_the_cheaper_masking_and_the_hub_relays_it(hub: Hub) -> None:
-    from link.can.bus import _MaskingWebSocket
+    from link.can.websocket import MaskingWebSocket
 
     sender, receiver = open_bus(channel=hub.url), open_bus(channel=hub.url)
     try:
-        assert type(sender._inner.remote_protocol._ws) is _MaskingWebSocket  # type: ignore[union-attr]
+        assert type(sender._inner.remote_protocol._ws) is MaskingWebSocket  # type: ignore[union-attr]
         (frame,) = encode_state("fd", 4, 0.08, STATE)
         assert sender.send(frame)
         assert bytes(recv_all(receiver, 1)[0].data) == bytes(frame.data)
@@ -262,7 +263,7 @@ def test_bus_opened_before_the_hub_exists_connects_when_it_appears() -> None:
         try:
             assert bus.wait_connected(5.0)
             with open_bus(channel=late.url) as peer:
-                assert peer.send(encode_status("fd", cc.NodeId.PLANT, cc.NodeMode.READY)[0])
+                assert peer.send(encode_status("fd", cc.NodeId.PLANT, cc.NodeMode.RUNNING)[0])
                 (msg,) = recv_all(bus, 1)
                 assert isinstance(Decoder("fd").feed(msg), cc.StatusFrame)
         finally:
@@ -293,7 +294,7 @@ def test_hub_as_a_process_prints_its_url_and_listens_on_loopback_only() -> None:
             assert Decoder("fd").feed(recv_all(b, 1)[0]) == cc.StateFrame(
                 3,
                 0.06,
-                cc.Decoder("fd").feed(frame).values,  # type: ignore[union-attr]
+                Decoder("fd").feed(frame).values,  # type: ignore[union-attr]
             )
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(10) == 0
@@ -596,9 +597,9 @@ def _server_frames(payloads: list[bytearray]) -> bytes:
 
 @pytest.mark.parametrize("chunk", [1, 7, 100, 65536])
 def test_the_client_websocket_reads_frames_however_the_bytes_arrive(chunk: int) -> None:
-    """Buffered reading (link.can.hub.BufferedReading): frames split across reads or several in
+    """Buffered reading (link.can.websocket.BufferedReading): frames split across reads or several in
     one read come out whole and in order, and a frame already in the buffer is reported ready."""
-    from link.can.bus import client_websocket
+    from link.can.websocket import client_websocket
 
     payloads = [bytearray(os.urandom(n)) for n in (79, 0, 47, 126, 300, 79)]
     wire = _server_frames(payloads)
@@ -622,8 +623,7 @@ def test_frames_that_arrived_together_are_read_with_one_socket_read() -> None:
     """One recv for the frames waiting, not two or three per frame (python-can-remote 0.3.0),
     on the client's side and on the hub's; `wait` says a buffered frame is ready although the
     socket itself is empty."""
-    from link.can.bus import client_websocket
-    from link.can.hub import hub_websocket
+    from link.can.websocket import client_websocket, hub_websocket
 
     payloads = [bytearray(os.urandom(n)) for n in (79, 47, 79, 20)]
     near, far = socket.socketpair()

@@ -1,4 +1,4 @@
-"""Behaviour of the CAN contract (link/can/auv.dbc + link/can/contract.py), without any bus."""
+"""Behaviour of the CAN contract (link/can/auv.dbc, link/can/contract.py, decoder.py, busload.py), without any bus."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import can
 import cantools
 import pytest
 
+from link.can import busload
 from link.can import contract as cc
 from link.can.contract import (
     ActuatorFrame,
-    Decoder,
     LockstepFrame,
     StateFrame,
     StatusFrame,
@@ -22,6 +22,7 @@ from link.can.contract import (
     encode_state,
     encode_status,
 )
+from link.can.decoder import Decoder
 
 
 def f32(value: float) -> float:
@@ -76,6 +77,45 @@ def test_physical_values_are_float32_except_fd_sample_time_float64() -> None:
         assert all(s.length == 32 for s in cc.dbc_message(name).signals if s.is_float)
 
 
+def dbc_value_tables() -> dict[tuple[int, str], dict[str, int]]:
+    """The VAL_ lines of the DBC file read as text (not through cantools): {(id, signal): {label: value}}."""
+    tables = {}
+    for line in cc.DBC_PATH.read_text().splitlines():
+        if line.startswith("VAL_ "):
+            _, frame, signal, *rest = line.rstrip(" ;").split(" ")
+            pairs = zip(rest[0::2], rest[1::2])
+            tables[int(frame), signal] = {label.strip('"'): int(value) for value, label in pairs}
+    return tables
+
+
+def test_the_enums_are_the_dbc_value_tables_value_by_value() -> None:
+    tables = dbc_value_tables()
+    expected = {
+        cc.ActuatorFlags: [(0x100, "flags"), (0x101, "flags")],
+        cc.NodeMode: [(0x701, "mode"), (0x702, "mode")],
+        cc.Fault: [(0x701, "faults"), (0x702, "faults")],
+        cc.LockstepCommand: [(0x080, "command")],
+    }
+    for enum_type, places in expected.items():
+        for place in places:
+            assert {m.name: m.value for m in enum_type} == tables[place], (enum_type, place)
+    for place in [(0x701, "node_id"), (0x702, "node_id")]:
+        assert {m.name.lower(): m.value for m in cc.NodeId} == tables[place]
+    assert dict(cc.STATUS_MESSAGE) == {cc.NodeId.AUTOPILOT: "AutopilotStatus", cc.NodeId.PLANT: "PlantStatus"}
+
+
+def test_values_no_node_sends_are_not_in_the_contract() -> None:
+    """INIT, READY and STOPPED modes, the STEP_GAP and OVERRUN faults and the lockstep RESET were
+    never sent: they left the DBC, and a status frame can carry only the modes a node reports."""
+    assert [m.name for m in cc.NodeMode] == ["RUNNING", "FAULT"]
+    assert not {"STEP_GAP", "OVERRUN"} & {m.name for m in cc.Fault}
+    assert [m.name for m in cc.LockstepCommand] == ["READY", "END"]
+    mode = cc.signal_limits("PlantStatus")["mode"]
+    assert (mode.low, mode.high) == (min(cc.NodeMode), max(cc.NodeMode))
+    with pytest.raises(ValueError, match="mode = 4 is outside"):
+        encode_status("fd", cc.NodeId.PLANT, 4)
+
+
 # -------------------------------------------------------------------------- encoding
 
 
@@ -105,7 +145,7 @@ def test_classic_profile_splits_snapshots_into_8_byte_parts_carrying_the_counter
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_encoding_a_non_finite_value_raises_value_error_naming_the_signal(bad: float) -> None:
-    for profile in cc.PROFILES:
+    for profile in cc.CAN_PROFILES:
         with pytest.raises(ValueError, match=r"tau_q is .*non-finite"):
             encode_actuator(profile, 0, 0.0, 1.0, bad, 0.0)
         with pytest.raises(ValueError, match=r"\.t is"):
@@ -137,18 +177,18 @@ def test_encoding_rejects_out_of_range_values_counters_and_wrong_value_counts() 
 # ------------------------------------------------------------------------ round trips
 
 
-@pytest.mark.parametrize("profile", cc.PROFILES)
+@pytest.mark.parametrize("profile", cc.CAN_PROFILES)
 @pytest.mark.parametrize("counter", [0, 1, 0xFFFFFF, 0x1000000, 2**32 - 1])
-def test_actuator_round_trip_is_exact_up_to_float32_and_keeps_the_counter(profile: cc.Profile, counter: int) -> None:
+def test_actuator_round_trip_is_exact_up_to_float32_and_keeps_the_counter(profile: cc.CanProfile, counter: int) -> None:
     t = 12345.678901
     frames = feed_all(Decoder(profile), encode_actuator(profile, counter, t, 123.456, -7.89, 1e-3, 5))
     t_sent = t if profile == "fd" else f32(t)
     assert frames == [ActuatorFrame(counter, t_sent, f32(123.456), f32(-7.89), f32(1e-3), 5)]
 
 
-@pytest.mark.parametrize("profile", cc.PROFILES)
+@pytest.mark.parametrize("profile", cc.CAN_PROFILES)
 @pytest.mark.parametrize("counter", [0, 77, 0xFFFFFF, 0x1000000, 2**32 - 1])
-def test_state_round_trip_is_exact_up_to_float32_and_keeps_the_counter(profile: cc.Profile, counter: int) -> None:
+def test_state_round_trip_is_exact_up_to_float32_and_keeps_the_counter(profile: cc.CanProfile, counter: int) -> None:
     t = 0.02 * 9999
     frames = feed_all(Decoder(profile), encode_state(profile, counter, t, STATE))
     t_sent = t if profile == "fd" else f32(t)
@@ -162,15 +202,15 @@ def test_both_profiles_deliver_identical_state_values() -> None:
     assert fd.values == classic.values  # type: ignore[attr-defined]
 
 
-@pytest.mark.parametrize("profile", cc.PROFILES)
-def test_status_and_lockstep_frames_round_trip_in_both_profiles(profile: cc.Profile) -> None:
+@pytest.mark.parametrize("profile", cc.CAN_PROFILES)
+def test_status_and_lockstep_frames_round_trip_in_both_profiles(profile: cc.CanProfile) -> None:
     decoder = Decoder(profile)
     fault = int(cc.Fault.RX_TIMEOUT | cc.Fault.TX_FAILED)
     status = encode_status(profile, cc.NodeId.PLANT, cc.NodeMode.RUNNING, fault, 2**32 + 5)
-    lockstep = encode_lockstep(profile, 41, cc.LockstepCommand.RESET, 0.02)
+    lockstep = encode_lockstep(profile, 41, cc.LockstepCommand.END, 0.02)
     assert feed_all(decoder, status + lockstep) == [
         StatusFrame(node_id=2, mode=2, faults=fault, rejected=5),
-        LockstepFrame(step=41, command=1, period=pytest.approx(0.02, abs=1e-9)),
+        LockstepFrame(step=41, command=2, period=pytest.approx(0.02, abs=1e-9)),
     ]
     assert not status[0].is_fd and not lockstep[0].is_fd
 
@@ -246,7 +286,7 @@ def test_out_of_range_payload_and_unknown_part_and_wrong_node_are_rejected() -> 
     unknown = encode_state("classic", 1, 0.0, STATE)[0]
     unknown.data = bytearray([12]) + unknown.data[1:]
     assert_rejected_once(decoder, unknown, "decode_error")
-    (status,) = encode_status("classic", cc.NodeId.PLANT, 0)
+    (status,) = encode_status("classic", cc.NodeId.PLANT, cc.NodeMode.RUNNING)
     status.arbitration_id = cc.frame_id("AutopilotStatus")  # says autopilot, carries node 2
     assert_rejected_once(decoder, status, "inconsistent")
 
@@ -285,7 +325,7 @@ def test_a_restarted_snapshot_replaces_its_pending_parts() -> None:
 def test_random_frames_never_raise_from_the_decoder() -> None:
     rng = random.Random(1234)
     ids = [m.frame_id for m in cc.database().messages] + [0x0, 0x7FF, 0x1FFFFFFF]
-    for profile in cc.PROFILES:
+    for profile in cc.CAN_PROFILES:
         decoder = Decoder(profile)
         for _ in range(1500):
             is_fd = rng.random() < 0.5
@@ -305,27 +345,27 @@ def test_random_frames_never_raise_from_the_decoder() -> None:
 
 
 def test_frame_bit_counts_follow_the_documented_worst_case_formula() -> None:
-    assert cc.frame_bits(8, fd=False) == cc.FrameBits(135, 0)
-    assert cc.frame_bits(0, fd=False) == cc.FrameBits(34 + 8 + 13, 0)
-    assert cc.frame_bits(8, fd=False, extended=True).nominal == 54 + 64 + 29 + 13
-    assert cc.frame_bits(64, fd=True, brs=True) == cc.FrameBits(33, 679)
-    assert cc.frame_bits(64, fd=True).nominal == 33 + 679
-    assert cc.frame_bits(32, fd=True, brs=True) == cc.FrameBits(33, 359)
+    assert busload.frame_bits(8, fd=False) == busload.FrameBits(135, 0)
+    assert busload.frame_bits(0, fd=False) == busload.FrameBits(34 + 8 + 13, 0)
+    assert busload.frame_bits(8, fd=False, extended=True).nominal == 54 + 64 + 29 + 13
+    assert busload.frame_bits(64, fd=True, brs=True) == busload.FrameBits(33, 679)
+    assert busload.frame_bits(64, fd=True).nominal == 33 + 679
+    assert busload.frame_bits(32, fd=True, brs=True) == busload.FrameBits(33, 359)
     with pytest.raises(ValueError, match="not a CAN FD frame length"):
-        cc.frame_bits(33, fd=True)
+        busload.frame_bits(33, fd=True)
 
 
 def test_bus_load_at_1_mbit_per_s_and_50_hz() -> None:
-    classic = cc.step_bus_load("classic", 50.0, 1_000_000)
+    classic = busload.step_bus_load("classic", 50.0, 1_000_000)
     assert classic == pytest.approx(17 * 135e-6 * 50)
-    fd_same_rate = cc.step_bus_load("fd", 50.0, 1_000_000)
+    fd_same_rate = busload.step_bus_load("fd", 50.0, 1_000_000)
     assert fd_same_rate == pytest.approx((33 + 679 + 33 + 359) * 1e-6 * 50)
-    fd_brs = cc.step_bus_load("fd", 50.0, 1_000_000, 5_000_000)
+    fd_brs = busload.step_bus_load("fd", 50.0, 1_000_000, 5_000_000)
     assert fd_brs == pytest.approx((33 + 33 + (679 + 359) / 5) * 1e-6 * 50)
     assert fd_brs < fd_same_rate < classic < 0.2
 
 
-@pytest.mark.parametrize("profile", cc.PROFILES)
+@pytest.mark.parametrize("profile", cc.CAN_PROFILES)
 def test_clamped_forces_are_inside_the_dbc_range_and_always_encodable(profile) -> None:
     forces, changed = cc.clamp_actuator(profile, 12.5, math.nan, 1e7)
     assert forces == (12.5, 0.0, 1e6) and changed == ("tau_q", "tau_r")
@@ -333,7 +373,7 @@ def test_clamped_forces_are_inside_the_dbc_range_and_always_encodable(profile) -
     assert cc.clamp_actuator(profile, 1.0, 2.0, 3.0) == ((1.0, 2.0, 3.0), ())
     with pytest.raises(ValueError, match="outside the DBC range"):
         cc.encode_actuator(profile, 7, 0.14, 0.0, 0.0, 1e7)  # the contract itself stays strict
-    decoder = cc.Decoder(profile)
+    decoder = Decoder(profile)
     frame = None
     for msg in cc.encode_actuator(profile, 7, 0.14, *forces):
         frame = decoder.feed(msg)

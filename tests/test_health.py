@@ -32,7 +32,6 @@ from autopilot.modes import Identity, Mode, custom_mode  # noqa: E402
 from autopilot.node import AutopilotNode, TimingWatch  # noqa: E402
 from link.can.contract import (  # noqa: E402
     ActuatorFrame,
-    Decoder,
     Fault,
     NodeId,
     NodeMode,
@@ -40,6 +39,7 @@ from link.can.contract import (  # noqa: E402
     encode_state,
     encode_status,
 )
+from link.can.decoder import Decoder  # noqa: E402
 from link.wire import Wrench  # noqa: E402
 from tests.stations import FakeClock, RawStation  # noqa: E402
 

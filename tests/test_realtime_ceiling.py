@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 
 from link.can.contract import (
-    Decoder,
     Fault,
     StateFrame,
     StatusFrame,
     encode_actuator,
 )
+from link.can.decoder import Decoder
 from link.wire import VehicleState
 from plant.disturbance import SineProfile
 from plant.environment import environment_from_options

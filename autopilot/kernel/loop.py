@@ -294,7 +294,7 @@ class CanEndpoint:
 
     def __init__(self, bus, profile: str, stats: LoopStats, log: logging.Logger, log_interval: float = 1.0,
                  clock=time.monotonic) -> None:
-        from link.can.contract import Decoder
+        from link.can.decoder import Decoder
 
         self.bus = bus
         self.profile = profile
@@ -307,7 +307,8 @@ class CanEndpoint:
         self._unlogged = 0  # rejected since the last log line
 
     def send(self, messages) -> bool:
-        from link.can.contract import Fault, message_bits
+        from link.can.busload import message_bits
+        from link.can.contract import Fault
 
         ok = True
         for msg in messages:

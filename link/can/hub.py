@@ -7,8 +7,8 @@ The hub listens on 127.0.0.1 only; nothing here binds a wildcard address.
 
 Run it::
 
-    python -m link.can.hub --port 0      # free port; prints the URL line and serves
-    python -m link.can.hub               # can_remote's default port 54701
+    auv-hub --port 0      # (tools/hub.py) free port; prints the URL line and serves
+    auv-hub               # can_remote's default port 54701
 
 It prints exactly one line ``CAN hub listening on ws://127.0.0.1:PORT/`` (flushed) once the
 socket accepts connections, then serves until SIGINT/SIGTERM. In-process::
@@ -47,7 +47,7 @@ client that reads slowly or not at all) does the rest go through that client's q
 thread, after which everything for that client does until the queue is empty again (order kept),
 and the 2 s hang-up applies as before. Periodic tasks still run on the client's ``virtual`` bus
 and reach the others through their queues. The server side unmasks a client's frame in one
-integer operation instead of python-can-remote's byte loop (``_HubWebSocket``); the bytes
+integer operation instead of python-can-remote's byte loop (``link.can.websocket.HubWebSocket``); the bytes
 relayed are the same.
 
 Stopping: python-can-remote's server has no "close all clients" call. ``Hub.stop`` stops the
@@ -73,18 +73,10 @@ from urllib.parse import urlsplit
 
 import can
 from can_remote import RemoteServer
-from can_remote.protocol import (
-    BINARY_MESSAGE_TYPE,
-    BINARY_MSG_STRUCT,
-    IS_BRS,
-    IS_ERROR_FRAME,
-    IS_ESI,
-    IS_EXTENDED_ID,
-    IS_FD,
-    IS_REMOTE_FRAME,
-)
 from can_remote.server import ClientRequestHandler, RemoteServerProtocol
-from can_remote.websocket import BINARY, WebSocket, WebsocketClosed, get_accept_key
+from can_remote.websocket import WebSocket, WebsocketClosed, get_accept_key
+
+from link.can.websocket import binary_ws_frame, hub_websocket
 
 HUB_HOST = "127.0.0.1"
 """The only address the hub binds."""
@@ -105,85 +97,6 @@ def hub_url(port: int, host: str = HUB_HOST) -> str:
 CLIENT_SEND_TIMEOUT_S = 2.0
 MIN_PERIODIC_S = 0.005  # the shortest periodic task a client may start on the hub
 MAX_PERIODIC_TASKS = 16  # per client
-
-
-#: bytes a buffered websocket asks its socket for at a time (BufferedReading)
-READ_CHUNK = 16384
-
-
-class BufferedReading:
-    """Websocket reading through a buffer, for python-can-remote's ``WebSocket`` (a mix-in placed
-    before it): python-can-remote 0.3.0 asks the socket for exactly the bytes it needs next, two
-    or three ``recv`` calls per frame (header, mask, payload); here one ``recv`` of up to
-    READ_CHUNK bytes takes whatever has arrived (often several frames at once: a state and a
-    status frame, a burst), and the frames are cut from the buffer (issue 15, docs/benchmarks.md
-    "CAN lockstep path"). ``wait`` is True at once while a buffered frame is unread (the socket
-    is then empty and ``select`` would say so). The bytes read and the frames are the same. A
-    websocket whose class is swapped for one with this mix-in after it has read (the client's,
-    after the bus request) starts with an empty buffer: the base class never reads ahead."""
-
-    _buffer: bytes = b""  # the unread bytes (class default: an instance starts with none)
-
-    def wait(self, timeout: float | None = None) -> bool:
-        return bool(self._buffer) or super().wait(timeout)  # type: ignore[misc]
-
-    def _read_exactly(self, n: int) -> bytearray:
-        buffer = self._buffer
-        while len(buffer) < n:
-            received = self.socket.recv(max(READ_CHUNK, n - len(buffer)))  # type: ignore[attr-defined]
-            if not received:
-                self._buffer = buffer
-                raise WebsocketClosed(1006, "Socket closed unexpectedly")
-            buffer = buffer + received if buffer else received
-        self._buffer = buffer[n:]
-        return bytearray(buffer[:n])
-
-
-class _HubWebSocket(BufferedReading, WebSocket):
-    """python-can-remote's websocket with the server's reading made cheaper: buffered
-    (BufferedReading), and the mask key and the payload are read in one call and unmasked in one
-    integer operation (python-can-remote 0.3.0 XORs byte by byte in Python); the frames are the
-    same."""
-
-    def read_frame(self) -> tuple[int, bytearray]:
-        b1, b2 = self._read_exactly(2)
-        opcode = b1 & 0xF
-        length = b2 & 0x7F
-        if length == 126:
-            (length,) = struct.unpack(">H", self._read_exactly(2))
-        elif length == 127:
-            (length,) = struct.unpack(">Q", self._read_exactly(8))
-        if not b2 & 0x80:
-            return opcode, self._read_exactly(length)
-        masked = self._read_exactly(4 + length)
-        if not length:
-            return opcode, bytearray()
-        key = (bytes(masked[:4]) * (length // 4 + 1))[:length]
-        plain = int.from_bytes(masked[4:], "big") ^ int.from_bytes(key, "big")
-        return opcode, bytearray(plain.to_bytes(length, "big"))
-
-
-def hub_websocket(sock: socket.socket, subprotocol: str = "can.binary+json.v1") -> WebSocket:
-    """The hub's end of a client connection over an open socket, as the hub serves it."""
-    return _HubWebSocket(None, subprotocol, sock=sock)
-
-
-def _binary_ws_frame(msg: can.Message, timestamp: float) -> bytes:
-    """``msg`` as the server-to-client websocket frame of the ``can.binary+json.v1`` subprotocol
-    (unmasked, as a server sends it): what python-can-remote's ``send_msg`` writes, built once."""
-    flags = ((IS_EXTENDED_ID if msg.is_extended_id else 0) | (IS_REMOTE_FRAME if msg.is_remote_frame else 0)
-             | (IS_ERROR_FRAME if msg.is_error_frame else 0) | (IS_FD if msg.is_fd else 0)
-             | (IS_BRS if msg.bitrate_switch else 0) | (IS_ESI if msg.error_state_indicator else 0))
-    payload = bytes((BINARY_MESSAGE_TYPE,)) + BINARY_MSG_STRUCT.pack(timestamp, msg.arbitration_id, msg.dlc,
-                                                                     flags) + bytes(msg.data)
-    length = len(payload)
-    if length <= 125:
-        header = bytes((0x80 | BINARY, length))
-    elif length <= 65535:
-        header = bytes((0x80 | BINARY, 126)) + struct.pack(">H", length)
-    else:
-        header = bytes((0x80 | BINARY, 127)) + struct.pack(">Q", length)
-    return header + payload
 
 
 class _Backlog:
@@ -299,7 +212,7 @@ class _HubProtocol(RemoteServerProtocol):
             if peer is self or not peer.running:
                 continue
             if peer._use_binary:
-                frame = frame or _binary_ws_frame(msg, timestamp)
+                frame = frame or binary_ws_frame(msg, timestamp)
                 peer.relay(frame)
             else:  # the JSON subprotocol: through its sender thread, as python-can-remote does
                 peer.bus.queue.put(msg)

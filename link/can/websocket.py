@@ -1,0 +1,144 @@
+"""The websocket ends of a hub connection (python-can-remote's ``can.binary+json.v1`` transport),
+made cheaper than python-can-remote 0.3.0's (issue 15, docs/benchmarks.md "CAN lockstep path").
+
+- :class:`BufferedReading`: one ``recv`` for whatever frames have arrived instead of two or three
+  per frame, for both ends.
+- :class:`HubWebSocket` (the hub's end, :func:`hub_websocket`): unmasks a client's frame in one
+  integer operation instead of a loop over every byte.
+- :class:`MaskingWebSocket` (the client's end, :func:`client_websocket`): masks what it sends
+  (RFC 6455) in one integer operation per frame: the same frames, a quarter of the cost.
+- :func:`binary_ws_frame`: a CAN frame as the server-to-client websocket frame, built once for
+  every client it is relayed to (``link.can.hub``).
+
+The bytes on the wire are the ones python-can-remote writes and reads.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import struct
+
+import can
+from can_remote.protocol import (
+    BINARY_MESSAGE_TYPE,
+    BINARY_MSG_STRUCT,
+    IS_BRS,
+    IS_ERROR_FRAME,
+    IS_ESI,
+    IS_EXTENDED_ID,
+    IS_FD,
+    IS_REMOTE_FRAME,
+)
+from can_remote.websocket import BINARY, WebSocket, WebsocketClosed
+
+#: bytes a buffered websocket asks its socket for at a time (BufferedReading)
+READ_CHUNK = 16384
+
+
+class BufferedReading:
+    """Websocket reading through a buffer, for python-can-remote's ``WebSocket`` (a mix-in placed
+    before it): python-can-remote 0.3.0 asks the socket for exactly the bytes it needs next, two
+    or three ``recv`` calls per frame (header, mask, payload); here one ``recv`` of up to
+    READ_CHUNK bytes takes whatever has arrived (often several frames at once: a state and a
+    status frame, a burst), and the frames are cut from the buffer (issue 15, docs/benchmarks.md
+    "CAN lockstep path"). ``wait`` is True at once while a buffered frame is unread (the socket
+    is then empty and ``select`` would say so). The bytes read and the frames are the same. A
+    websocket whose class is swapped for one with this mix-in after it has read (the client's,
+    after the bus request) starts with an empty buffer: the base class never reads ahead."""
+
+    _buffer: bytes = b""  # the unread bytes (class default: an instance starts with none)
+
+    def wait(self, timeout: float | None = None) -> bool:
+        return bool(self._buffer) or super().wait(timeout)  # type: ignore[misc]
+
+    def _read_exactly(self, n: int) -> bytearray:
+        buffer = self._buffer
+        while len(buffer) < n:
+            received = self.socket.recv(max(READ_CHUNK, n - len(buffer)))  # type: ignore[attr-defined]
+            if not received:
+                self._buffer = buffer
+                raise WebsocketClosed(1006, "Socket closed unexpectedly")
+            buffer = buffer + received if buffer else received
+        self._buffer = buffer[n:]
+        return bytearray(buffer[:n])
+
+
+class HubWebSocket(BufferedReading, WebSocket):
+    """python-can-remote's websocket with the server's reading made cheaper: buffered
+    (BufferedReading), and the mask key and the payload are read in one call and unmasked in one
+    integer operation (python-can-remote 0.3.0 XORs byte by byte in Python); the frames are the
+    same."""
+
+    def read_frame(self) -> tuple[int, bytearray]:
+        b1, b2 = self._read_exactly(2)
+        opcode = b1 & 0xF
+        length = b2 & 0x7F
+        if length == 126:
+            (length,) = struct.unpack(">H", self._read_exactly(2))
+        elif length == 127:
+            (length,) = struct.unpack(">Q", self._read_exactly(8))
+        if not b2 & 0x80:
+            return opcode, self._read_exactly(length)
+        masked = self._read_exactly(4 + length)
+        if not length:
+            return opcode, bytearray()
+        key = (bytes(masked[:4]) * (length // 4 + 1))[:length]
+        plain = int.from_bytes(masked[4:], "big") ^ int.from_bytes(key, "big")
+        return opcode, bytearray(plain.to_bytes(length, "big"))
+
+
+def hub_websocket(sock: socket.socket, subprotocol: str = "can.binary+json.v1") -> WebSocket:
+    """The hub's end of a client connection over an open socket, as the hub serves it."""
+    return HubWebSocket(None, subprotocol, sock=sock)
+
+
+def binary_ws_frame(msg: can.Message, timestamp: float) -> bytes:
+    """``msg`` as the server-to-client websocket frame of the ``can.binary+json.v1`` subprotocol
+    (unmasked, as a server sends it): what python-can-remote's ``send_msg`` writes, built once."""
+    flags = ((IS_EXTENDED_ID if msg.is_extended_id else 0) | (IS_REMOTE_FRAME if msg.is_remote_frame else 0)
+             | (IS_ERROR_FRAME if msg.is_error_frame else 0) | (IS_FD if msg.is_fd else 0)
+             | (IS_BRS if msg.bitrate_switch else 0) | (IS_ESI if msg.error_state_indicator else 0))
+    payload = bytes((BINARY_MESSAGE_TYPE,)) + BINARY_MSG_STRUCT.pack(timestamp, msg.arbitration_id, msg.dlc,
+                                                                     flags) + bytes(msg.data)
+    length = len(payload)
+    if length <= 125:
+        header = bytes((0x80 | BINARY, length))
+    elif length <= 65535:
+        header = bytes((0x80 | BINARY, 126)) + struct.pack(">H", length)
+    else:
+        header = bytes((0x80 | BINARY, 127)) + struct.pack(">Q", length)
+    return header + payload
+
+
+class MaskingWebSocket(BufferedReading, WebSocket):
+    """python-can-remote's client websocket whose ``send_frame`` builds the masked frame in one
+    integer XOR (python-can-remote 0.3.0 XORs byte by byte in Python): the frame is the one RFC
+    6455 defines, with a fresh random 4-byte masking key per frame, written in one ``sendall``.
+    It reads through a buffer (:class:`BufferedReading`: one ``recv`` for whatever frames have
+    arrived, not two or three per frame)."""
+
+    def send_frame(self, opcode: int, data: bytes | bytearray = b"") -> None:
+        length = len(data)
+        if length <= 125:
+            frame = bytearray((0x80 | opcode, 0x80 | length))
+        elif length <= 65535:
+            frame = bytearray((0x80 | opcode, 0x80 | 126)) + struct.pack(">H", length)
+        else:
+            frame = bytearray((0x80 | opcode, 0x80 | 127)) + struct.pack(">Q", length)
+        mask = os.urandom(4)
+        frame += mask
+        if length:
+            key = (mask * (length // 4 + 1))[:length]
+            frame += (int.from_bytes(data, "big") ^ int.from_bytes(key, "big")).to_bytes(length, "big")
+        with self._send_lock:
+            if not self.closed:
+                self.socket.sendall(frame)
+
+
+def client_websocket(sock: socket.socket, subprotocol: str = "can.binary+json.v1") -> WebSocket:
+    """The client end of a hub connection over an open socket, as ``link.can.reconnecting`` makes
+    a ``remote`` bus's (masking what it sends); for measuring it (``auv-bench``)."""
+    websocket = MaskingWebSocket(None, subprotocol, sock=sock)
+    websocket.mask = True
+    return websocket
