@@ -7,16 +7,9 @@ import json
 
 import pytest
 
-from tools.bench import (
-    BENCHMARKS,
-    BenchmarkSkipped,
-    Figure,
-    bench_batch_helix,
-    bench_sweep_scaling,
-    calibrated,
-    main,
-    require,
-)
+from tools.bench.cli import BENCHMARKS, main
+from tools.bench.compute import bench_batch_helix, bench_sweep_scaling
+from tools.bench.figures import BenchmarkSkipped, Figure, calibrated, require
 
 
 def test_report_is_written_as_json_and_markdown_with_the_machine_and_every_figure(tmp_path, capsys):
@@ -102,7 +95,7 @@ def test_sweep_benchmark_reports_runs_per_second_for_each_worker_count_and_the_s
 
 
 def test_the_machine_probe_counts_every_iteration_whose_work_exceeds_the_interval():
-    from tools.bench import _paced_probe
+    from tools.bench.realtime import _paced_probe
 
     late, overruns = _paced_probe(interval=0.002, seconds=0.02, work=0.003)  # 3 ms of work per 2 ms
     assert len(late) == 10 and overruns == 10
@@ -123,7 +116,7 @@ def test_calibration_units_divide_times_multiply_rates_and_leave_counts_alone():
 
 
 def test_the_page_splits_the_lockstep_step_into_transport_node_work_the_rest_and_rerun():
-    from tools.bench import markdown
+    from tools.bench.report import markdown
 
     def fig(name: str, us: float) -> dict:
         return {"name": name, "unit": "us", "median": us, "low": us, "high": us, "repeats": 1, "target": "",

@@ -16,7 +16,7 @@ import pytest
 
 from autopilot.process import parser as autopilot_parser
 from plant.process import parser as plant_parser
-from tools.bench import parser as bench_parser
+from tools.bench.cli import parser as bench_parser
 from tools.cases import case_to_scenario, helix_case
 from tools.demo import parser as demo_parser
 from tools.gcs import parser as gcs_parser
