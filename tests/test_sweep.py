@@ -17,7 +17,8 @@ from tools.cases import helix_case, line_case
 from tools.criteria import LINE_CRITERIA
 from tools.metrics import line_criteria, steady_figures
 from tools.simulate import simulate
-from tools.sweep import SweepSettings, dask_client, main, parse_axis, plan_grid, plan_random, run_sweep
+from tools.sweep import dask_client, main, run_sweep
+from tools.sweep_plan import SweepSettings, parse_axis, plan_grid, plan_random
 
 distributed = pytest.importorskip("distributed")
 
@@ -148,7 +149,7 @@ def test_sweep_command_prints_its_results_table_and_draws_heatmaps_of_a_2d_grid(
     import sys
     from pathlib import Path
 
-    from tools.sweep import _layout
+    from tools.sweep_plot import _layout
 
     script = Path(sys.executable).parent / "auv-sweep"
     cmd = [str(script)] if script.exists() else [sys.executable, "-m", "tools.sweep"]

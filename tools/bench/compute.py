@@ -79,7 +79,7 @@ def bench_batch_helix(repeats: int, vehicles: int = 1000, duration: float = 60.0
 
 
 def _sweep_plan(runs: int, duration: float) -> tuple[Any, Any]:
-    from tools.sweep import SweepSettings, plan_grid
+    from tools.sweep_plan import SweepSettings, plan_grid
 
     lambdas = max(1, round(math.sqrt(runs / 1.6)))
     sigmas = math.ceil(runs / lambdas)
