@@ -1,4 +1,4 @@
-"""Real clients' flows (tools/flows.py): how a run is judged from its files, and MAVSDK and
+"""Real clients' flows (tools/flows.py, tools/flow_clients.py): how a run is judged from its files, and MAVSDK and
 MAVProxy flying the helix mission with the operator's pause between arming and starting."""
 
 from __future__ import annotations
@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
+from tools.flow_clients import ClientReport
 from tools.flows import (
     CLOCKS,
     RT_TARGET,
-    ClientReport,
     FlowRun,
     PlantWatch,
     health_problems,
@@ -141,7 +141,7 @@ def test_the_command_refuses_unknown_flows_and_clocks(capsys):
 # ------------------------------------------------------------------ the real clients
 HAVE_MAVSDK = importlib.util.find_spec("mavsdk") is not None
 MAVSDK_SKIP = "mavsdk is not importable: install the test extras (pip install -e .[test])"
-from tools.flows import MAVPROXY  # noqa: E402
+from tools.flow_clients import MAVPROXY  # noqa: E402
 
 HAVE_MAVPROXY = Path(MAVPROXY).exists()
 MAVPROXY_SKIP = "MAVProxy is installed by dev.py set-up (pip install --no-deps MAVProxy)"

@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.record import COLUMNS
 from tools.demo import DEFAULT_MISSION, MissionRun
-from tools.flows import MAVPROXY, MavproxyConsole
+from tools.flow_clients import MAVPROXY, MavproxyConsole
 from tools.gcs import GroundStation, fly, read_mission, same_item
 from tools.metrics import steady_figures
 from tools.simulate import Run

@@ -200,22 +200,9 @@ class MissionRun:
         self.stop()
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-    args.run_dir = args.run_dir or Path("runs") / f"mission-{time.strftime('%Y%m%d-%H%M%S')}"
-    try:
-        items = check_options(args)
-    except ValueError as exc:
-        print(f"auv-demo: {exc}", file=sys.stderr)
-        return 2
-    run_dir = args.run_dir
-    extra = [arg for item in args.param for arg in ("--param", item)]
-    mission = MissionRun(run_dir, args.lockstep, args.speedup, args.identity, args.home, args.can_fd,
-                         extra=extra, rerun=not args.no_rerun, rerun_connect=args.rerun_connect,
-                         plant_extra=environment_args(args))
+def _fly_mission(mission: MissionRun, items: list, timeout: float) -> int:
+    """Start the processes, fly `items` as the ground station, stop everything; the exit status."""
     gcs = None
-    result = 1
-    started = time.monotonic()
 
     def every_process_runs() -> None:
         child = stopped_child(mission.fleet)
@@ -229,9 +216,9 @@ def main(argv: list[str] | None = None) -> int:
                             timeout=30.0)
         gcs.watchdog = every_process_runs
         gcs.wait_heartbeat(30.0)
-        figures = fly(gcs, items, args.timeout)
+        figures = fly(gcs, items, timeout)
         print(f"mission of {len(items)} items flown; items reached: {figures['reached']}")
-        result = 0
+        return 0
     except (GcsError, RuntimeError) as exc:
         child = stopped_child(mission.fleet)  # a stopped process explains a lost vehicle best
         if child is None or isinstance(exc, ProcessStopped):
@@ -245,7 +232,11 @@ def main(argv: list[str] | None = None) -> int:
         if gcs is not None:
             gcs.close()
         mission.stop()
-    print(f"wall time {time.monotonic() - started:.1f} s; run folder {run_dir}")
+    return 1
+
+
+def _print_outputs(mission: MissionRun, run_dir: Path) -> None:
+    """The plant's clock, the mission's figures and the files the run wrote."""
     stats_path = run_dir / "plant_stats.json"
     if stats_path.exists():
         print("\n".join(["plant clock:", *speedup_lines(json.loads(stats_path.read_text()))]))
@@ -257,8 +248,26 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {run_dir / name}")
     if mission.recording is not None:
         print(f"open the Rerun recording with: rerun {mission.recording}")
-    return result
 
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    args.run_dir = args.run_dir or Path("runs") / f"mission-{time.strftime('%Y%m%d-%H%M%S')}"
+    try:
+        items = check_options(args)
+    except ValueError as exc:
+        print(f"auv-demo: {exc}", file=sys.stderr)
+        return 2
+    run_dir = args.run_dir
+    extra = [arg for item in args.param for arg in ("--param", item)]
+    mission = MissionRun(run_dir, args.lockstep, args.speedup, args.identity, args.home, args.can_fd,
+                         extra=extra, rerun=not args.no_rerun, rerun_connect=args.rerun_connect,
+                         plant_extra=environment_args(args))
+    started = time.monotonic()
+    result = _fly_mission(mission, items, args.timeout)
+    print(f"wall time {time.monotonic() - started:.1f} s; run folder {run_dir}")
+    _print_outputs(mission, run_dir)
+    return result
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -291,7 +291,8 @@ def say(text: str) -> None:
     print(f"auv-run: {text}", flush=True)
 
 
-def run(args: argparse.Namespace) -> dict:
+def _prepare(args: argparse.Namespace) -> tuple[dict, Path]:
+    """Check the options and the scenario, make the run folder; the scenario and its copy there."""
     check_environment(args)
     check_can(args)
     scenario = load_scenario(Path(args.scenario))
@@ -308,42 +309,55 @@ def run(args: argparse.Namespace) -> dict:
         from link.rerun_telemetry import new_recording_id
 
         args.recording_id = new_recording_id()
+    return scenario, scenario_path
+
+
+def _start_nodes(fleet: Fleet, args: argparse.Namespace, scenario: dict, scenario_path: Path) -> tuple[Child, Child]:
+    """The hub (unless another bus is given), the plant and the autopilot; (plant, autopilot)."""
+    url = None
+    if uses_hub(args):
+        url = args.can_channel or start_hub(fleet, rt_priority=0 if args.lockstep else
+                                            getattr(args, "rt_priority", 0))
+        say(f"CAN hub {url} (record it: python -m can.logger -i remote -c {url} -f run.log)")
+    else:
+        say(f"CAN {args.can_interface} {args.can_channel or '(python-can configuration)'}")
+    plant = fleet.start("plant", node_args("plant.process", scenario_path, args, url))
+    autopilot = fleet.start("autopilot", node_args("autopilot.process", scenario_path, args, url)
+                            + ["--follow-scenario"] + args.autopilot_arg)
+    duration = args.duration if args.duration is not None else scenario.get("duration")
+    clock = "lockstep" if args.lockstep else f"real time x{args.speedup:g}"
+    say(f"flying {scenario.get('name', args.scenario)} for {duration} s simulated ({clock}); "
+        f"run folder {args.run_dir}")
+    return plant, autopilot
+
+
+def _watch(args: argparse.Namespace, fleet: Fleet, autopilot: Child, started: float) -> str:
+    """Wait for the autopilot to end (saying the simulated time every `--progress-interval` s); the
+    outcome: "completed", "timed out" or how a process died."""
+    interval = getattr(args, "progress_interval", None)
+    said = time.monotonic()
+    while autopilot.proc.poll() is None:
+        if args.timeout is not None and time.monotonic() - started > args.timeout:
+            return "timed out"
+        others = [c for c in fleet.dead() if c is not autopilot and (c.proc.returncode != 0 or c.name == "hub")]
+        if others:
+            return death_report(others[0])
+        if interval is not None and time.monotonic() - said >= interval:
+            said = time.monotonic()
+            t = last_simulated_time(args.run_dir / "plant.csv")
+            if t is not None:
+                say(f"t = {t:.1f} s simulated after {said - started:.1f} s wall")
+        time.sleep(0.05)
+    return "completed" if autopilot.proc.returncode in (None, 0) else death_report(autopilot)
+
+
+def run(args: argparse.Namespace) -> dict:
+    scenario, scenario_path = _prepare(args)
     fleet = Fleet(args.run_dir)
     started = time.monotonic()
-    outcome = "completed"
-    interval = getattr(args, "progress_interval", None)
     try:
-        url = None
-        if uses_hub(args):
-            url = args.can_channel or start_hub(fleet, rt_priority=0 if args.lockstep else
-                                                getattr(args, "rt_priority", 0))
-            say(f"CAN hub {url} (record it: python -m can.logger -i remote -c {url} -f run.log)")
-        else:
-            say(f"CAN {args.can_interface} {args.can_channel or '(python-can configuration)'}")
-        plant = fleet.start("plant", node_args("plant.process", scenario_path, args, url))
-        autopilot = fleet.start("autopilot", node_args("autopilot.process", scenario_path, args, url)
-                                + ["--follow-scenario"] + args.autopilot_arg)
-        duration = args.duration if args.duration is not None else scenario.get("duration")
-        clock = "lockstep" if args.lockstep else f"real time x{args.speedup:g}"
-        say(f"flying {scenario.get('name', args.scenario)} for {duration} s simulated ({clock}); "
-            f"run folder {args.run_dir}")
-        said = time.monotonic()
-        while autopilot.proc.poll() is None:
-            if args.timeout is not None and time.monotonic() - started > args.timeout:
-                outcome = "timed out"
-                break
-            others = [c for c in fleet.dead() if c is not autopilot and (c.proc.returncode != 0 or c.name == "hub")]
-            if others:
-                outcome = death_report(others[0])
-                break
-            if interval is not None and time.monotonic() - said >= interval:
-                said = time.monotonic()
-                t = last_simulated_time(args.run_dir / "plant.csv")
-                if t is not None:
-                    say(f"t = {t:.1f} s simulated after {said - started:.1f} s wall")
-            time.sleep(0.05)
-        if autopilot.proc.returncode not in (None, 0):
-            outcome = death_report(autopilot)
+        plant, autopilot = _start_nodes(fleet, args, scenario, scenario_path)
+        outcome = _watch(args, fleet, autopilot, started)
         if outcome == "completed":
             try:
                 plant.proc.wait(10.0)
@@ -387,6 +401,46 @@ def _finite(value: object) -> bool:
     return isinstance(value, (int, float)) and math.isfinite(value)
 
 
+def _role_lines(role: str, s: dict) -> list[str]:
+    """The figures of one role's stats (`RUN_DIR/<role>_stats.json`)."""
+    wall = max(s["wall_time_s"], 1e-9)
+    lines = [
+        f"{role} ({s['mode']}): {s['steps']} steps, {s['sim_time_s']:.1f} s simulated in {wall:.1f} s wall "
+        f"({s['sim_time_s'] / wall:.1f}x real time), overruns {s['overruns']}, "
+        f"missed deadlines {s.get('missed_deadlines', 0)}, "
+        f"frames sent {s['frames_sent']} ({s['frames_sent'] / wall:.0f}/s), received {s['frames_received']}, "
+        f"rejected {s['frames_rejected']}"]
+    lines += speedup_lines(s)
+    if _finite(s.get("period_p50_ms")):  # a real-time run (null or NaN in lockstep)
+        scheduling = f"SCHED_FIFO {s['rt_priority']}" if s.get("rt_priority") else "normal scheduling"
+        lines.append(f"  loop period p50 {s['period_p50_ms']:.3f} ms, p99 {s['period_p99_ms']:.3f} ms, "
+                     f"max {s['period_max_ms']:.3f} ms, |jitter| p99 {s['jitter_p99_ms']:.3f} ms ({scheduling})")
+        if _finite(s.get("work_p50_ms")):
+            lines.append(f"  work per step p50 {s['work_p50_ms']:.3f} ms, p99 {s['work_p99_ms']:.3f} ms")
+        if s.get("overrun_log"):
+            lines.append("  first overruns (s since start, work ms): "
+                         + ", ".join(f"{at:.2f}:{ms:.1f}" for at, ms in s["overrun_log"][:8]))
+    if s["sim_time_s"] > 0:
+        lines.append(f"  per simulated second: {s['frames_sent'] / s['sim_time_s']:.1f} frames sent, bus load "
+                     f"{100 * s['bus_time_1mbit_s'] / s['sim_time_s']:.2f} % of a 1 Mbit/s bus")
+    return lines + _timing_lines(s.get("extra") or {})
+
+
+def _timing_lines(extra: dict) -> list[str]:
+    """The autopilot's round trip, computation and sample-wait figures, where the stats have them."""
+    lines = []
+    if _finite(extra.get("round_trip_p50_ms")):
+        lines.append(f"  state->command round trip p50 {extra['round_trip_p50_ms']:.3f} ms, "
+                     f"p99 {extra['round_trip_p99_ms']:.3f} ms")
+    if _finite(extra.get("compute_p50_ms")):
+        lines.append(f"  control computation p50 {extra['compute_p50_ms']:.3f} ms, "
+                     f"p99 {extra['compute_p99_ms']:.3f} ms")
+    if _finite(extra.get("sample_wait_p50_ms")):
+        lines.append(f"  wait for the plant's sample after wake-up p50 {extra['sample_wait_p50_ms']:.3f} ms, "
+                     f"p99 {extra['sample_wait_p99_ms']:.3f} ms, max {extra['sample_wait_max_ms']:.3f} ms")
+    return lines
+
+
 def report(run_dir: Path) -> list[str]:
     """Human-readable figures of a finished run from its stats and CSV files."""
     import numpy as np
@@ -397,40 +451,10 @@ def report(run_dir: Path) -> list[str]:
     lines = []
     for role in ("autopilot", "plant"):
         path = run_dir / f"{role}_stats.json"
-        if not path.exists():
+        if path.exists():
+            lines += _role_lines(role, json.loads(path.read_text()))
+        else:
             lines.append(f"{role}: no stats (did it stop cleanly?)")
-            continue
-        s = json.loads(path.read_text())
-        wall = max(s["wall_time_s"], 1e-9)
-        lines.append(
-            f"{role} ({s['mode']}): {s['steps']} steps, {s['sim_time_s']:.1f} s simulated in {wall:.1f} s wall "
-            f"({s['sim_time_s'] / wall:.1f}x real time), overruns {s['overruns']}, "
-            f"missed deadlines {s.get('missed_deadlines', 0)}, "
-            f"frames sent {s['frames_sent']} ({s['frames_sent'] / wall:.0f}/s), received {s['frames_received']}, "
-            f"rejected {s['frames_rejected']}")
-        lines += speedup_lines(s)
-        if _finite(s.get("period_p50_ms")):  # a real-time run (null or NaN in lockstep)
-            scheduling = f"SCHED_FIFO {s['rt_priority']}" if s.get("rt_priority") else "normal scheduling"
-            lines.append(f"  loop period p50 {s['period_p50_ms']:.3f} ms, p99 {s['period_p99_ms']:.3f} ms, "
-                         f"max {s['period_max_ms']:.3f} ms, |jitter| p99 {s['jitter_p99_ms']:.3f} ms ({scheduling})")
-            if _finite(s.get("work_p50_ms")):
-                lines.append(f"  work per step p50 {s['work_p50_ms']:.3f} ms, p99 {s['work_p99_ms']:.3f} ms")
-            if s.get("overrun_log"):
-                lines.append("  first overruns (s since start, work ms): "
-                             + ", ".join(f"{at:.2f}:{ms:.1f}" for at, ms in s["overrun_log"][:8]))
-        if s["sim_time_s"] > 0:
-            lines.append(f"  per simulated second: {s['frames_sent'] / s['sim_time_s']:.1f} frames sent, bus load "
-                         f"{100 * s['bus_time_1mbit_s'] / s['sim_time_s']:.2f} % of a 1 Mbit/s bus")
-        extra = s.get("extra") or {}
-        if _finite(extra.get("round_trip_p50_ms")):
-            lines.append(f"  state->command round trip p50 {extra['round_trip_p50_ms']:.3f} ms, "
-                         f"p99 {extra['round_trip_p99_ms']:.3f} ms")
-        if _finite(extra.get("compute_p50_ms")):
-            lines.append(f"  control computation p50 {extra['compute_p50_ms']:.3f} ms, "
-                         f"p99 {extra['compute_p99_ms']:.3f} ms")
-        if _finite(extra.get("sample_wait_p50_ms")):
-            lines.append(f"  wait for the plant's sample after wake-up p50 {extra['sample_wait_p50_ms']:.3f} ms, "
-                         f"p99 {extra['sample_wait_p99_ms']:.3f} ms, max {extra['sample_wait_max_ms']:.3f} ms")
     csv_path = run_dir / "autopilot.csv"
     if csv_path.exists():
         data = np.genfromtxt(csv_path, delimiter=",", names=True)

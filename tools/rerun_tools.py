@@ -31,6 +31,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -266,6 +267,40 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _connect_viewer(viewer: subprocess.Popen, log: Any, url: str, cmd: list[str], renderer: str,
+                    deadline: float) -> Any:
+    """rerun's ViewerClient of the headless `viewer` once it answers at `url`; RerunToolError if it
+    stops or does not answer by `deadline` (monotonic s), with what it logged."""
+    from rerun.experimental import ViewerClient
+
+    while True:
+        if viewer.poll() is not None or time.monotonic() > deadline:
+            log.seek(0)
+            text = log.read().decode(errors="replace")
+            if "No graphics adapter was found" in text:
+                raise RerunToolError(f"the headless viewer found no {renderer} adapter: install Mesa's "
+                                     "software driver (Debian/Ubuntu: apt-get install mesa-vulkan-drivers)")
+            raise RerunToolError(f"headless viewer did not start ({' '.join(cmd)}):\n" + text[-3000:])
+        try:
+            client = ViewerClient.connect(url)
+            client.get_state()
+            return client
+        except Exception:
+            time.sleep(0.2)
+
+
+def _loaded_end(client: Any, rrd: Path, deadline: float, timeout: float) -> float:
+    """Wait until the viewer has loaded `rrd`; the end of its TIMELINE [s]."""
+    while True:
+        state = client.get_state()
+        lines = [tl for r in state.recordings for tl in r.timelines if tl.name == TIMELINE and tl.end is not None]
+        if not state.loading and lines:
+            return max(tl.end for tl in lines) / 1e9
+        if time.monotonic() > deadline:
+            raise RerunToolError(f"the viewer did not finish loading {rrd} in {timeout} s")
+        time.sleep(0.2)
+
+
 def screenshot(rrd: str | Path, png: str | Path, size: str = "2000x1150",
                renderer: str = "vulkan", at: float | None = None, timeout: float = 120.0,
                settle: float = 2.0) -> Path:
@@ -276,8 +311,6 @@ def screenshot(rrd: str | Path, png: str | Path, size: str = "2000x1150",
     Debian's mesa-vulkan-drivers), started here with its gRPC server on 127.0.0.1 and a free
     port, and driven through rerun's ViewerClient (open, wait for the load, set the time,
     save_screenshot); it is stopped when done. Returns the PNG path."""
-    from rerun.experimental import ViewerClient
-
     rrd, png = Path(rrd).resolve(), Path(png).resolve()
     if not rrd.is_file():
         raise RerunToolError(f"no such .rrd: {rrd}")
@@ -290,32 +323,9 @@ def screenshot(rrd: str | Path, png: str | Path, size: str = "2000x1150",
         viewer = subprocess.Popen(cmd, env=cli_env(), stdout=log, stderr=subprocess.STDOUT)
         try:
             deadline = time.monotonic() + timeout
-            client = None
-            while client is None:
-                if viewer.poll() is not None or time.monotonic() > deadline:
-                    log.seek(0)
-                    text = log.read().decode(errors="replace")
-                    if "No graphics adapter was found" in text:
-                        raise RerunToolError(f"the headless viewer found no {renderer} adapter: install Mesa's "
-                                             "software driver (Debian/Ubuntu: apt-get install mesa-vulkan-drivers)")
-                    raise RerunToolError(f"headless viewer did not start ({' '.join(cmd)}):\n" + text[-3000:])
-                try:
-                    client = ViewerClient.connect(url)
-                    client.get_state()
-                except Exception:
-                    client = None
-                    time.sleep(0.2)
+            client = _connect_viewer(viewer, log, url, cmd, renderer, deadline)
             client.open(str(rrd))
-            while True:
-                state = client.get_state()
-                lines = [tl for r in state.recordings for tl in r.timelines
-                         if tl.name == TIMELINE and tl.end is not None]
-                if not state.loading and lines:
-                    break
-                if time.monotonic() > deadline:
-                    raise RerunToolError(f"the viewer did not finish loading {rrd} in {timeout} s")
-                time.sleep(0.2)
-            end = max(tl.end for tl in lines) / 1e9
+            end = _loaded_end(client, rrd, deadline, timeout)
             client.set_time(TIMELINE, duration=end if at is None else at, play_state="paused")
             time.sleep(settle)  # let the views fetch and paint
             client.save_screenshot(str(png))

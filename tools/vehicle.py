@@ -175,6 +175,45 @@ def prepare(args: argparse.Namespace) -> Path:
     return state_dir
 
 
+def _start_vehicle(fleet: Fleet, args: argparse.Namespace, scenario_path: Path, state_dir: Path,
+                   connections: list[str]) -> str | None:
+    """The hub (unless another bus is given), the plant and the autopilot; the hub's URL."""
+    url = None
+    if uses_hub(args):
+        url = args.can_channel or start_hub(fleet)
+    fleet.start("plant", node_args("plant.process", scenario_path, args, url))
+    vehicle = ["--identity", args.identity, "--sysid", str(args.sysid), "--home", args.home,
+               "--state-dir", str(state_dir), *[f"--mavlink={c}" for c in connections],
+               *[f"--param={text}" for text in args.param], *args.autopilot_arg]  # checked in prepare()
+    fleet.start("autopilot", node_args("autopilot.process", scenario_path, args, url) + vehicle)
+    return url
+
+
+def _up_lines(args: argparse.Namespace, url: str | None, state_dir: Path, connections: list[str]) -> list[str]:
+    clock = "lockstep (simulated time runs while armed)" if args.lockstep else f"real time x{args.speedup:g}"
+    return [
+        f"{PROG}: vehicle up: identity {args.identity}, sysid {args.sysid}, home {args.home}, {clock}",
+        f"  CAN:             {url or args.can_interface} {'' if url else args.can_channel or ''}".rstrip(),
+        f"  state dir:       {state_dir} (mission and parameters, kept across restarts)",
+        f"  run folder:      {args.run_dir} (logs, CSVs, autopilot.tlog, Rerun)",
+        *client_lines(connections),
+        "Ctrl-C stops it."]
+
+
+def _serve(fleet: Fleet, stop: StopFlag) -> int:
+    """Keep the vehicle up until Ctrl-C (0) or until a process dies (1, said on stderr)."""
+    while not stop():
+        dead = fleet.dead()
+        if dead:
+            time.sleep(0.3)  # a Ctrl-C reaches the children too: let ours arrive first
+            if stop():
+                break
+            print(f"{PROG}: {death_report(dead[0])}", file=sys.stderr, flush=True)
+            return 1
+        time.sleep(0.1)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
@@ -191,39 +230,15 @@ def main(argv: list[str] | None = None) -> int:
     args.duration, args.recording_id = None, None if args.no_rerun else new_recording_id()
     stop = StopFlag()
     fleet = Fleet(args.run_dir)
-    result = 0
     try:
-        url = None
-        if uses_hub(args):
-            url = args.can_channel or start_hub(fleet)
-        fleet.start("plant", node_args("plant.process", scenario_path, args, url))
-        vehicle = ["--identity", args.identity, "--sysid", str(args.sysid), "--home", args.home,
-                   "--state-dir", str(state_dir), *[f"--mavlink={c}" for c in connections],
-                   *[f"--param={text}" for text in args.param], *args.autopilot_arg]  # checked in prepare()
-        fleet.start("autopilot", node_args("autopilot.process", scenario_path, args, url) + vehicle)
+        url = _start_vehicle(fleet, args, scenario_path, state_dir, connections)
         problem = wait_until_up(fleet, ("plant", "autopilot"), args.start_timeout, stop)
         if problem is not None:
             print(f"{PROG}: {problem}", file=sys.stderr, flush=True)
             return 1
         if not stop():
-            clock = "lockstep (simulated time runs while armed)" if args.lockstep else f"real time x{args.speedup:g}"
-            print("\n".join([
-                f"{PROG}: vehicle up: identity {args.identity}, sysid {args.sysid}, home {args.home}, {clock}",
-                f"  CAN:             {url or args.can_interface} {'' if url else args.can_channel or ''}".rstrip(),
-                f"  state dir:       {state_dir} (mission and parameters, kept across restarts)",
-                f"  run folder:      {args.run_dir} (logs, CSVs, autopilot.tlog, Rerun)",
-                *client_lines(connections),
-                "Ctrl-C stops it."]), flush=True)
-        while not stop():
-            dead = fleet.dead()
-            if dead:
-                time.sleep(0.3)  # a Ctrl-C reaches the children too: let ours arrive first
-                if stop():
-                    break
-                print(f"{PROG}: {death_report(dead[0])}", file=sys.stderr, flush=True)
-                result = 1
-                break
-            time.sleep(0.1)
+            print("\n".join(_up_lines(args, url, state_dir, connections)), flush=True)
+        result = _serve(fleet, stop)
     except RuntimeError as exc:  # the hub did not start
         print(f"{PROG}: {exc}", file=sys.stderr)
         result = 1
@@ -239,7 +254,6 @@ def main(argv: list[str] | None = None) -> int:
     if recording is not None:
         print(f"wrote {recording} (open it with: rerun {recording})")
     return result
-
 
 if __name__ == "__main__":
     raise SystemExit(main())
