@@ -14,7 +14,7 @@ from pathlib import Path
 import can
 import pytest
 
-from tests.test_can_bus import child_env, free_port
+from tests.can_support import child_env, free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = child_env()

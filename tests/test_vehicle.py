@@ -14,7 +14,7 @@ import pytest
 from pymavlink import mavutil
 
 from autopilot.param_store import ParamStore
-from tests.test_can_bus import child_env
+from tests.can_support import child_env
 from tools.demo import free_udp_port
 from tools.gcs import GroundStation, read_mission, same_item
 

@@ -1,0 +1,138 @@
+"""The websocket ends of a hub connection (`link.can.websocket`): masking and buffered reading give
+the bytes and frames python-can-remote writes and reads, however the bytes arrive."""
+
+from __future__ import annotations
+
+import os
+import socket
+import threading
+
+import pytest
+
+from link.can.bus import open_bus
+from link.can.contract import encode_state
+from link.can.hub import Hub
+from tests.can_support import STATE, clean_settings_fixture, hub_fixture, recv_all  # noqa: F401 (registers the fixtures hub and clean_can_settings, autouse)
+
+
+@pytest.mark.parametrize("length", [0, 1, 3, 4, 79, 125, 126, 300, 65535, 70000])
+def test_the_client_websocket_masks_frames_that_python_can_remote_reads_back_unchanged(length: int) -> None:
+    from can_remote.websocket import WebSocket
+
+    from link.can.websocket import MaskingWebSocket
+
+    near, far = socket.socketpair()
+    try:
+        sender = MaskingWebSocket(None, "can.binary+json.v1", sock=near)
+        sender.mask = True
+        reader = WebSocket(None, "can.binary+json.v1", sock=far)  # python-can-remote's own server side
+        payload = bytearray(os.urandom(length))
+        for _ in range(2):  # a fresh masking key each time, the same payload read back
+            writer = threading.Thread(target=sender.send, args=(payload,), daemon=True)  # may exceed the buffer
+            writer.start()
+            assert reader.read() == payload
+            writer.join(5.0)
+    finally:
+        near.close()
+        far.close()
+
+
+def test_a_remote_bus_sends_through_the_cheaper_masking_and_the_hub_relays_it(hub: Hub) -> None:
+    from link.can.websocket import MaskingWebSocket
+
+    sender, receiver = open_bus(channel=hub.url), open_bus(channel=hub.url)
+    try:
+        assert type(sender._inner.remote_protocol._ws) is MaskingWebSocket  # type: ignore[union-attr]
+        (frame,) = encode_state("fd", 4, 0.08, STATE)
+        assert sender.send(frame)
+        assert bytes(recv_all(receiver, 1)[0].data) == bytes(frame.data)
+    finally:
+        sender.shutdown()
+        receiver.shutdown()
+
+
+class _CountingSocket:
+    """A real socket that counts the reads made on it (select sees its file descriptor)."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock, self.reads = sock, 0
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def recv(self, size: int) -> bytes:
+        self.reads += 1
+        return self.sock.recv(size)
+
+    def recv_into(self, buffer, size: int = 0) -> int:
+        self.reads += 1
+        return self.sock.recv_into(buffer, size)
+
+
+def _server_frames(payloads: list[bytearray]) -> bytes:
+    """The bytes python-can-remote's own server websocket writes for `payloads`."""
+    from can_remote.websocket import WebSocket
+
+    near, far = socket.socketpair()
+    try:
+        writer = WebSocket(None, "can.binary+json.v1", sock=near)
+        for payload in payloads:
+            writer.send(payload)
+        near.shutdown(socket.SHUT_WR)
+        return b"".join(iter(lambda: far.recv(65536), b""))
+    finally:
+        near.close()
+        far.close()
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 100, 65536])
+def test_the_client_websocket_reads_frames_however_the_bytes_arrive(chunk: int) -> None:
+    """Buffered reading (link.can.websocket.BufferedReading): frames split across reads or several in
+    one read come out whole and in order, and a frame already in the buffer is reported ready."""
+    from link.can.websocket import client_websocket
+
+    payloads = [bytearray(os.urandom(n)) for n in (79, 0, 47, 126, 300, 79)]
+    wire = _server_frames(payloads)
+    near, far = socket.socketpair()
+    try:
+        def write() -> None:
+            for i in range(0, len(wire), chunk):
+                far.sendall(wire[i:i + chunk])
+
+        writer = threading.Thread(target=write, daemon=True)
+        writer.start()
+        reader = client_websocket(near)
+        assert [reader.read() for _ in payloads] == payloads
+        writer.join(5.0)
+    finally:
+        near.close()
+        far.close()
+
+
+def test_frames_that_arrived_together_are_read_with_one_socket_read() -> None:
+    """One recv for the frames waiting, not two or three per frame (python-can-remote 0.3.0),
+    on the client's side and on the hub's; `wait` says a buffered frame is ready although the
+    socket itself is empty."""
+    from link.can.websocket import client_websocket, hub_websocket
+
+    payloads = [bytearray(os.urandom(n)) for n in (79, 47, 79, 20)]
+    near, far = socket.socketpair()
+    try:
+        counted = _CountingSocket(near)
+        reader = client_websocket(counted)  # type: ignore[arg-type]
+        far.sendall(_server_frames(payloads))
+        assert reader.wait(1.0)
+        assert reader.read() == payloads[0]
+        assert reader.wait(0.0) and reader.read() == payloads[1]
+        assert [reader.read(), reader.read()] == payloads[2:]
+        assert counted.reads == 1
+        assert not reader.wait(0.0)
+        hub_side, client_side = _CountingSocket(far), client_websocket(near)
+        hub_reader = hub_websocket(hub_side)  # type: ignore[arg-type]
+        for payload in payloads:  # masked, as a client sends
+            client_side.send(payload)
+        assert [hub_reader.read() for _ in payloads] == payloads
+        assert hub_side.reads == 1
+    finally:
+        near.close()
+        far.close()
