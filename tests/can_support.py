@@ -7,6 +7,8 @@ from __future__ import annotations
 import os
 import re
 import socket
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -74,3 +76,10 @@ def listening_addresses(port: int) -> set[str]:
                     else:
                         found.add(address)
     return found
+
+
+def python_child(*argv: str, cwd: Path = ROOT, stderr: int | None = None) -> subprocess.Popen[str]:
+    """``python argv...`` with this checkout on its path, its stdout a text pipe (``stderr``: e.g.
+    ``subprocess.STDOUT`` or ``subprocess.PIPE``; None: inherited)."""
+    return subprocess.Popen([sys.executable, *argv], stdout=subprocess.PIPE, stderr=stderr, text=True,
+                            env=child_env(), cwd=cwd)

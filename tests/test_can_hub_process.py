@@ -21,18 +21,13 @@ from tests.can_support import (
     child_env,
     clean_settings_fixture,  # noqa: F401 (registers the fixtures clean_can_settings, autouse)
     listening_addresses,
+    python_child,
     recv_all,
 )
 
 
 def test_hub_as_a_process_prints_its_url_and_listens_on_loopback_only() -> None:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "tools.hub", "--port", "0"],
-        stdout=subprocess.PIPE,
-        text=True,
-        env=child_env(),
-        cwd=ROOT,
-    )
+    proc = python_child("-m", "tools.hub", "--port", "0")
     try:
         assert proc.stdout is not None
         line = proc.stdout.readline().strip()
@@ -57,14 +52,7 @@ def test_hub_as_a_process_prints_its_url_and_listens_on_loopback_only() -> None:
 
 
 def start_hub_process(port: int = 0) -> tuple[subprocess.Popen[str], str]:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "tools.hub", "--port", str(port)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=child_env(),
-        cwd=ROOT,
-    )
+    proc = python_child("-m", "tools.hub", "--port", str(port), stderr=subprocess.PIPE)
     assert proc.stdout is not None
     line = proc.stdout.readline().strip()
     match = URL_LINE.match(line)

@@ -19,7 +19,7 @@ from link.can.bus import open_bus
 from link.can.contract import encode_actuator, encode_state, encode_status
 from link.can.decoder import Decoder
 from link.can.hub import Hub
-from tests.can_support import ROOT, STATE, child_env, clean_settings_fixture, hub_fixture, recv_all  # noqa: F401 (registers the fixtures hub and clean_can_settings, autouse)
+from tests.can_support import ROOT, STATE, child_env, clean_settings_fixture, hub_fixture, python_child, recv_all  # noqa: F401 (registers the fixtures hub and clean_can_settings, autouse)
 
 
 def test_can_logger_api_records_hub_traffic_to_blf_readable_with_cantools(hub: Hub, tmp_path: Path) -> None:
@@ -45,14 +45,8 @@ def test_can_logger_api_records_hub_traffic_to_blf_readable_with_cantools(hub: H
 
 def test_python_can_logger_on_the_hub_and_cantools_decode_show_physical_values(hub: Hub, tmp_path: Path) -> None:
     log_path = tmp_path / "run.log"
-    logger = subprocess.Popen(
-        [sys.executable, "-m", "can.logger", "-i", "remote", "-c", hub.url, "-f", str(log_path)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env=child_env(),
-        cwd=tmp_path,
-    )
+    logger = python_child("-m", "can.logger", "-i", "remote", "-c", hub.url, "-f", str(log_path), cwd=tmp_path,
+                          stderr=subprocess.STDOUT)
     try:
         assert logger.stdout is not None
         assert logger.stdout.readline().startswith("Connected to RemoteBus")

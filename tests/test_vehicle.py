@@ -75,42 +75,30 @@ def alive(pid: int) -> bool:
     return Path(f"/proc/{pid}").exists() and "zombie" not in Path(f"/proc/{pid}/status").read_text()
 
 
-def test_the_vehicle_stays_up_is_flown_stops_on_ctrl_c_and_keeps_its_mission_across_a_restart(tmp_path) -> None:
-    state = tmp_path / "state"
-    first = Vehicle(tmp_path, state, "first", "--param", "NAV_SPEED=4.0")
+def fly_first_leg(gcs_port: int, items: list) -> None:
+    """Upload `items` through a ground station on `gcs_port`, arm, start: the vehicle moves 10 m."""
+    gcs = GroundStation(f"udpin:127.0.0.1:{gcs_port}", printer=lambda _text: None)
     try:
-        first.wait_up()
-        text = "\n".join(first.lines)
-        assert f"mavproxy.py --master=udpin:127.0.0.1:{first.gcs_port}" in text
-        assert f'udpin://127.0.0.1:{first.gcs_port}' in text  # MAVSDK
-        assert "QGroundControl" in text and str(state) in text
-        children = first.children()
-        assert len(children) == 3  # hub, plant, autopilot
-        gcs = GroundStation(f"udpin:127.0.0.1:{first.gcs_port}", printer=lambda _text: None)
-        try:
-            gcs.wait_heartbeat(30.0)
-            items = read_mission(MISSION)
-            gcs.upload(items)
-            gcs.arm()
-            gcs.start_mission()
-            start = gcs.recv(["LOCAL_POSITION_NED"], 5.0)
-            deadline = time.monotonic() + 20.0
-            moved = 0.0
-            while time.monotonic() < deadline and moved < 10.0:
-                msg = gcs.recv(["LOCAL_POSITION_NED"], 1.0)
-                if msg is not None:
-                    moved = ((msg.x - start.x) ** 2 + (msg.y - start.y) ** 2) ** 0.5
-            assert moved >= 10.0, "the vehicle did not fly the mission's first leg"
-        finally:
-            gcs.close()
-        code, out, err = first.interrupt()
-        assert code == 0, err
-        assert "stopped (SIGINT)" in out and not [pid for pid in children if alive(pid)]
-        assert f"wrote {first.run_dir / 'autopilot.tlog'}" in out
+        gcs.wait_heartbeat(30.0)
+        gcs.upload(items)
+        gcs.arm()
+        gcs.start_mission()
+        start = gcs.recv(["LOCAL_POSITION_NED"], 5.0)
+        deadline = time.monotonic() + 20.0
+        moved = 0.0
+        while time.monotonic() < deadline and moved < 10.0:
+            msg = gcs.recv(["LOCAL_POSITION_NED"], 1.0)
+            if msg is not None:
+                moved = ((msg.x - start.x) ** 2 + (msg.y - start.y) ** 2) ** 0.5
+        assert moved >= 10.0, "the vehicle did not fly the mission's first leg"
     finally:
-        first.stop()
+        gcs.close()
 
-    tlog = mavutil.mavlink_connection(str(first.run_dir / "autopilot.tlog"))
+
+def assert_tlog_holds_the_upload_and_the_flight(path: Path) -> None:
+    """autopilot.tlog: the mission as the ground station uploaded it, and positions of a vehicle
+    that flew more than 5 m, stamped with wall-clock UNIX time in order."""
+    tlog = mavutil.mavlink_connection(str(path))
     uploaded, positions = {}, []
     while (msg := tlog.recv_match(type=["MISSION_ITEM_INT", "GLOBAL_POSITION_INT"])) is not None:
         if msg.get_type() == "MISSION_ITEM_INT" and msg.get_srcSystem() == 255:
@@ -123,6 +111,28 @@ def test_the_vehicle_stays_up_is_flown_stops_on_ctrl_c_and_keeps_its_mission_acr
     assert len(positions) > 3 and abs(lat1 - lat0) + abs(lon1 - lon0) > 500  # 1e-7 deg: it flew > 5 m
     stamps = [p[3] for p in positions]
     assert stamps == sorted(stamps) and abs(stamps[-1] - time.time()) < 600  # wall-clock UNIX time
+
+
+def test_the_vehicle_stays_up_is_flown_stops_on_ctrl_c_and_keeps_its_mission_across_a_restart(tmp_path) -> None:
+    state = tmp_path / "state"
+    items = read_mission(MISSION)
+    first = Vehicle(tmp_path, state, "first", "--param", "NAV_SPEED=4.0")
+    try:
+        first.wait_up()
+        text = "\n".join(first.lines)
+        assert f"mavproxy.py --master=udpin:127.0.0.1:{first.gcs_port}" in text
+        assert f'udpin://127.0.0.1:{first.gcs_port}' in text  # MAVSDK
+        assert "QGroundControl" in text and str(state) in text
+        children = first.children()
+        assert len(children) == 3  # hub, plant, autopilot
+        fly_first_leg(first.gcs_port, items)
+        code, out, err = first.interrupt()
+        assert code == 0, err
+        assert "stopped (SIGINT)" in out and not [pid for pid in children if alive(pid)]
+        assert f"wrote {first.run_dir / 'autopilot.tlog'}" in out
+    finally:
+        first.stop()
+    assert_tlog_holds_the_upload_and_the_flight(first.run_dir / "autopilot.tlog")
 
     extra_port = free_udp_port()
     second = Vehicle(tmp_path, state, "second", "--out", f"127.0.0.1:{extra_port}")
