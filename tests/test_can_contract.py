@@ -409,3 +409,21 @@ def test_snapshots_encode_to_the_bytes_of_cantools_strict_encoding() -> None:
     beyond = command.get_signal_by_name("tau_u").maximum * 1.01
     with pytest.raises(ValueError, match="outside the DBC range"):
         cc.encode_actuator("fd", 1, 0.0, beyond, 0.0, 0.0)
+
+
+def test_classic_parts_encode_to_the_bytes_of_cantools_strict_encoding() -> None:
+    """Classic parts skip cantools' scaling too (all their signals have scale 1, offset 0; the part
+    index is given as a number, not as its VAL_ label): each part's bytes are those strict gives."""
+    counter, t = 0x12_345678, 12.5
+    sent = {
+        "NavigationStateClassic": (encode_state("classic", counter, t, STATE), dict(zip(cc.STATE_FIELDS, STATE))),
+        "ActuatorCommandClassic": (encode_actuator("classic", counter, t, 1.0, -2.0, 3.0, flags=5),
+                                   {"tau_u": 1.0, "tau_q": -2.0, "tau_r": 3.0, "flags": 5}),
+    }
+    for name, (parts, values) in sent.items():
+        message = cc.database().get_message_by_name(name)
+        values = {**values, "t": t, "counter_hi": counter >> 24}
+        assert len(parts) == len(cc.classic_parts(name))
+        for index, (part, payload) in enumerate(zip(parts, cc.classic_parts(name))):
+            signals = {"part": index, "counter_lo": counter & 0xFFFFFF, **{k: values[k] for k in payload}}
+            assert bytes(part.data) == message.encode(signals, padding=False, strict=True), (name, index)
