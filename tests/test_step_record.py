@@ -17,7 +17,8 @@ from autopilot.node import AutopilotNode
 from autopilot.path import Line, PathSequence
 from autopilot.path_follower import PathFollower
 from autopilot.record import COLUMNS, step_row
-from link.can.contract import ActuatorFrame, Decoder, encode_state
+from link.can.contract import ActuatorFrame, encode_state
+from link.can.decoder import Decoder
 from link.wire import VehicleState, Wrench
 from plant.disturbance import NoProfile
 from plant.node import published_values

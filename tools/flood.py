@@ -47,7 +47,7 @@ the vehicle must refuse (and answer where the protocol answers), never obey:
   must be ignored (R11.3).
 
 CAN categories (`CAN_CATEGORIES`), every one rejected by the receivers' decoders
-(`link.can.contract.Decoder`): ``unknown_id`` (ids outside the contract, 11 and 29 bit),
+(`link.can.decoder.Decoder`): ``unknown_id`` (ids outside the contract, 11 and 29 bit),
 ``truncated_state`` / ``truncated_actuator`` (FD frames shorter than the DBC length),
 ``nan_state`` / ``inf_actuator`` (non-finite values), ``out_of_range_state``,
 ``wrong_profile`` (classic parts on the FD profile), ``fd_flag`` (an FD message sent as a
