@@ -1,31 +1,23 @@
-"""What each mode does to the vehicle: the brain between MAVLink and the control loop.
+"""The brain between MAVLink and the control loop: mission progress, and dispatch to the mode.
 
 `MissionBrain` owns the `Controller` and reacts to what a ground station asks through
-`MavlinkVehicle` (see its module for the event model). Per mode, while armed:
-- AUTO: fly the mission's legs (`autopilot.mission.build_plan`) with the paper's guidance and
-  fuzzy control, one leg at a time; MISSION_CURRENT follows the leg being flown and
-  MISSION_ITEM_REACHED is sent as each item completes; a hold time (NAV_DELAY, waypoint p1) is
-  spent loitering. At the end the vehicle reports the mission complete and leaves AUTO.
-- ALT_HOLD, STABILIZE: keep depth and heading: a straight line from where the mode was entered,
-  along the heading, at that depth (an underactuated AUV cannot hover).
-- POSHOLD, GUIDED: keep position as an AUV can: a circle of `hold_radius` through the vehicle,
-  turning towards its heading, at the current depth.
-- SURFACE: climb along the heading at no more than `surface_climb` to depth 0, then stay there.
-- MANUAL (pilot input only, as ArduSub): zero forces unless MANUAL_CONTROL is fresh:
-  x -> tau_u, z (500 neutral) -> tau_q, r -> tau_r, each scaled to its saturation limit and
-  saturated there.
-Flight envelope (autopilot/recovery.py): in every mode a pitch beyond RCV_PITCH is the
-"attitude" condition; armed and not in MANUAL, the vehicle flies the recovery law until it is
-level, calm and at speed, then the mode resumes from where the vehicle is. A mission that cannot
-be flown says so: an item passed far from its end (WARNING), a vehicle that cannot make headway
-(the "mission" condition). Conditions (`condition`) are what HEARTBEAT, SYS_STATUS and STATUSTEXT
-report (MavlinkVehicle.set_condition, docs/health.md); arming starts the law afresh.
-Failsafes (parameters in the one table, announced as the "failsafe" condition, shown in HEARTBEAT
-as MAV_STATE_CRITICAL): ground-station heartbeat lost for FS_GCS_TIMEOUT after one was seen ->
-FS_GCS_ACTION (warn, hold depth, surface, disarm); deeper than FS_MAX_DEPTH or closer than
-FS_MIN_ALT to the seabed -> SURFACE; navigation state lost -> zero forces (autopilot.node). At
-the end of a mission MIS_END_ACTION says: loiter on the last helix at its final depth, hold depth
-and heading, or surface.
+`MavlinkVehicle` (see its module for the event model). The vehicle owns armed and the mode; the
+brain reads them there (`vehicle.armed`, `vehicle.mode`) and, every control period while armed,
+steps the vehicle's mode: one instance of its class (autopilot/modes/flight.py, `MODE_CLASSES`),
+made when the vehicle enters the mode, which says what the mode does and its rules.
+The brain keeps the mission progress that AUTO flies: the legs of the plan
+(`autopilot.mission.build_plan`) one at a time; MISSION_CURRENT follows the leg being flown and
+MISSION_ITEM_REACHED is sent as each item completes; a hold time (NAV_DELAY, waypoint p1) is spent
+loitering. At the end the vehicle reports the mission complete and leaves AUTO, and
+MIS_END_ACTION says: loiter on the last helix at its final depth, hold depth and heading, or
+surface. A mission that cannot be flown says so: an item passed far from its end (WARNING), a
+vehicle that cannot make headway (the "mission" condition).
+Failsafes and watches (autopilot/failsafes.py) ask the vehicle for mode changes: ground station
+lost, too deep or too close to the seabed, and the flight envelope (autopilot/recovery.py): in
+every mode a pitch beyond RCV_PITCH is the "attitude" condition; armed and in a controlled mode
+(not MANUAL), the vehicle flies the recovery law until it is level, calm and at speed, then the
+mode resumes from where the vehicle is. Conditions (`condition`) are what HEARTBEAT, SYS_STATUS
+and STATUSTEXT report (MavlinkVehicle.set_condition, docs/health.md); arming starts the law afresh.
 Disarmed, every force is zero. In lockstep the node does not advance the plant while disarmed,
 so a run's simulated time starts when the vehicle is armed (deterministic runs).
 """
@@ -38,7 +30,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.control import NAN_GUIDANCE, Controller, ControlOutput, saturate
+from autopilot.control import NAN_GUIDANCE, Controller, ControlOutput
+from autopilot.failsafes import Failsafes
 from autopilot.mavlink_vehicle import (
     ArmedChanged,
     ManualInput,
@@ -49,19 +42,18 @@ from autopilot.mavlink_vehicle import (
     SpeedChange,
     TelemetrySnapshot,
 )
-from autopilot.mission import FS_ACTIONS, Leg, MissionPlan
+from autopilot.mission import Leg, MissionPlan
 from autopilot.mission_protocol import CurrentItemSet
 from autopilot.modes import Mode
-from autopilot.path import Helix, Line, PathSequence, Segment
+from autopilot.modes.flight import MANUAL_TIMEOUT, MODE_CLASSES, FlightMode, Stick, flight_mode
+from autopilot.modes.paths import end_loiter, hold_circle
+from autopilot.path import Helix, PathSequence, Segment
 from autopilot.recovery import AttitudeGuard, recovery_wrench
 from link.wire import ZERO_WRENCH, VehicleState, Wrench
 
 log = logging.getLogger("autopilot")
 
-MANUAL_TIMEOUT = 1.0  # s of wall clock after which MANUAL_CONTROL input is stale
 MISS_DISTANCE = 10.0  # m: an item passed farther than this (or WP_RADIUS) is reported (_say_how_far)
-PROGRESS_WINDOW = 20.0  # s of flight over which mission progress is judged (_watch_progress)
-PROGRESS_FRACTION = 0.25  # of U_d: slower progress along the path is reported
 
 
 @dataclass
@@ -71,36 +63,9 @@ class _Hold:
     until: float
 
 
-def hold_circle(state: VehicleState, radius: float) -> Helix:
-    """A level circle through the vehicle, tangent to its heading, turning clockwise."""
-    # centre to the right of the heading; the vehicle sits at angle psi - pi/2 seen from it
-    cx = state.x + radius * math.cos(state.psi + math.pi / 2)
-    cy = state.y + radius * math.sin(state.psi + math.pi / 2)
-    return Helix(cx, cy, radius, True, state.psi - math.pi / 2, state.z, 0.0)
-
-
-def heading_line(state: VehicleState, depth: float | None = None, length: float = 1000.0) -> Line:
-    """A line from the vehicle along its heading at `depth` (default: its own), extended."""
-    z = state.z if depth is None else depth
-    start = (state.x, state.y, z)
-    end = (state.x + length * math.cos(state.psi), state.y + length * math.sin(state.psi), z)
-    return Line(start, end, extend=True)
-
-
-def surface_path(state: VehicleState, max_climb: float) -> PathSequence:
-    """Climb along the heading at most `max_climb` [rad] to depth 0, then stay at the surface."""
-    if state.z <= 0.5:
-        return PathSequence((heading_line(state, 0.0),))
-    run = state.z / math.tan(max_climb)
-    top = (state.x + run * math.cos(state.psi), state.y + run * math.sin(state.psi), 0.0)
-    climb = Line((state.x, state.y, state.z), top)
-    level = Line(top, (top[0] + 1000.0 * math.cos(state.psi), top[1] + 1000.0 * math.sin(state.psi), 0.0),
-                 extend=True)
-    return PathSequence((climb, level))
-
-
 class MissionBrain:
-    """The Brain of the autopilot process when a ground station flies it (module docstring)."""
+    """The Brain of the autopilot process when a ground station flies it (module docstring), and
+    the `Pilot` its modes fly with (autopilot/modes/flight.py)."""
 
     def __init__(self, vehicle: MavlinkVehicle, controller: Controller, hold_radius: float = 20.0,
                  surface_climb: float = math.radians(15.0)) -> None:
@@ -108,22 +73,17 @@ class MissionBrain:
         self.controller = controller
         self.hold_radius = hold_radius
         self.surface_climb = surface_climb
-        self.mode = vehicle.mode
         self.state: VehicleState | None = None
         self.t = 0.0
         self.plan: MissionPlan | None = None
         self.leg_index = 0
         self.hold: _Hold | None = None
-        self.behaviour: PathSequence | None = None  # the path of a hold/surface mode
+        self.flying: FlightMode | None = None  # the vehicle's mode, as entered; None: enter it at the next step
         self.manual: ManualInput | None = None
         self.speed_override: float | None = None
-        self.last_output: ControlOutput | None = None
         self.telemetry = None  # a RerunTelemetry, set by the process when Rerun is on
-        self.failsafe = ""  # the active failsafe, shown in HEARTBEAT and SYS_STATUS
-        self._gcs_lost = False
+        self.failsafes = Failsafes(vehicle, self.condition)
         self._end_loiter: Helix | None = None
-        self.guard = AttitudeGuard()
-        self._progress: tuple[float, float, Leg] | None = None  # (t, w, leg) at the window's start
 
     # ---------------------------------------------------------------- Brain protocol
     @property
@@ -131,15 +91,25 @@ class MissionBrain:
         return self.vehicle.armed
 
     @property
+    def mode(self) -> Mode:
+        """The vehicle's mode (the vehicle owns it; the brain flies it)."""
+        return self.vehicle.mode
+
+    @property
+    def guard(self) -> AttitudeGuard:
+        return self.failsafes.guard
+
+    @property
     def current_item(self) -> int:
         """The mission item being flown in AUTO, else -1."""
-        leg = self._leg() if self.mode is Mode.AUTO else None
+        leg = self._leg() if self.vehicle.mode is Mode.AUTO else None
         return leg.seq if leg is not None else -1
 
     def poll(self, now: float) -> None:
         for event in self.vehicle.poll(now):
             self._on_event(event, now)
-        self._check_gcs(now)
+        if self.failsafes.check_gcs(now):
+            self._forget_mode()
 
     def idle(self, seconds: float) -> None:
         """The loop's idle time until its next tick: serve MAVLink as it arrives (a mission
@@ -147,36 +117,6 @@ class MissionBrain:
         now = self.vehicle.clock()
         for event in self.vehicle.poll(now, wait=seconds * 0.9):
             self._on_event(event, now)
-
-    # ---------------------------------------------------------------- failsafes
-    def _check_gcs(self, now: float) -> None:
-        """Ground-station heartbeat lost (after one was seen): FS_GCS_ACTION after FS_GCS_TIMEOUT."""
-        seen = self.vehicle.last_gcs_heartbeat
-        if seen is None:
-            return
-        cfg = self.vehicle.params.config()
-        lost = now - seen > cfg.gcs_timeout
-        if lost and not self._gcs_lost:
-            self._gcs_lost = True
-            action = FS_ACTIONS.get(int(cfg.gcs_action), "warn")
-            self._trigger(f"ground station lost for {cfg.gcs_timeout:g} s: {action}", action)
-        elif not lost and self._gcs_lost:
-            self._gcs_lost = False
-            self._clear("ground station back")
-
-    def _check_depth(self, state: VehicleState) -> None:
-        """Deeper than FS_MAX_DEPTH, or closer than FS_MIN_ALT to the seabed: surface."""
-        cfg = self.vehicle.params.config()
-        if state.z > cfg.fs_max_depth:
-            reason = f"depth {state.z:.1f} m beyond FS_MAX_DEPTH {cfg.fs_max_depth:g} m"
-        elif cfg.seabed_depth > 0.0 and cfg.seabed_depth - state.z < cfg.fs_min_altitude:
-            reason = f"altitude {cfg.seabed_depth - state.z:.1f} m below FS_MIN_ALT {cfg.fs_min_altitude:g} m"
-        else:
-            if self.failsafe.startswith(("depth", "altitude")):
-                self._clear("depth back within the failsafe limits")
-            return
-        if self.mode is not Mode.SURFACE:
-            self._trigger(reason + ": surface", "surface")
 
     def condition(self, key: str, severity: int | None, text: str) -> None:
         """A health condition found by the loop or the brain (severity MAV_SEVERITY_*, None when
@@ -190,27 +130,6 @@ class MissionBrain:
             self.vehicle.set_condition(key, severity, text)
         if changed:
             log.log(logging.INFO if severity is None else logging.WARNING, "%s", text)
-
-    def _trigger(self, text: str, action: str) -> None:
-        self.failsafe = text
-        self.condition("failsafe", mavlink.MAV_SEVERITY_CRITICAL, f"failsafe: {text}")
-        if action == "hold depth":
-            self._switch(Mode.ALT_HOLD, text)
-        elif action == "surface":
-            self._switch(Mode.SURFACE, text)
-        elif action == "disarm":
-            self.vehicle.disarm(text)
-
-    def _clear(self, text: str) -> None:
-        self.failsafe = ""
-        self.condition("failsafe", None, text)
-
-    def _switch(self, mode: Mode, reason: str) -> None:
-        """Change mode on the vehicle's own account and act on it from this step on."""
-        if self.vehicle.set_mode(mode, reason):
-            self.mode = mode
-            self.behaviour = None
-            self.plan = None
 
     def plant_lost(self, t: float) -> None:
         """Nothing to do here: the node commands zero forces and announces the loss (the
@@ -232,79 +151,99 @@ class MissionBrain:
     def observe(self, t: float, state: VehicleState) -> None:
         """A state sample that is not acted on (lockstep while disarmed): telemetry only."""
         self.t, self.state = t, state
-        self._watch_attitude(state, controlled=False)
+        self._recovering(state, controlled=False)
         self._telemetry(None, ZERO_WRENCH)
-
-    def _watch_attitude(self, state: VehicleState, controlled: bool) -> bool:
-        """The flight envelope (autopilot/recovery.py): True when this step recovers attitude.
-        A tumble is announced in every mode; only controlled modes (armed, not MANUAL) fly the
-        recovery law, then hand back to the mode from where the vehicle is."""
-        limit = self.controller.gains.recovery_pitch
-        recovering = self.guard.update(state, limit, self.speed_d())
-        if self.guard.entered:
-            action = (f"recovering attitude, then {self.mode.value}" if controlled
-                      else f"{self.mode.value if self.vehicle.armed else 'disarmed'}: no control")
-            self.condition("attitude", mavlink.MAV_SEVERITY_CRITICAL,
-                           f"attitude: pitch {math.degrees(state.theta):.0f} deg beyond RCV_PITCH "
-                           f"{math.degrees(limit):.0f} deg, {action}")
-        elif self.guard.left:
-            self.condition("attitude", None, "attitude: level again" + (
-                f", {self.mode.value} resumes" if controlled else ""))
-            if controlled:
-                self.controller.resume()
-        return recovering and controlled
 
     def step(self, t: float, state: VehicleState, periods: int = 1) -> tuple[Wrench, ControlOutput | None]:
         self.t, self.state = t, state
-        out: ControlOutput | None = None
-        controlled = self.vehicle.armed and self.mode is not Mode.MANUAL
-        if self.plan is None or self.mode is not Mode.AUTO or not self.vehicle.armed:
-            self._mission_moves(None)
-        if self.vehicle.armed:
-            self._check_depth(state)
-        if self._watch_attitude(state, controlled):
-            self._progress = None  # recovery time is not the mission's progress
-            wrench = recovery_wrench(state, self.controller.model, self.controller.gains, self.speed_d())
-            cs = self.controller.state
-            out = ControlOutput(NAN_GUIDANCE, cs.path_index, cs.w, *(math.nan,) * 13, wrench)
-        elif not self.vehicle.armed:
-            wrench = ZERO_WRENCH
-        elif self.mode is Mode.MANUAL:
-            wrench = self._manual_wrench()
-        elif self.mode is Mode.AUTO and self.plan is not None:
-            out = self._fly_mission(t, state, periods)
-            wrench = out.wrench if out is not None else ZERO_WRENCH
+        armed = self.vehicle.armed
+        controlled = armed and MODE_CLASSES[self.vehicle.mode].controlled
+        if self.plan is None or self.vehicle.mode is not Mode.AUTO or not armed:
+            self.failsafes.mission_moves(None)
+        if armed and self.failsafes.check_depth(state):
+            self._forget_mode()
+        if self._recovering(state, controlled):
+            wrench, out = self._recover(state)
+        elif not armed:
+            wrench, out = ZERO_WRENCH, None
         else:
-            if self.behaviour is None:
-                self._enter_behaviour(state)
-            out = self.controller.step(state, self.speed_d(), periods) if self.behaviour is not None else None
-            wrench = out.wrench if out is not None else ZERO_WRENCH
-        self.last_output = out
+            wrench, out = self._flying_mode().step(t, state, self, periods)
         self._telemetry(out, wrench)
         return wrench, out
+
+    # ---------------------------------------------------------------- modes
+    def _flying_mode(self) -> FlightMode:
+        """The vehicle's mode, as this brain flies it (a fresh instance when it changed)."""
+        mode = self.vehicle.mode
+        if self.flying is None or self.flying.mode is not mode:
+            self.flying = flight_mode(mode)
+        return self.flying
+
+    def _forget_mode(self) -> None:
+        """The vehicle changed mode on the brain's request: fly it, from this step on."""
+        self.flying = None
+        self.plan = None
+
+    def _switch(self, mode: Mode, reason: str) -> None:
+        """Ask the vehicle for `mode` on the brain's own account; fly it from this step on."""
+        if self.vehicle.set_mode(mode, reason):
+            self._forget_mode()
+
+    def _recovering(self, state: VehicleState, controlled: bool) -> bool:
+        """The flight envelope (autopilot/failsafes.py): True when this step recovers attitude;
+        the mode's law resumes when the guard lets go."""
+        recovering = self.failsafes.watch_attitude(state, self.controller.gains.recovery_pitch, self.speed_d(),
+                                                   controlled)
+        if self.guard.left and controlled:
+            self.controller.resume()
+        return recovering and controlled
+
+    def _recover(self, state: VehicleState) -> tuple[Wrench, ControlOutput]:
+        """The recovery law (autopilot/recovery.py), with the law's path position kept."""
+        self.failsafes.progress = None  # recovery time is not the mission's progress
+        wrench = recovery_wrench(state, self.controller.model, self.controller.gains, self.speed_d())
+        cs = self.controller.state
+        return wrench, ControlOutput(NAN_GUIDANCE, cs.path_index, cs.w, *(math.nan,) * 13, wrench)
+
+    def speed_d(self) -> float:
+        """The desired resultant speed U_d now: DO_CHANGE_SPEED's, the leg's in AUTO, else NAV_SPEED."""
+        if self.speed_override is not None:
+            return self.speed_override
+        leg = self._leg() if self.vehicle.mode is Mode.AUTO else None
+        return leg.speed if leg is not None else self.controller.gains.speed
+
+    def stick(self) -> Stick | None:
+        """MANUAL_CONTROL x, z, r while fresh (MANUAL_TIMEOUT on the vehicle's clock), else None."""
+        m = self.manual
+        if m is None or self.vehicle.clock() - m.time > MANUAL_TIMEOUT:
+            return None
+        return m.x, m.z, m.r
+
+    def take_end_loiter(self) -> Helix | None:
+        loiter, self._end_loiter = self._end_loiter, None
+        return loiter
 
     # ---------------------------------------------------------------- events
     def _on_event(self, event, now: float) -> None:
         if isinstance(event, ArmedChanged):
             log.info("%s", "armed" if event.armed else "disarmed")
             self.plan = None
-            self.behaviour = None
+            self.flying = None
             self.hold = None
             self._end_loiter = None
             if event.armed:  # a known state: the law starts afresh from where the vehicle is
                 self.controller.reset()
         elif isinstance(event, ModeChanged):
             log.info("mode %s -> %s", event.previous.value, event.mode.value)
-            self.mode = event.mode
             if self.telemetry is not None:
                 self.telemetry.mode(self.t, event.mode.value)
-            self.behaviour = None
+            self.flying = None
             if event.mode is not Mode.AUTO:
                 self.plan = None
         elif isinstance(event, MissionStart):
             self._start_mission(event.first, event.last)
         elif isinstance(event, CurrentItemSet):
-            if self.mode is Mode.AUTO and self.plan is not None:
+            if self.vehicle.mode is Mode.AUTO and self.plan is not None:
                 self._start_mission(event.seq, None)
         elif isinstance(event, SpeedChange):
             self.speed_override = event.speed
@@ -327,7 +266,7 @@ class MissionBrain:
         log.info("mission: %d legs from item %d", len(plan.legs), first)
         self._next_leg()
 
-    # ---------------------------------------------------------------- AUTO
+    # ---------------------------------------------------------------- AUTO: mission progress
     def _leg(self) -> Leg | None:
         if self.plan is None or not 0 <= self.leg_index < len(self.plan.legs):
             return None
@@ -356,10 +295,8 @@ class MissionBrain:
             self._switch(Mode.ALT_HOLD, "mission end")
         elif action == 2:
             self._switch(Mode.SURFACE, "mission end")
-        elif isinstance(last, Helix):
-            phi_end = last.start_angle + (last.w_end if last.clockwise else -last.w_end)
-            self._end_loiter = Helix(last.centre_x, last.centre_y, last.radius, last.clockwise, phi_end,
-                                     last.end_z, 0.0)
+        elif (loiter := end_loiter(last)) is not None:
+            self._end_loiter = loiter
 
     def _begin_hold(self, leg: Leg) -> None:
         if leg.hold > 0.0 and self.state is not None:
@@ -374,33 +311,6 @@ class MissionBrain:
             self.vehicle.item_reached(leg.seq)
         self.hold = None
         self._next_leg()
-
-    def _watch_progress(self, t: float, leg: Leg) -> None:
-        """Eq (10) holds the virtual target back for a vehicle that falls behind, so a vehicle that
-        cannot make headway (a current stronger than it, no thrust left) would stall a mission
-        without a word. Every PROGRESS_WINDOW of flight the target's speed along the path is
-        compared with U_d: under PROGRESS_FRACTION of it, the "mission" condition (WARNING) says so;
-        it clears when the mission moves again."""
-        cs = self.controller.state
-        if self._progress is None or self._progress[2] is not leg:
-            self._progress = (t, cs.w, leg)
-            return
-        t0, w0, _ = self._progress
-        if t - t0 < PROGRESS_WINDOW:
-            return
-        self._progress = (t, cs.w, leg)
-        tangent = self.controller.path.segments[cs.path_index].derivative(cs.w)
-        rate = (cs.w - w0) * math.hypot(*tangent) / (t - t0)
-        if rate < PROGRESS_FRACTION * self.speed_d():
-            self.condition("mission", mavlink.MAV_SEVERITY_WARNING,
-                           f"mission item {leg.seq}: advancing {rate:.2f} m/s along the path, less than "
-                           f"{PROGRESS_FRACTION:.0%} of {self.speed_d():g} m/s: the vehicle cannot make headway")
-        else:
-            self._mission_moves(leg.seq)
-
-    def _mission_moves(self, seq: int | None) -> None:
-        if "mission" in self.vehicle.conditions:
-            self.condition("mission", None, "mission progressing again" if seq is not None else "mission ended")
 
     def _say_how_far(self, leg: Leg) -> None:
         """The virtual target reaches an item's end whatever the vehicle does (eq 10 slows it, it
@@ -417,7 +327,9 @@ class MissionBrain:
                                     f"mission item {leg.seq} passed {miss:.0f} m from its end "
                                     f"(more than {limit:g} m): the vehicle could not follow its path")
 
-    def _fly_mission(self, t: float, state: VehicleState, periods: int = 1) -> ControlOutput | None:
+    def fly_mission(self, t: float, state: VehicleState, periods: int = 1) -> ControlOutput | None:
+        """AUTO with a plan: one step along the current leg; a leg ends when the controller
+        finishes its path (then its hold time, if any, is spent on a circle)."""
         leg = self._leg()
         if leg is None:
             return None
@@ -426,7 +338,7 @@ class MissionBrain:
             if t >= self.hold.until:
                 self._leg_done(leg)
             return out
-        self._watch_progress(t, leg)
+        self.failsafes.watch_progress(t, leg, self.controller, self.speed_d())
         if self.controller.finished:
             if leg.hold > 0.0:
                 self._begin_hold(leg)
@@ -434,48 +346,14 @@ class MissionBrain:
                 self._leg_done(leg)
         return out
 
-    # ---------------------------------------------------------------- other modes
-    def _enter_behaviour(self, state: VehicleState) -> None:
-        if self.mode in (Mode.ALT_HOLD, Mode.STABILIZE):
-            path = PathSequence((heading_line(state),))
-        elif self.mode in (Mode.POSHOLD, Mode.GUIDED):
-            loiter = self._end_loiter or hold_circle(state, self.hold_radius)
-            self._end_loiter = None
-            path = PathSequence((loiter,))
-        elif self.mode is Mode.SURFACE:
-            path = surface_path(state, self.surface_climb)
-        else:  # AUTO without a plan: keep position until a mission is started
-            path = PathSequence((hold_circle(state, self.hold_radius),))
-        self.behaviour = path
-        self.controller.set_path(path)
-
-    def _manual_wrench(self) -> Wrench:
-        m = self.manual
-        if m is None or self.vehicle_time() - m.time > MANUAL_TIMEOUT:
-            return ZERO_WRENCH
-        g = self.controller.gains
-        # MANUAL_CONTROL axes are +-1000 (z 0..1000, 500 neutral) but int16 on the wire: scale,
-        # then saturate, so no input can ask for more than LIM_TAU_*
-        return Wrench(saturate(m.x / 1000.0, 1.0) * g.tau_u_max, saturate((m.z - 500) / 500.0, 1.0) * g.tau_q_max,
-                      saturate(m.r / 1000.0, 1.0) * g.tau_r_max)
-
-    def speed_d(self) -> float:
-        """The desired resultant speed U_d now: DO_CHANGE_SPEED's, the leg's in AUTO, else NAV_SPEED."""
-        if self.speed_override is not None:
-            return self.speed_override
-        leg = self._leg() if self.mode is Mode.AUTO else None
-        return leg.speed if leg is not None else self.controller.gains.speed
-
-    def vehicle_time(self) -> float:
-        return self.vehicle.clock()
-
     # ---------------------------------------------------------------- telemetry
     def _telemetry(self, out: ControlOutput | None, wrench: Wrench) -> None:
         s = self.state
         if s is None:
             return
         values = dict(time=self.t, x=s.x, y=s.y, z=s.z, theta=s.theta, psi=s.psi, u=s.u, v=s.v, w=s.w, q=s.q,
-                      r=s.r, tau_u=wrench.tau_u, tau_q=wrench.tau_q, tau_r=wrench.tau_r, failsafe=self.failsafe)
+                      r=s.r, tau_u=wrench.tau_u, tau_q=wrench.tau_q, tau_r=wrench.tau_r,
+                      failsafe=self.failsafes.active)
         if out is not None and math.isfinite(out.guidance.x_e):
             g = out.guidance
             segment: Segment = self.controller.path.segments[out.path_index]

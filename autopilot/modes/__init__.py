@@ -1,6 +1,8 @@
 """Vehicle modes and how each MAVLink identity encodes them (docs/mavlink-clients.md R1.4, R3).
 
-The autopilot has one set of modes (`Mode`). On the wire they are announced and decoded in the
+The autopilot has one set of modes (`Mode`); what each one does, and its rules, is its class in
+`autopilot.modes.flight` (`MODE_CLASSES`), with the paths the hold modes fly in
+`autopilot.modes.paths`. On the wire they are announced and decoded in the
 layout of the identity chosen at start-up (`Identity`), never guessed from the numbers (R3.2):
 
 * ``ardusub`` (default): HEARTBEAT.autopilot = MAV_AUTOPILOT_ARDUPILOTMEGA, custom_mode = the
@@ -34,7 +36,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 
 class Mode(enum.Enum):
-    """What the control loop does; the loop owns the behaviour of each mode."""
+    """What the control loop does; the behaviour of each is `autopilot.modes.flight.MODE_CLASSES`."""
 
     MANUAL = "MANUAL"
     STABILIZE = "STABILIZE"
