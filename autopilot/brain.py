@@ -54,6 +54,9 @@ from link.wire import ZERO_WRENCH, VehicleState, Wrench
 log = logging.getLogger("autopilot")
 
 MISS_DISTANCE = 10.0  # m: an item passed farther than this (or WP_RADIUS) is reported (_say_how_far)
+#: the mode MIS_END_ACTION (autopilot.mission.END_ACTIONS) asks for; 0 loiters on the last helix in
+#: the vehicle's end-of-mission mode (POSHOLD)
+END_ACTION_MODES: dict[int, Mode] = {1: Mode.ALT_HOLD, 2: Mode.SURFACE}
 
 
 @dataclass
@@ -102,7 +105,7 @@ class MissionBrain:
     @property
     def current_item(self) -> int:
         """The mission item being flown in AUTO, else -1."""
-        leg = self._leg() if self.vehicle.mode is Mode.AUTO else None
+        leg = self._leg() if self._in_mission_mode() else None
         return leg.seq if leg is not None else -1
 
     def poll(self, now: float) -> None:
@@ -158,7 +161,7 @@ class MissionBrain:
         self.t, self.state = t, state
         armed = self.vehicle.armed
         controlled = armed and MODE_CLASSES[self.vehicle.mode].controlled
-        if self.plan is None or self.vehicle.mode is not Mode.AUTO or not armed:
+        if self.plan is None or not self._in_mission_mode() or not armed:
             self.failsafes.mission_moves(None)
         if armed and self.failsafes.check_depth(state):
             self._forget_mode()
@@ -178,6 +181,10 @@ class MissionBrain:
         if self.flying is None or self.flying.mode is not mode:
             self.flying = flight_mode(mode)
         return self.flying
+
+    def _in_mission_mode(self) -> bool:
+        """The vehicle is in a mode that flies the mission (its class requires one: AUTO)."""
+        return MODE_CLASSES[self.vehicle.mode].requires_mission
 
     def _forget_mode(self) -> None:
         """The vehicle changed mode on the brain's request: fly it, from this step on."""
@@ -209,7 +216,7 @@ class MissionBrain:
         """The desired resultant speed U_d now: DO_CHANGE_SPEED's, the leg's in AUTO, else NAV_SPEED."""
         if self.speed_override is not None:
             return self.speed_override
-        leg = self._leg() if self.vehicle.mode is Mode.AUTO else None
+        leg = self._leg() if self._in_mission_mode() else None
         return leg.speed if leg is not None else self.controller.gains.speed
 
     def stick(self) -> Stick | None:
@@ -238,12 +245,12 @@ class MissionBrain:
             if self.telemetry is not None:
                 self.telemetry.mode(self.t, event.mode.value)
             self.flying = None
-            if event.mode is not Mode.AUTO:
+            if not MODE_CLASSES[event.mode].requires_mission:
                 self.plan = None
         elif isinstance(event, MissionStart):
             self._start_mission(event.first, event.last)
         elif isinstance(event, CurrentItemSet):
-            if self.vehicle.mode is Mode.AUTO and self.plan is not None:
+            if self._in_mission_mode() and self.plan is not None:
                 self._start_mission(event.seq, None)
         elif isinstance(event, SpeedChange):
             self.speed_override = event.speed
@@ -290,11 +297,9 @@ class MissionBrain:
 
     def _end_of_mission(self, last: Segment | None) -> None:
         """MIS_END_ACTION: loiter on the last helix (level, at its final depth), hold, or surface."""
-        action = int(self.vehicle.params.config().end_action)
-        if action == 1:
-            self._switch(Mode.ALT_HOLD, "mission end")
-        elif action == 2:
-            self._switch(Mode.SURFACE, "mission end")
+        mode = END_ACTION_MODES.get(int(self.vehicle.params.config().end_action))
+        if mode is not None:
+            self._switch(mode, "mission end")
         elif (loiter := end_loiter(last)) is not None:
             self._end_loiter = loiter
 

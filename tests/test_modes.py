@@ -242,32 +242,40 @@ step = st.one_of(
 )
 
 
-def play(bench: Bench, kind: str, value) -> None:
-    if kind == "arm":
-        bench.arm(value)
-    elif kind == "wait":
-        bench.run(value)
-    elif kind == "mode":
-        bench.set_mode(value)
-    elif kind == "upload":
-        bench.upload(helix_items())
-    elif kind == "start":
-        bench.start_mission()
-    elif kind == "clear":
-        bench.send(bench.mav.mission_clear_all_encode(1, 1, 0))
+def clear_mission(bench: Bench, _) -> None:
+    bench.send(bench.mav.mission_clear_all_encode(1, 1, 0))
+    bench.poll()
+
+
+def lose_ground_station(bench: Bench, action: int) -> None:
+    """FS_GCS_ACTION `action`, and the ground station silent for twice FS_GCS_TIMEOUT."""
+    bench.vehicle.params.set("FS_GCS_ACTION", action)
+    with ground_station_silent(bench):
+        bench.run(2 * GCS_TIMEOUT)
         bench.poll()
-    elif kind == "gcs lost":
-        bench.vehicle.params.set("FS_GCS_ACTION", value)
-        with ground_station_silent(bench):
-            bench.run(2 * GCS_TIMEOUT)
-            bench.poll()
-        failsafe_mode_holds(bench, FS_ACTIONS[value])
-    else:  # too deep: FS_MAX_DEPTH just above the vehicle, for a second
-        bench.vehicle.params.set("FS_MAX_DEPTH", max(1.0, bench.plant.state.z - 1.0))
-        bench.run(1.0)
-        if bench.plant.state.z > bench.vehicle.params.config().fs_max_depth:
-            failsafe_mode_holds(bench, "surface")
-        bench.vehicle.params.set("FS_MAX_DEPTH", 250.0)
+    failsafe_mode_holds(bench, FS_ACTIONS[action])
+
+
+def dive_too_deep(bench: Bench, _) -> None:
+    """FS_MAX_DEPTH just above the vehicle, for a second of flight."""
+    bench.vehicle.params.set("FS_MAX_DEPTH", max(1.0, bench.plant.state.z - 1.0))
+    bench.run(1.0)
+    if bench.plant.state.z > bench.vehicle.params.config().fs_max_depth:
+        failsafe_mode_holds(bench, "surface")
+    bench.vehicle.params.set("FS_MAX_DEPTH", 250.0)
+
+
+#: what a session step does to the bench, by the name `step` draws
+PLAY = {
+    "arm": Bench.arm,
+    "wait": Bench.run,
+    "mode": Bench.set_mode,
+    "upload": lambda bench, _: bench.upload(helix_items()),
+    "start": lambda bench, _: bench.start_mission(),
+    "clear": clear_mission,
+    "gcs lost": lose_ground_station,
+    "too deep": dive_too_deep,
+}
 
 
 @settings(max_examples=10, deadline=None, derandomize=True,
@@ -284,7 +292,7 @@ def test_any_session_of_modes_and_failsafes_keeps_the_brain_to_the_vehicle(tmp_p
         assert bench.upload(helix_items()) == mavlink.MAV_MISSION_ACCEPTED
         assert bench.arm() == mavlink.MAV_RESULT_ACCEPTED
         for kind, value in steps:
-            play(bench, kind, value)
+            PLAY[kind](bench, value)
             keeps_to_its_mission(bench)
             assert bench.brain.mode is bench.vehicle.mode
         assert all(finite(s) for _, s, _ in bench.samples)
