@@ -158,6 +158,8 @@ class MissionBrain:
         self._telemetry(None, ZERO_WRENCH)
 
     def step(self, t: float, state: VehicleState, periods: int = 1) -> tuple[Wrench, ControlOutput | None]:
+        """One control period: the depth failsafe, the flight envelope, then (armed) the vehicle's
+        mode; disarmed, zero forces."""
         self.t, self.state = t, state
         armed = self.vehicle.armed
         controlled = armed and MODE_CLASSES[self.vehicle.mode].controlled
