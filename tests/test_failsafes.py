@@ -11,7 +11,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.modes import Identity, Mode, custom_mode
 from tools.demo import DEFAULT_MISSION, MissionRun
-from tools.gcs import GcsError, GroundStation, Item, read_mission
+from tools.ground_station import GroundStation
+from tools.mission_files import GcsError, Item, read_mission
 
 ALT_HOLD = custom_mode(Identity.ARDUSUB, Mode.ALT_HOLD)
 SURFACE = custom_mode(Identity.ARDUSUB, Mode.SURFACE)

@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.params import PARAM_TABLE
 from tools.demo import MissionRun, free_udp_port
-from tools.gcs import GcsError, read_mission, same_item
+from tools.mission_files import GcsError, read_mission, same_item
 
 ROOT = Path(__file__).resolve().parents[1]
 HELIX_PLAN = ROOT / "examples" / "helix.plan"

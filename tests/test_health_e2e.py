@@ -13,7 +13,7 @@ import time
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from tools.demo import MissionRun
-from tools.gcs import GroundStation
+from tools.ground_station import GroundStation
 
 
 def wait_heartbeat_status(gcs: GroundStation, wanted: set[int], timeout: float) -> int:

@@ -25,16 +25,10 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.param_store import ParamStore
+from tests.support.bits import float32_bits, item_fingerprint, mission_fingerprints, param_bits
 from tools.demo import DEFAULT_MISSION, MissionRun
-from tools.flood import (
-    VehicleWatcher,
-    download_fingerprints,
-    float32_bits,
-    item_fingerprint,
-    read_param,
-    read_params,
-)
-from tools.gcs import GroundStation, Item, read_mission
+from tools.ground_station import GroundStation
+from tools.mission_files import Item, read_mission
 
 ROUNDS = 8  # seeded random kills during uploads
 PARAM_ROUNDS = 3  # seeded random kills during bursts of PARAM_SET
@@ -47,9 +41,8 @@ class Bench:
     def __init__(self, run_dir: Path) -> None:
         self.run = MissionRun(run_dir, rerun=False)
         self.run.start()
-        self.gcs = GroundStation(self.run.gcs_connection, printer=lambda text: None)
+        self.gcs = GroundStation(self.run.gcs_connection, printer=lambda text: None, keepalive=0.5)
         self.gcs.wait_heartbeat(30.0)
-        self.watcher = VehicleWatcher(self.gcs.conn)
         self.restarts = 0
 
     @property
@@ -73,8 +66,8 @@ class Bench:
         """Start a new autopilot on the same state dir and wait for its first HEARTBEAT."""
         self.restarts += 1
         self.run.start_autopilot(f"autopilot-{self.restarts + 1}")
-        seen = len(self.watcher.data.heartbeats)
-        assert self.watcher.watch(30.0, until=lambda: len(self.watcher.data.heartbeats) > seen), "no HEARTBEAT"
+        seen = len(self.gcs.seen.heartbeats)
+        assert self.gcs.listen(30.0, until=lambda: len(self.gcs.seen.heartbeats) > seen), "no HEARTBEAT"
 
     def kill_and_restart(self) -> None:
         self.kill()
@@ -84,7 +77,7 @@ class Bench:
         self.gcs.upload(items)
 
     def mission(self) -> list[tuple]:
-        return download_fingerprints(self.watcher)
+        return mission_fingerprints(self.gcs)
 
     def set_param(self, name: str, value: float, timeout: float = 3.0) -> float:
         """PARAM_SET and wait for the PARAM_VALUE confirming `value`; returns the confirmed value."""
@@ -112,7 +105,7 @@ def bench(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Bench]:
 
 
 def fingerprints(items: list[Item]) -> list[tuple]:
-    return [item_fingerprint(item.message(1, 1)) for item in items]
+    return [item_fingerprint(item) for item in items]
 
 
 def variant(index: int) -> list[Item]:
@@ -145,13 +138,13 @@ def test_mission_acknowledged_then_kill_9_is_served_bit_exact_after_the_restart(
 
 
 def test_param_value_of_an_accepted_set_then_kill_9_survives_the_restart(bench):
-    before = read_params(bench.watcher)
+    before = param_bits(bench.gcs)
     confirmed = {"GUI_KX": bench.set_param("GUI_KX", 0.625), "NAV_SPEED": bench.set_param("NAV_SPEED", 3.75)}
     bench.kill()
     bench.restart()
     for name, value in confirmed.items():
-        assert float32_bits(read_param(bench.watcher, name)) == float32_bits(value)
-    assert read_params(bench.watcher) == {**before, **{n: float32_bits(v) for n, v in confirmed.items()}}
+        assert float32_bits(bench.gcs.param_get(name, timeout=2.0, tries=3)) == float32_bits(value)
+    assert param_bits(bench.gcs) == {**before, **{n: float32_bits(v) for n, v in confirmed.items()}}
 
 
 # --------------------------------------------------------------------------- killed at random moments
@@ -210,7 +203,7 @@ def test_kill_9_during_a_burst_of_param_sets_keeps_each_value_old_or_new(bench):
     rng = random.Random(SEED + 1)
     names = ("GUI_KY", "GUI_KZ", "CTL_KTHETA", "CTL_KPSI", "CTL_KF_U", "WP_RADIUS")
     for round_ in range(PARAM_ROUNDS):
-        old = read_params(bench.watcher)
+        old = param_bits(bench.gcs)
         values = {name: 1.0 + 0.125 * (round_ + 1) + 0.0625 * i for i, name in enumerate(names)}  # exact in float32
         new = {name: float32_bits(value) for name, value in values.items()}
         conn = bench.gcs.conn
@@ -224,12 +217,12 @@ def test_kill_9_during_a_burst_of_param_sets_keeps_each_value_old_or_new(bench):
                 confirmed.add(msg.param_id.split("\x00")[0])
         bench.kill()
         bench.restart()
-        after = read_params(bench.watcher)
+        after = param_bits(bench.gcs)
         for name in names:
             assert after[name] in (old[name], new[name]), f"round {round_}: {name} is neither old nor new"
         assert all(after[name] == new[name] for name in confirmed), f"round {round_}: a confirmed set was lost"
         assert {n: v for n, v in after.items() if n not in names} == {n: v for n, v in old.items() if n not in names}
-        assert not any("corrupt" in text for text in bench.watcher.texts())
+        assert not any("corrupt" in text for text in bench.gcs.seen.texts())
         print(f"\nparam burst round {round_}: {len(confirmed)} of {len(names)} confirmed before the kill, "
               f"{sum(after[n] == new[n] for n in names)} new after the restart")
 
@@ -262,12 +255,12 @@ def test_corrupt_state_files_are_reported_moved_aside_and_the_vehicle_starts_emp
         path = bench.state_dir / name
         written[name] = CORRUPTIONS[corruption](path.read_bytes())
         path.write_bytes(written[name])
-    texts_before = len(bench.watcher.data.statustexts)
+    texts_before = len(bench.gcs.seen.statustexts)
     bench.restart()
     assert bench.mission() == []
-    assert read_params(bench.watcher) == default_params()
-    bench.watcher.watch(3.0, until=lambda: sum("moved aside" in t for t in bench.watcher.texts()[texts_before:]) >= 2)
-    texts = bench.watcher.texts()[texts_before:]
+    assert param_bits(bench.gcs) == default_params()
+    bench.gcs.listen(3.0, until=lambda: sum("moved aside" in t for t in bench.gcs.seen.texts()[texts_before:]) >= 2)
+    texts = bench.gcs.seen.texts()[texts_before:]
     for name, data in written.items():
         assert any(f"{name} is corrupt" in t and "moved aside" in t for t in texts), f"no STATUSTEXT for {name}"
         assert not (bench.state_dir / name).exists()

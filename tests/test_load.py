@@ -1,9 +1,9 @@
 """The control loop under a MAVLink flood, in real time at speedup 1 (issue 6, R1.2, R11.1).
 
-`tools.flood.fly_realtime` flies the example helix through hub, plant and autopilot processes for
+`tools.flood_bench.fly_realtime` flies the example helix through hub, plant and autopilot processes for
 24 s of wall time while a `python -m tools.flood` child sends 2,000 hostile datagrams per second
 (every category, 20,000 in all) to the vehicle's udpin port from 6 s to 16 s after MISSION_START.
-`tools.flood.bench_flood_jitter()` compares the same flight with and without the flood (loop
+`tools.flood_bench.bench_flood_jitter()` compares the same flight with and without the flood (loop
 period p50/p99, overruns); this test asserts only what holds on a loaded 2-core machine: control
 steps kept coming at about the nominal 50 Hz, heartbeats kept coming, the mission progressed.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import pytest
 
-from tools.flood import fly_realtime
+from tools.flood_bench import fly_realtime
 
 RATE, FLOOD_S, FLIGHT_S = 2000.0, 10.0, 24.0
 SPEED = 4.5  # m/s, NAV_SPEED of the example mission

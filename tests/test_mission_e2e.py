@@ -17,8 +17,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.record import COLUMNS
 from tools.demo import DEFAULT_MISSION, MissionRun
 from tools.flows import MAVPROXY, MavproxyConsole
-from tools.gcs import GroundStation, fly, read_mission, same_item
+from tools.gcs import fly
+from tools.ground_station import GroundStation
 from tools.metrics import steady_figures
+from tools.mission_files import read_mission, same_item
 from tools.simulate import Run
 
 HELIX_SEQ = 3  # examples/helix.waypoints: home, speed, entry waypoint, LOITER_TURNS

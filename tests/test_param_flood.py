@@ -10,7 +10,7 @@ import time
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from tools.demo import MissionRun
-from tools.gcs import GroundStation
+from tools.ground_station import GroundStation
 
 SETS = 600
 

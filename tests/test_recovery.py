@@ -20,7 +20,7 @@ from link.wire import ZERO_WRENCH, VehicleState
 from plant.plant import Plant
 from tests.vehicle_bench import Bench, finite
 from tools.cases import CASES
-from tools.gcs import read_mission
+from tools.mission_files import read_mission
 
 HELIX = CASES["helix"]()
 MISSION_FILE = "examples/helix.waypoints"

@@ -42,26 +42,17 @@ from link.mavlink.signing import key_from_text
 from link.wire import VehicleState
 from plant.node import PlantNode
 from plant.plant import Plant
+from tests.support.bits import item_fingerprint, mission_fingerprints, param_bits
+from tools.can_fuzz import CAN_CATEGORIES
 from tools.cases import case_to_scenario, helix_case
 from tools.demo import DEFAULT_MISSION, MissionRun
-from tools.flood import (
-    ANSWERED_BY_COMMAND_ACK,
-    CAN_CATEGORIES,
-    MAVLINK_CATEGORIES,
-    FloodReport,
-    VehicleWatcher,
-    Watch,
-    download_fingerprints,
-    finish_flood_process,
-    go,
-    item_fingerprint,
-    read_params,
-    start_flood_process,
-    stop_flood_process,
-)
-from tools.gcs import GroundStation, read_mission
+from tools.flood import FloodReport, finish_flood_process, go, start_flood_process, stop_flood_process
+from tools.ground_station import GroundStation, StationLog
+from tools.mavlink_fuzz import ANSWERED_BY_COMMAND_ACK, MAVLINK_CATEGORIES
+from tools.mission_files import read_mission
 
 SPEEDUP = 1.0
+KEEPALIVE_S = 0.5  # the ground station's own HEARTBEAT while it watches (the GCS-loss failsafe must not fire)
 HELIX_SEQ = 3  # examples/helix.waypoints: home, speed, entry waypoint, LOITER_TURNS
 FLOOD_PACKETS, FLOOD_RATE = 12_000, 2_000.0
 CAN_FRAMES, CAN_RATE = 300, 30.0
@@ -77,7 +68,7 @@ class Flight:
     """Everything the flooded flight produced."""
 
     run_dir: Path
-    watch: Watch
+    watch: StationLog
     mavlink: FloodReport
     can: FloodReport
     uploaded: list[tuple]
@@ -94,9 +85,9 @@ class Flight:
     log: str
 
 
-def _settled(watcher: VehicleWatcher) -> bool:
+def _settled(gcs: GroundStation) -> bool:
     """On the helix: MISSION_CURRENT says so and the last 3 NAV_CONTROLLER_OUTPUTs are in the band."""
-    d = watcher.data
+    d = gcs.seen
     recent = d.nav[-3:]
     return (bool(d.mission_current) and d.mission_current[-1][1] == HELIX_SEQ and len(recent) == 3
             and all(math.hypot(xt, alt) < SETTLED_M for _, xt, alt in recent))
@@ -117,27 +108,26 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
                                  "--count", str(CAN_FRAMES), "--rate", str(CAN_RATE), "--seconds", "20",
                                  "--seed", "6"]),
         ]
-        gcs = GroundStation(mission.gcs_connection, printer=lambda text: None)
+        gcs = GroundStation(mission.gcs_connection, printer=lambda text: None, keepalive=KEEPALIVE_S)
         gcs.wait_heartbeat(30.0)
-        watcher = VehicleWatcher(gcs.conn)
         items = read_mission(DEFAULT_MISSION)
-        uploaded = [item_fingerprint(item.message(1, 1)) for item in items]
+        uploaded = [item_fingerprint(item) for item in items]
         gcs.upload(items)
-        before = download_fingerprints(watcher)
-        params_before = read_params(watcher)
+        before = mission_fingerprints(gcs)
+        params_before = param_bits(gcs)
         gcs.arm(True)
         gcs.start_mission()
-        assert watcher.watch(60.0, until=lambda: _settled(watcher)), "the vehicle never settled on the helix"
+        assert gcs.listen(60.0, until=lambda: _settled(gcs)), "the vehicle never settled on the helix"
         flood_start = time.monotonic()
         go(*floods)
-        watcher.watch(40.0, until=lambda: all(p.poll() is not None for p in floods))
+        gcs.listen(40.0, until=lambda: all(p.poll() is not None for p in floods))
         flood_end = time.monotonic()
         reports = [finish_flood_process(p, timeout=10.0) for p in floods]
         # the flood leaves a hostile upload open: the vehicle times it out (5 x 1.5 s) and says so
-        watcher.watch(ABANDONED_UPLOAD_S, until=lambda: any(UPLOAD_TIMED_OUT in t for t in watcher.texts()))
-        after = download_fingerprints(watcher)
-        params_after = read_params(watcher)
-        watcher.watch(1.0)
+        gcs.listen(ABANDONED_UPLOAD_S, until=lambda: any(UPLOAD_TIMED_OUT in t for t in gcs.seen.texts()))
+        after = mission_fingerprints(gcs)
+        params_after = param_bits(gcs)
+        gcs.listen(1.0)
         end = time.monotonic()
     finally:
         for proc in floods:
@@ -145,7 +135,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
         if gcs is not None:
             gcs.close()
         mission.stop()
-    return Flight(run_dir, watcher.data, reports[0], reports[1], uploaded, before, after, params_before,
+    return Flight(run_dir, gcs.seen, reports[0], reports[1], uploaded, before, after, params_before,
                   params_after, flood_start, flood_end, end,
                   json.loads((run_dir / "autopilot_stats.json").read_text()),
                   json.loads((run_dir / "plant_stats.json").read_text()),
@@ -266,17 +256,16 @@ def test_refusals_under_a_flood_do_not_flood_the_ground_station_with_statustext(
 
 def test_set_message_interval_cannot_stretch_the_heartbeat_beyond_3_s(tmp_path):
     with MissionRun(tmp_path, rerun=False) as run:  # lockstep, disarmed: nothing else sends a heartbeat
-        gcs = GroundStation(run.gcs_connection, printer=lambda text: None)
+        gcs = GroundStation(run.gcs_connection, printer=lambda text: None, keepalive=KEEPALIVE_S)
         try:
             gcs.wait_heartbeat(30.0)
-            watcher = VehicleWatcher(gcs.conn)
             result = gcs.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink.MAVLINK_MSG_ID_HEARTBEAT), 1e9)
             start = time.monotonic()
-            watcher.watch(4.5)
+            gcs.listen(4.5)
             end = time.monotonic()
         finally:
             gcs.close()
-    gap = watcher.data.max_heartbeat_gap(start, end)
+    gap = gcs.seen.max_heartbeat_gap(start, end)
     assert gap < 3.0, f"no HEARTBEAT for {gap:.1f} s after SET_MESSAGE_INTERVAL was answered {result}"
 
 
@@ -300,24 +289,23 @@ def test_a_short_flood_changes_nothing_under_signing_and_under_the_generic_ident
         flood = start_flood_process(["--mavlink", f"udp:127.0.0.1:{mission.vehicle_port}", "--count",
                                      str(SHORT_FLOOD_PACKETS), "--rate", str(FLOOD_RATE), "--seconds", "10",
                                      "--seed", "7", "--identity", identity])
-        gcs = GroundStation(mission.gcs_connection, printer=lambda text: None,
+        gcs = GroundStation(mission.gcs_connection, printer=lambda text: None, keepalive=KEEPALIVE_S,
                             signing_key=key_from_text(key_text) if key_text else None)
         gcs.wait_heartbeat(30.0)
-        watcher = VehicleWatcher(gcs.conn)
         items = gcs.for_vehicle(read_mission(DEFAULT_MISSION))
         gcs.upload(items)
-        params_before = read_params(watcher)
+        params_before = param_bits(gcs)
         gcs.arm(True)
         gcs.start_mission()
-        watcher.watch(3.0)
+        gcs.listen(3.0)
         flood_start = time.monotonic()
         go(flood)
-        watcher.watch(20.0, until=lambda: flood.poll() is not None)
+        gcs.listen(20.0, until=lambda: flood.poll() is not None)
         report = finish_flood_process(flood, timeout=10.0)
-        watcher.watch(2.0)
+        gcs.listen(2.0)
         end = time.monotonic()
-        after = download_fingerprints(watcher)
-        params_after = read_params(watcher)
+        after = mission_fingerprints(gcs)
+        params_after = param_bits(gcs)
     finally:
         stop_flood_process(flood)
         if gcs is not None:
@@ -334,12 +322,12 @@ def test_a_short_flood_changes_nothing_under_signing_and_under_the_generic_ident
         assert "MISSION_ACK MAV_MISSION_ACCEPTED" not in report.replies
         assert any(kind.startswith("COMMAND_ACK") for kind in report.replies)  # refused, and said so
     assert stats["handler_errors"] == 0
-    assert after == [item_fingerprint(item.message(1, 1)) for item in items]
+    assert after == [item_fingerprint(item) for item in items]
     assert params_after == params_before
-    beats = [b for b in watcher.data.heartbeats if flood_start <= b[0] <= end]
+    beats = [b for b in gcs.seen.heartbeats if flood_start <= b[0] <= end]
     assert beats and all(base & mavlink.MAV_MODE_FLAG_SAFETY_ARMED for _, base, _ in beats)
     assert {custom for _, _, custom in beats} == {custom_mode(Identity(identity), Mode.AUTO)}
-    assert max(watcher.data.heartbeat_gaps(flood_start, end)) < 3.0
+    assert max(gcs.seen.heartbeat_gaps(flood_start, end)) < 3.0
     print(f"\n{identity}{' signing' if key_text else ''}: {report.total} hostile datagrams, "
           f"{stats['signature_rejected']} frames refused for their signature, {stats['bad_frames']} bad frames; "
           f"replies {report.replies}")

@@ -16,7 +16,8 @@ from pymavlink import mavutil
 from autopilot.param_store import ParamStore
 from tests.test_can_bus import child_env
 from tools.demo import free_udp_port
-from tools.gcs import GroundStation, read_mission, same_item
+from tools.ground_station import GroundStation
+from tools.mission_files import read_mission, same_item
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "examples" / "helix.waypoints"

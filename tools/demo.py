@@ -29,7 +29,8 @@ from autopilot.record import COLUMNS
 from link.rerun_telemetry import new_recording_id
 from plant.process import add_environment_arguments
 from tools.cases import case_to_scenario, helix_case
-from tools.gcs import GcsError, GroundStation, Item, fly, read_mission
+from tools.gcs import fly
+from tools.ground_station import GroundStation
 from tools.launch import (
     Child,
     Fleet,
@@ -42,6 +43,7 @@ from tools.launch import (
     start_hub,
 )
 from tools.metrics import format_steady, steady_figures
+from tools.mission_files import GcsError, Item, read_mission
 from tools.simulate import Run
 
 ROOT = Path(__file__).resolve().parents[1]

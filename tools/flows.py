@@ -48,7 +48,7 @@ import numpy as np
 
 from autopilot.modes import Identity
 from tools.demo import DEFAULT_MISSION, MissionRun
-from tools.gcs import for_autopilot, read_mission
+from tools.mission_files import for_autopilot, read_mission
 
 FLOWS = ("mavsdk", "mavproxy")
 #: the identity each client needs (docs/mavlink-clients.md R3): MAVSDK starts missions only under generic,
