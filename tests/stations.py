@@ -1,5 +1,5 @@
-"""Test support shared by the vehicle tests: an injectable clock and a bare UDP ground station
-that the test itself polls the vehicle for (no thread, no waiting on the vehicle's clock)."""
+"""Test support shared by the vehicle tests: a bare UDP ground station that the test itself polls
+the vehicle for (no thread, no waiting on the vehicle's clock)."""
 
 from __future__ import annotations
 
@@ -7,16 +7,6 @@ import socket
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
-
-class FakeClock:
-    """Seconds, as the test sets them (`clock.t`)."""
-
-    def __init__(self, t: float = 1000.0) -> None:
-        self.t = t
-
-    def __call__(self) -> float:
-        return self.t
 
 
 class RawStation:
@@ -45,3 +35,15 @@ class RawStation:
 
     def close(self) -> None:
         self.sock.close()
+
+
+def texts(received: list[Any]) -> list[tuple[int, str]]:
+    """(severity, text) of the STATUSTEXTs among `received` (chunks as they came)."""
+    return [(m.severity, m.text) for m in received if m.get_type() == "STATUSTEXT"]
+
+
+def last(received: list[Any], kind: str) -> Any:
+    """The last message of type `kind` among `received`; fails the test if there is none."""
+    found = [m for m in received if m.get_type() == kind]
+    assert found, f"no {kind} among {[m.get_type() for m in received]}"
+    return found[-1]

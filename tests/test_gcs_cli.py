@@ -15,7 +15,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.params import PARAM_TABLE
-from tools.demo import MissionRun, free_udp_port
+from tools.demo import MissionRun
 from tools.mission_files import GcsError, read_mission, same_item
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,18 +57,18 @@ def test_the_helix_plan_is_the_helix_waypoints_with_the_same_numbering() -> None
      "mission.items[0] (item 1): only SimpleItem is supported, got 'survey'"),
 ])
 def test_a_bad_plan_is_one_line_naming_the_item_before_any_wait(tmp_path: Path, document: dict,
-                                                                 expected: str) -> None:
+                                                                 expected: str, udp_port: int) -> None:
     path = tmp_path / "bad.plan"
     path.write_text(json.dumps(document))
     # no vehicle on this port: the file is checked before the wait for a heartbeat
-    result = gcs("--connect", f"udpin:127.0.0.1:{free_udp_port()}", "upload", str(path))
+    result = gcs("--connect", f"udpin:127.0.0.1:{udp_port}", "upload", str(path))
     assert result.returncode == 2
     assert result.stderr.splitlines()[0] == f"auv-gcs: {path}: {expected}"
 
 
-def test_timeout_bounds_the_wait_for_a_vehicle_that_is_not_there() -> None:
+def test_timeout_bounds_the_wait_for_a_vehicle_that_is_not_there(udp_port: int) -> None:
     started = time.monotonic()
-    result = gcs("--connect", f"udpin:127.0.0.1:{free_udp_port()}", "--timeout", "1", "mode")
+    result = gcs("--connect", f"udpin:127.0.0.1:{udp_port}", "--timeout", "1", "mode")
     assert result.returncode == 1
     assert result.stderr.splitlines()[0].startswith("auv-gcs: no HEARTBEAT from system 1 within 1 s")
     assert time.monotonic() - started < 30.0  # the wait itself is 1 s; the rest is start-up

@@ -46,7 +46,8 @@ from autopilot.mission import Home, ned_to_geodetic  # noqa: E402
 from autopilot.modes import Mode  # noqa: E402
 from autopilot.params import Gains  # noqa: E402
 from link.mavlink.signing import enable_outgoing  # noqa: E402
-from tests.stations import FakeClock, RawStation  # noqa: E402
+from tests.stations import RawStation  # noqa: E402
+from tests.support.clock import FakeClock  # noqa: E402
 
 HOME = Home(43.0, 5.0, 0.0)
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"

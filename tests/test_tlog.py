@@ -9,7 +9,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from link.mavlink.tlog import TelemetryLog
-from tests.stations import FakeClock
+from tests.support.clock import FakeClock
 
 
 def packet(seq: int) -> bytes:

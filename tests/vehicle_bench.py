@@ -27,13 +27,11 @@ from autopilot.path import Line, PathSequence  # noqa: E402
 from link.wire import VehicleState  # noqa: E402
 from plant.disturbance import NoProfile, Profile  # noqa: E402
 from plant.plant import Plant  # noqa: E402
+from tests.support.home import HOME  # noqa: E402
 from tools.cases import CASES  # noqa: E402
-from tools.demo import free_udp_port  # noqa: E402
+from tools.ports import free_udp_port  # noqa: E402
 
-HOME = (43.0, 5.0, 0.0)
 PERIOD = 0.02
-
-
 
 
 class Bench:
