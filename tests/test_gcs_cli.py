@@ -74,58 +74,69 @@ def test_timeout_bounds_the_wait_for_a_vehicle_that_is_not_there(udp_port: int) 
     assert time.monotonic() - started < 30.0  # the wait itself is 1 s; the rest is start-up
 
 
+def _missions_both_ways(connect: list[str], tmp_path: Path) -> None:
+    """Upload a .plan, download it as WPL text and as a .plan, and a refused upload with its reason."""
+    assert gcs(*connect, "upload", str(HELIX_PLAN)).returncode == 0
+    as_text, as_plan = tmp_path / "back.waypoints", tmp_path / "back.plan"
+    assert gcs(*connect, "download", str(as_text)).returncode == 0
+    assert gcs(*connect, "download", str(as_plan)).returncode == 0
+    # the vehicle holds what QGroundControl means: home at 0, the plan's first item at 1
+    assert all(same_item(a, b) for a, b in zip(read_mission(as_text), read_mission(HELIX_WAYPOINTS),
+                                               strict=True))
+    document = json.loads(as_plan.read_text())
+    assert document["fileType"] == "Plan" and document["version"] == 1
+    assert {"geoFence", "rallyPoints", "mission"} <= set(document)
+    assert {"items", "plannedHomePosition", "cruiseSpeed", "firmwareType", "vehicleType",
+            "version"} <= set(document["mission"])
+    assert document["mission"]["firmwareType"] == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert document["mission"]["plannedHomePosition"] == pytest.approx([43.0, 5.0, 0.0], abs=1e-6)
+    assert all(same_item(a, b) for a, b in zip(read_mission(as_plan), read_mission(HELIX_PLAN), strict=True))
+
+    steep = tmp_path / "steep.waypoints"
+    steep.write_text("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t43.0\t5.0\t0.0\t1\n"
+                     "1\t0\t1\t16\t0\t0\t0\t0\t100\t0\t10\t1\n2\t0\t1\t16\t0\t0\t0\t0\t110\t0\t60\t1\n")
+    refused = gcs(*connect, "upload", str(steep))
+    assert refused.returncode == 1
+    first = refused.stderr.splitlines()[0]
+    assert first.startswith("auv-gcs: mission upload refused: INVALID_PARAM7 (") and "item 2" in first, first
+
+
+def _parameters(connect: list[str]) -> None:
+    """get, set (case-insensitive name), a refused set with the vehicle's reason, list."""
+    got = gcs(*connect, "param", "get", "NAV_SPEED")
+    assert (got.returncode, got.stdout.strip()) == (0, "NAV_SPEED = 4.5")
+    got = gcs(*connect, "param", "set", "nav_speed", "3")
+    assert (got.returncode, got.stdout.strip()) == (0, "NAV_SPEED = 3")
+    got = gcs(*connect, "param", "set", "FUZ_SIGMA", "0.45")
+    assert got.returncode == 1
+    assert got.stderr.splitlines()[0].startswith("auv-gcs: parameter FUZ_SIGMA: 0.45 refused, value stays")
+    assert "FUZ_LAMBDA" in got.stderr.splitlines()[0]  # the vehicle's reason
+    listed = gcs(*connect, "param", "list")
+    assert listed.returncode == 0
+    values = dict(line.split() for line in listed.stdout.splitlines())
+    assert {spec.name for spec in PARAM_TABLE} <= set(values) and values["NAV_SPEED"] == "3"
+
+
+def _modes_and_watch(connect: list[str]) -> None:
+    assert gcs(*connect, "mode", "poshold").stdout.strip() == "POSHOLD"
+    assert gcs(*connect, "mode").stdout.strip() == "POSHOLD"
+    bad = gcs(*connect, "mode", "ACRO")
+    assert bad.returncode == 1 and bad.stderr.startswith("auv-gcs: unknown mode 'ACRO'; modes: MANUAL")
+
+    watched = gcs(*connect, "watch", "--count", "2")
+    assert watched.returncode == 0, watched.stderr
+    lines = watched.stdout.splitlines()
+    assert len(lines) == 2
+    assert all(line.startswith("POSHOLD | disarmed | 43.") and "depth" in line and "speed" in line
+               and "item" in line and "health" in line for line in lines), lines
+
+
 def test_gcs_session_against_the_vehicle(tmp_path: Path) -> None:
     with MissionRun(tmp_path / "run", rerun=False) as mission:
         connect = ["--connect", mission.gcs_connection, "--timeout", "15"]
-
-        assert gcs(*connect, "upload", str(HELIX_PLAN)).returncode == 0
-        as_text, as_plan = tmp_path / "back.waypoints", tmp_path / "back.plan"
-        assert gcs(*connect, "download", str(as_text)).returncode == 0
-        assert gcs(*connect, "download", str(as_plan)).returncode == 0
-        # the vehicle holds what QGroundControl means: home at 0, the plan's first item at 1
-        assert all(same_item(a, b) for a, b in zip(read_mission(as_text), read_mission(HELIX_WAYPOINTS),
-                                                   strict=True))
-        document = json.loads(as_plan.read_text())
-        assert document["fileType"] == "Plan" and document["version"] == 1
-        assert {"geoFence", "rallyPoints", "mission"} <= set(document)
-        assert {"items", "plannedHomePosition", "cruiseSpeed", "firmwareType", "vehicleType",
-                "version"} <= set(document["mission"])
-        assert document["mission"]["firmwareType"] == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-        assert document["mission"]["plannedHomePosition"] == pytest.approx([43.0, 5.0, 0.0], abs=1e-6)
-        assert all(same_item(a, b) for a, b in zip(read_mission(as_plan), read_mission(HELIX_PLAN), strict=True))
-
-        steep = tmp_path / "steep.waypoints"
-        steep.write_text("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t43.0\t5.0\t0.0\t1\n"
-                         "1\t0\t1\t16\t0\t0\t0\t0\t100\t0\t10\t1\n2\t0\t1\t16\t0\t0\t0\t0\t110\t0\t60\t1\n")
-        refused = gcs(*connect, "upload", str(steep))
-        assert refused.returncode == 1
-        first = refused.stderr.splitlines()[0]
-        assert first.startswith("auv-gcs: mission upload refused: INVALID_PARAM7 (") and "item 2" in first, first
-
-        got = gcs(*connect, "param", "get", "NAV_SPEED")
-        assert (got.returncode, got.stdout.strip()) == (0, "NAV_SPEED = 4.5")
-        got = gcs(*connect, "param", "set", "nav_speed", "3")
-        assert (got.returncode, got.stdout.strip()) == (0, "NAV_SPEED = 3")
-        got = gcs(*connect, "param", "set", "FUZ_SIGMA", "0.45")
-        assert got.returncode == 1
-        assert got.stderr.splitlines()[0].startswith("auv-gcs: parameter FUZ_SIGMA: 0.45 refused, value stays")
-        assert "FUZ_LAMBDA" in got.stderr.splitlines()[0]  # the vehicle's reason
-        listed = gcs(*connect, "param", "list")
-        assert listed.returncode == 0
-        values = dict(line.split() for line in listed.stdout.splitlines())
-        assert {spec.name for spec in PARAM_TABLE} <= set(values) and values["NAV_SPEED"] == "3"
-
-        assert gcs(*connect, "mode", "poshold").stdout.strip() == "POSHOLD"
-        assert gcs(*connect, "mode").stdout.strip() == "POSHOLD"
-        bad = gcs(*connect, "mode", "ACRO")
-        assert bad.returncode == 1 and bad.stderr.startswith("auv-gcs: unknown mode 'ACRO'; modes: MANUAL")
-
-        watched = gcs(*connect, "watch", "--count", "2")
-        assert watched.returncode == 0, watched.stderr
-        lines = watched.stdout.splitlines()
-        assert len(lines) == 2
-        assert all(line.startswith("POSHOLD | disarmed | 43.") and "depth" in line and "speed" in line
-                   and "item" in line and "health" in line for line in lines), lines
+        _missions_both_ways(connect, tmp_path)
+        _parameters(connect)
+        _modes_and_watch(connect)
 
 
 def test_a_plan_goes_to_a_px4_style_vehicle_without_its_home_and_comes_back_with_it(tmp_path: Path) -> None:

@@ -274,6 +274,20 @@ def test_set_message_interval_cannot_stretch_the_heartbeat_beyond_3_s(tmp_path):
 SHORT_FLOOD_PACKETS = 4_000
 
 
+def _refused_or_ignored(report: FloodReport, stats: dict, signed: bool) -> None:
+    """Signed: no unsigned frame was answered, most were refused for their signature. Unsigned:
+    nothing was accepted, and refusals were said. Either way no handler raised."""
+    if signed:
+        assert not any(kind.startswith(("COMMAND_ACK", "MISSION_ACK", "PARAM_VALUE")) for kind in report.replies), \
+            f"an unsigned frame was answered: {report.replies}"
+        assert stats["signature_rejected"] > SHORT_FLOOD_PACKETS // 2
+    else:
+        assert "COMMAND_ACK MAV_RESULT_ACCEPTED" not in report.replies
+        assert "MISSION_ACK MAV_MISSION_ACCEPTED" not in report.replies
+        assert any(kind.startswith("COMMAND_ACK") for kind in report.replies)  # refused, and said so
+    assert stats["handler_errors"] == 0
+
+
 @pytest.mark.parametrize("identity, key_text", [("ardusub", "sesame"), ("generic", None)],
                          ids=["ardusub-signing", "generic-unsigned"])
 def test_a_short_flood_changes_nothing_under_signing_and_under_the_generic_identity(tmp_path, identity, key_text):
@@ -313,15 +327,7 @@ def test_a_short_flood_changes_nothing_under_signing_and_under_the_generic_ident
         mission.stop()
     assert report.total == SHORT_FLOOD_PACKETS and report.errors == 0
     stats = json.loads((tmp_path / "autopilot_stats.json").read_text())["extra"]["mavlink"]
-    if key_text:
-        assert not any(kind.startswith(("COMMAND_ACK", "MISSION_ACK", "PARAM_VALUE")) for kind in report.replies), \
-            f"an unsigned frame was answered: {report.replies}"
-        assert stats["signature_rejected"] > SHORT_FLOOD_PACKETS // 2
-    else:
-        assert "COMMAND_ACK MAV_RESULT_ACCEPTED" not in report.replies
-        assert "MISSION_ACK MAV_MISSION_ACCEPTED" not in report.replies
-        assert any(kind.startswith("COMMAND_ACK") for kind in report.replies)  # refused, and said so
-    assert stats["handler_errors"] == 0
+    _refused_or_ignored(report, stats, signed=key_text is not None)
     assert after == [item_fingerprint(item) for item in items]
     assert params_after == params_before
     beats = [b for b in gcs.seen.heartbeats if flood_start <= b[0] <= end]
