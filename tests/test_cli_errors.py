@@ -116,3 +116,20 @@ def test_case_refuses_an_out_dir_it_cannot_create(tmp_path: Path) -> None:
     result = run("auv-case", "tools.run_case", "line", "--no-rerun", "--out", str(blocker / "out"))
     assert result.returncode == 2
     assert first_error_line(result).startswith(f"auv-case: --out {blocker / 'out'}: cannot create it")
+
+
+@pytest.mark.parametrize(("module", "args", "expected"), [
+    ("tools.flood", ["--mavlink", "udp:10.0.0.1:14551"], "tools.flood: 'udp:10.0.0.1:14551': only loopback"),
+    ("tools.flood", ["--can", "ws://192.168.1.2:5000/"], "tools.flood: 'ws://192.168.1.2:5000/': only loopback"),
+    ("tools.flood", ["--mavlink", "udp:127.0.0.1:9", "--count", "-1"], "tools.flood: --count must be >= 0"),
+    ("tools.flood", ["--mavlink", "udp:127.0.0.1:9", "--only", "nonsense"], "tools.flood: unknown categories"),
+    ("tools.flood", ["--count", "1"], "python -m tools.flood: one of the arguments --mavlink --can is required"),
+    ("tools.flood_bench", ["--rate", "0"], "python -m tools.flood_bench: argument --rate: must be a finite number"),
+])
+def test_the_flood_tools_refuse_bad_options_in_one_line_before_sending(module: str, args: list[str],
+                                                                       expected: str) -> None:
+    result = subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, capture_output=True, text=True,
+                            timeout=60.0)
+    assert result.returncode == 2, result.stderr
+    assert first_error_line(result).startswith(expected)
+    assert result.stdout == ""  # no report: nothing was sent

@@ -33,6 +33,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from autopilot.kernel.runtime import CommandParser
 from tools.can_fuzz import CanFuzzer
 from tools.mavlink_fuzz import IDENTITIES, MAVLINK_CATEGORIES, MavlinkFuzzer
 
@@ -242,8 +243,8 @@ def finish_flood_process(proc: subprocess.Popen, timeout: float) -> FloodReport:
 # --------------------------------------------------------------------------- command line
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m tools.flood", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = CommandParser(prog="python -m tools.flood", description=__doc__,
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
     target = p.add_mutually_exclusive_group(required=True)
     target.add_argument("--mavlink", metavar="udp:127.0.0.1:PORT", help="the vehicle's udpin port")
     target.add_argument("--can", metavar="ws://127.0.0.1:PORT/", help="the CAN hub (python-can remote)")

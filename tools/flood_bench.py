@@ -11,11 +11,9 @@ flood window. `bench_flood_jitter` compares the same flight quiet and flooded.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
-import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -24,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from autopilot.kernel.runtime import CommandParser, positive_float
 from tools.demo import DEFAULT_MISSION, MissionRun
 from tools.flood import FloodReport, finish_flood_process, go, start_flood_process, stop_flood_process
 from tools.ground_station import GroundStation, StationLog
@@ -173,14 +172,10 @@ def bench_flood_jitter(rate: float = 2000.0, flood_seconds: float = 10.0, flight
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tools.flood_bench", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--rate", type=float, default=2000.0, help="flood packets per second (default 2000)")
+    p = CommandParser(prog="python -m tools.flood_bench", description=__doc__)
+    p.add_argument("--rate", type=positive_float, default=2000.0, help="flood packets per second")
     p.add_argument("--seed", type=int, default=1)
     args = p.parse_args(argv)
-    if not (math.isfinite(args.rate) and args.rate > 0):
-        print(f"tools.flood_bench: --rate must be > 0, got {args.rate}", file=sys.stderr)
-        return 2
     print(json.dumps(bench_flood_jitter(rate=args.rate, seed=args.seed), indent=1))
     return 0
 
