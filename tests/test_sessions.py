@@ -31,6 +31,7 @@ from autopilot.kernel.geometry import wrap_angle
 from autopilot.modes import Mode, custom_mode
 from link.wire import VehicleState
 from plant.disturbance import NoProfile
+from tests.support.home import HOME
 from tests.vehicle_bench import Bench, finite
 
 EXAMPLES = int(os.environ.get("AUV_SESSION_EXAMPLES", "12"))
@@ -39,7 +40,8 @@ settings.register_profile("sessions", max_examples=EXAMPLES, deadline=None, dera
                           print_blob=True)
 
 LOCAL = mavlink.MAV_FRAME_LOCAL_NED
-HOME_ITEM = (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_NAV_WAYPOINT, (0.0, 0.0, 0.0, 0.0), (43.0, 5.0, 0.0))
+HOME_ITEM = (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_NAV_WAYPOINT, (0.0, 0.0, 0.0, 0.0),
+             (HOME.lat, HOME.lon, HOME.alt))
 START = (90.0, -5.0, 55.0)  # the paper's helix start, where every session begins
 
 coordinate = st.floats(-250.0, 250.0, allow_nan=False)

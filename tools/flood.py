@@ -197,6 +197,8 @@ def can_flood(url: str, count: int = 1000, seconds: float = 10.0, seed: int = 1,
     return report
 
 
+# --------------------------------------------------------------------------- the flood as a child process
+
 def start_flood_process(args: list[str], ready_timeout: float = 30.0) -> subprocess.Popen:
     """`python -m tools.flood --go-on-stdin ARGS` as a child process, returned once it is set up
     and waiting; `go()` starts the flood, `finish_flood_process()` collects its JSON report."""
