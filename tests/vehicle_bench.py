@@ -22,13 +22,15 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 from autopilot.brain import MissionBrain  # noqa: E402
 from autopilot.control import Controller  # noqa: E402
 from autopilot.mavlink_vehicle import MavlinkVehicle  # noqa: E402
-from autopilot.modes import Identity, Mode, custom_mode  # noqa: E402
+from autopilot.modes import Identity, Mode  # noqa: E402
 from autopilot.path import Line, PathSequence  # noqa: E402
 from link.wire import VehicleState  # noqa: E402
 from plant.disturbance import NoProfile, Profile  # noqa: E402
 from plant.plant import Plant  # noqa: E402
 from tests.support.home import HOME  # noqa: E402
 from tools.cases import CASES  # noqa: E402
+from tools.ground_station import set_mode_params  # noqa: E402
+from tools.mission_files import Item  # noqa: E402
 from tools.ports import free_udp_port  # noqa: E402
 
 PERIOD = 0.02
@@ -137,13 +139,7 @@ class Bench:
 
     def set_mode(self, mode: Mode) -> int:
         return self.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                            *self._mode_params(mode))
-
-    def _mode_params(self, mode: Mode) -> tuple[float, float]:
-        value = custom_mode(self.identity, mode)
-        if self.identity is Identity.ARDUSUB:
-            return float(value), 0.0
-        return float((value >> 16) & 0xFF), float((value >> 24) & 0xFF)
+                            *set_mode_params(self.identity, mode))
 
     def start_mission(self) -> int:
         return self.command(mavlink.MAV_CMD_MISSION_START, 0.0, 0.0)
@@ -157,10 +153,7 @@ class Bench:
             self.poll(1)
             for req in self.take("MISSION_REQUEST_INT") + self.take("MISSION_REQUEST"):
                 frame, cmd, p, (x, y, z) = items[req.seq]
-                scale = 1e7 if frame in (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_GLOBAL_INT,
-                                         mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT) else 1e4
-                self.send(self.mav.mission_item_int_encode(1, 1, req.seq, frame, cmd, 0, 1, *p,
-                                                           int(round(x * scale)), int(round(y * scale)), z, 0))
+                self.send(Item(req.seq, 0, frame, cmd, *p, x, y, z).message(1, 1))  # as auv-gcs sends it
             acks = self.take("MISSION_ACK")
             if acks:
                 return acks[-1].type

@@ -39,6 +39,15 @@ def mission_result_name(result: int) -> str:
 
 
 
+def set_mode_params(identity: Identity, mode: Mode) -> tuple[float, float]:
+    """MAV_CMD_DO_SET_MODE param2 and param3 for `mode` in the vehicle's layout (R3.3): ArduSub's
+    custom mode number and 0, or the PX4 layout's main and sub mode."""
+    value = custom_mode(identity, mode)
+    if identity is Identity.ARDUSUB:
+        return float(value), 0.0
+    return float((value >> 16) & 0xFF), float((value >> 24) & 0xFF)
+
+
 def _text(msg: Any) -> str:
     text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
     return text.split("\x00", 1)[0]
@@ -352,11 +361,8 @@ class GroundStation:
             mode = Mode(name.upper())
         except ValueError:
             raise GcsError(f"unknown mode {name!r}; modes: {', '.join(m.value for m in Mode)}") from None
-        identity = self.identity()
-        value = custom_mode(identity, mode)
-        main, sub = (value, 0) if identity is Identity.ARDUSUB else ((value >> 16) & 0xFF, (value >> 24) & 0xFF)
         self.command_accepted(f"mode {mode.value}", mavlink.MAV_CMD_DO_SET_MODE,
-                              float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main), float(sub))
+                              float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), *set_mode_params(self.identity(), mode))
 
     def param_get(self, name: str, timeout: float | None = None, tries: int = 1) -> float:
         """PARAM_REQUEST_READ by name (sent up to `tries` times); GcsError if the vehicle has no
