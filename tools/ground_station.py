@@ -220,15 +220,17 @@ class GroundStation:
 
     def reason_since(self, mark: float, wait: float = 1.0) -> str:
         """The STATUSTEXT the vehicle sent since `mark` (a time.monotonic()), waiting up to `wait`
-        for one: a vehicle says why after its ACK."""
+        for one: a vehicle says why after its ACK, so `mark` is when the answer came (texts that
+        came before it, such as a failsafe's, are not the reason)."""
         texts = self.seen.statustexts
         deadline = time.monotonic() + wait
         while not any(at >= mark for at, _ in texts) and time.monotonic() < deadline:
             self.recv(["STATUSTEXT"], max(0.0, deadline - time.monotonic()))
         return "; ".join(text for at, text in texts if at >= mark)
 
-    def refused(self, what: str, code: str, mark: float) -> GcsError:
-        reason = self.reason_since(mark)
+    def refused(self, what: str, code: str) -> GcsError:
+        """GcsError for a refusal just received, with the reason the vehicle gives after it."""
+        reason = self.reason_since(time.monotonic())
         return GcsError(f"{what} refused: {code}" + (f" ({reason})" if reason else ""))
 
     def wait_heartbeat(self, timeout: float | None = None) -> None:
@@ -270,10 +272,9 @@ class GroundStation:
 
     def command_accepted(self, what: str, command: int, *params: float) -> None:
         """`command`, GcsError with the result code and the vehicle's reason unless ACCEPTED."""
-        mark = time.monotonic()
         result = self.command(command, *params)
         if result != mavlink.MAV_RESULT_ACCEPTED:
-            raise self.refused(what, result_name(result), mark)
+            raise self.refused(what, result_name(result))
 
     def set_message_interval(self, message_id: int, rate_hz: float) -> None:
         """SET_MESSAGE_INTERVAL: ask the vehicle to stream `message_id` at `rate_hz`."""
@@ -291,7 +292,7 @@ class GroundStation:
                 raise GcsError(f"mission upload: the vehicle stopped requesting items ({self._wait(timeout):g} s)")
             if msg.get_type() == "MISSION_ACK":
                 if msg.type != mavlink.MAV_MISSION_ACCEPTED:
-                    raise self.refused("mission upload", mission_result_name(msg.type), started)
+                    raise self.refused("mission upload", mission_result_name(msg.type))
                 return time.monotonic() - started
             if not 0 <= msg.seq < len(items):
                 raise GcsError(f"mission upload: vehicle asked for item {msg.seq} of {len(items)}")
@@ -377,14 +378,13 @@ class GroundStation:
     def param_set(self, name: str, value: float) -> float:
         """PARAM_SET (REAL32); returns the value the vehicle confirmed. GcsError with the
         vehicle's reason when it answers with another value (a refused set)."""
-        mark = time.monotonic()
         self.conn.mav.param_set_send(self.target_system, self.target_component, name.encode(), value,
                                      mavlink.MAV_PARAM_TYPE_REAL32)
         msg = self._await(["PARAM_VALUE"], lambda m: param_name(m) == name, None)
         if msg is None:
             raise GcsError(f"parameter {name}: no PARAM_VALUE within {self.timeout:g} s (unknown name?)")
         if not math.isclose(msg.param_value, value, rel_tol=1e-6, abs_tol=1e-6):
-            reason = self.reason_since(mark)
+            reason = self.reason_since(time.monotonic())
             raise GcsError(f"parameter {name}: {value:g} refused, value stays {msg.param_value:g}"
                            + (f" ({reason})" if reason else ""))
         return float(msg.param_value)
