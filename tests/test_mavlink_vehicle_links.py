@@ -18,7 +18,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from autopilot.mavlink.vehicle import MavlinkVehicle
 from link.mavlink.signing import enable_outgoing
 from tests import vehicle_session as vs
-from tests.stations import FakeClock, RawStation
+from tests.stations import RawStation
+from tests.support.clock import FakeClock
 
 ardusub = vs.ardusub  # the fixture
 

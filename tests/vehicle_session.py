@@ -31,7 +31,8 @@ from autopilot.mavlink.telemetry import TelemetrySnapshot  # noqa: E402
 from autopilot.mavlink.vehicle import MavlinkVehicle  # noqa: E402
 from autopilot.mission import Home  # noqa: E402
 from link.wire import VehicleState  # noqa: E402
-from tests.stations import FakeClock, RawStation  # noqa: E402
+from tests.stations import RawStation  # noqa: E402
+from tests.support.clock import FakeClock  # noqa: E402
 
 HOME = Home(43.0, 5.0, 0.0)
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"

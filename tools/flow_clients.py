@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from autopilot.modes import Identity
-from tools.gcs import for_autopilot, read_mission
+from tools.mission_files import for_autopilot, read_mission
 
 ARM_WAIT = 1.5  # wall seconds between arming and starting the mission, as MAVSDK's examples do
 
