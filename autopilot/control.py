@@ -33,7 +33,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from autopilot.elementwise import ARRAY, SCALAR, Elementary, saturate_float
 from autopilot.fuzzy import (
     FuzzySurface,
     SurfaceTable,
@@ -43,6 +42,7 @@ from autopilot.fuzzy import (
     surface_output,
 )
 from autopilot.guidance import Guidance, guidance
+from autopilot.kernel.elementwise import ARRAY, SCALAR, Elementary, saturate_float
 from autopilot.kernel.geometry import wrap_angle
 from autopilot.kernel.vehicle import TABLE7, VehicleParams
 from autopilot.params import Gains

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.elementwise import SCALAR, Elementary
+from autopilot.kernel.elementwise import SCALAR, Elementary
 from autopilot.params import sigma_limit
 
 RULE_INTERCEPTS: tuple[float, ...] = (-1.0, -2.0 / 3.0, -1.0 / 3.0, 0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0)

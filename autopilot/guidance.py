@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from autopilot.elementwise import SCALAR, Elementary
+from autopilot.kernel.elementwise import SCALAR, Elementary
 from autopilot.kernel.geometry import azimuth_elevation, rotate_zy_transposed
 from autopilot.params import Gains
 

@@ -1,16 +1,15 @@
 """The 5-DOF underactuated AUV of eqs (1)-(2) and a fixed-step RK4 integrator.
 
 State order: (x, y, z, theta, psi, u, v, w, q, r) as `autopilot.kernel.vehicle.VehicleState`. Every
-function works on floats or, element-wise, on numpy arrays (a batch of vehicles).
+function works on floats or, element-wise with `xp=ARRAY` (`autopilot.kernel.elementwise`), on numpy
+arrays (a batch of vehicles).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 
-import numpy as np
-
+from autopilot.kernel.elementwise import SCALAR, Elementary
 from autopilot.kernel.vehicle import VehicleParams, kinematics
 from link.wire import VehicleState, Wrench
 from plant.environment import body_current
@@ -20,7 +19,7 @@ Disturbance = tuple[float, float, float, float, float]
 
 
 def state_derivative(s: State, tau: Wrench, tau_e: Disturbance, p: VehicleParams,
-                     current: Sequence[float] | None = None) -> tuple:
+                     current: Sequence[float] | None = None, xp: type[Elementary] = SCALAR) -> tuple:
     """Eqs (1)-(2): d/dt of the state under control `tau` = (tau_u, tau_q, tau_r) [N, N m]
     and environmental disturbance `tau_e` = (tau_Eu, tau_Ev, tau_Ew, tau_Eq, tau_Er).
 
@@ -39,10 +38,10 @@ def state_derivative(s: State, tau: Wrench, tau_e: Disturbance, p: VehicleParams
     eq (1), psi' = r / cos(theta) at the vertical, is bounded by `autopilot.kernel.vehicle.heading_rate`.
     """
     theta, u, v, w, q, r = s[3], s[5], s[6], s[7], s[8], s[9]
-    st = np.sin(theta) if isinstance(theta, np.ndarray) else math.sin(theta)
+    st = xp.sin(theta)
     tau_u, tau_q, tau_r = tau
     e_u, e_v, e_w, e_q, e_r = tau_e
-    kin = kinematics(s)
+    kin = kinematics(s, xp)
     if current is not None:
         kin = (kin[0] + current[0], kin[1] + current[1], kin[2] + current[2], kin[3], kin[4])
     return (
@@ -57,7 +56,8 @@ def state_derivative(s: State, tau: Wrench, tau_e: Disturbance, p: VehicleParams
 
 def rk4_step(s: State, t: float, h: float, tau: Wrench,
              disturbance: Callable[[float], Disturbance], p: VehicleParams,
-             current: Callable[[float], Sequence[float]] | None = None) -> VehicleState:
+             current: Callable[[float], Sequence[float]] | None = None,
+             xp: type[Elementary] = SCALAR) -> VehicleState:
     """One classical Runge-Kutta step of length h [s] from time t, with the control held
     constant (zero-order hold) and the disturbance evaluated at t, t + h/2 and t + h.
 
@@ -69,17 +69,17 @@ def rk4_step(s: State, t: float, h: float, tau: Wrench,
     dm = disturbance(t + half)
     d1 = disturbance(t + h)
     c0, cm, c1 = (None, None, None) if current is None else (current(t), current(t + half), current(t + h))
-    x = s if c0 is None else _shift_body_speeds(s, c0, -1.0)
-    k1 = state_derivative(x, tau, d0, p, c0)
-    k2 = state_derivative([a + half * b for a, b in zip(x, k1)], tau, dm, p, cm)
-    k3 = state_derivative([a + half * b for a, b in zip(x, k2)], tau, dm, p, cm)
-    k4 = state_derivative([a + h * b for a, b in zip(x, k3)], tau, d1, p, c1)
+    x = s if c0 is None else _shift_body_speeds(s, c0, -1.0, xp)
+    k1 = state_derivative(x, tau, d0, p, c0, xp)
+    k2 = state_derivative([a + half * b for a, b in zip(x, k1)], tau, dm, p, cm, xp)
+    k3 = state_derivative([a + half * b for a, b in zip(x, k2)], tau, dm, p, cm, xp)
+    k4 = state_derivative([a + h * b for a, b in zip(x, k3)], tau, d1, p, c1, xp)
     sixth = h / 6.0
     new = [a + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
-    return VehicleState(*(new if c1 is None else _shift_body_speeds(new, c1, 1.0)))
+    return VehicleState(*(new if c1 is None else _shift_body_speeds(new, c1, 1.0, xp)))
 
 
-def _shift_body_speeds(s: State, current: Sequence[float], sign: float) -> list:
+def _shift_body_speeds(s: State, current: Sequence[float], sign: float, xp: type[Elementary]) -> list:
     """`s` with sign * R^T v_c added to its body speeds: ground -> water-relative (sign -1) and back."""
-    u_c, v_c, w_c = body_current(s[3], s[4], current)
+    u_c, v_c, w_c = body_current(s[3], s[4], current, xp)
     return [*s[:5], s[5] + sign * u_c, s[6] + sign * v_c, s[7] + sign * w_c, *s[8:]]

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from autopilot.kernel.elementwise import SCALAR, Elementary
 from autopilot.kernel.vehicle import VehicleParams
 
 NED = tuple[float, float, float]
@@ -129,20 +130,20 @@ class CurrentProcess:
         return (float(n), float(e), float(down))
 
 
-def body_current(theta, psi, current: Sequence[float]) -> tuple:
+def body_current(theta, psi, current: Sequence[float], xp: type[Elementary] = SCALAR) -> tuple:
     """nu_c = R^T v_c: the NED current `current` [m/s] in body axes (u_c, v_c, w_c) for the zero-roll
-    orientation R = R_z(psi) R_y(theta) of eq (1). Floats or numpy arrays."""
-    xp = np if isinstance(theta, np.ndarray) or isinstance(psi, np.ndarray) else math
+    orientation R = R_z(psi) R_y(theta) of eq (1). Floats, or numpy arrays with `xp=ARRAY`."""
     ct, st, cp, sp = xp.cos(theta), xp.sin(theta), xp.cos(psi), xp.sin(psi)
     n, e, d = current
     horizontal = cp * n + sp * e
     return (ct * horizontal - st * d, -sp * n + cp * e, st * horizontal + ct * d)
 
 
-def current_equivalent_forces(theta, psi, current: Sequence[float], vehicle: VehicleParams) -> tuple:
+def current_equivalent_forces(theta, psi, current: Sequence[float], vehicle: VehicleParams,
+                              xp: type[Elementary] = SCALAR) -> tuple:
     """What a current is logged as, in place of tau_E: the damping force of eq (2) that the water's
     motion adds to the one in still water, D nu_c = (d11 u_c, d22 v_c, d33 w_c, 0, 0) [N, N m]."""
-    u_c, v_c, w_c = body_current(theta, psi, current)
+    u_c, v_c, w_c = body_current(theta, psi, current, xp)
     return (vehicle.d11 * u_c, vehicle.d22 * v_c, vehicle.d33 * w_c, 0.0, 0.0)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from autopilot.kernel.elementwise import ARRAY, SCALAR
 from autopilot.kernel.vehicle import TABLE7, VehicleParams
 from link.wire import VehicleState, Wrench
 from plant.disturbance import Disturbance, NoProfile, Profile
@@ -20,8 +21,9 @@ from plant.environment import (
 
 class Plant:
     """Integrates eqs (1)-(2) with RK4 at `step` [s]; `advance(wrench, period)` holds the
-    wrench over one control period (an integer number of RK4 steps). Initial state elements (and
-    the disturbance scale) may be numpy arrays: a batch of vehicles integrated together.
+    wrench over one control period (an integer number of RK4 steps). With `vehicles=N` it
+    integrates a batch of N vehicles together: every state element (and the disturbance scale)
+    is then a numpy array of shape (N,), given elements broadcast to it.
 
     `environment` (`plant.environment`): the paper's disturbance `profile` (default), calm water
     or an ocean current; `disturbance_scale` scales the paper's disturbance only. `state` always
@@ -30,10 +32,14 @@ class Plant:
 
     def __init__(self, initial: VehicleState, vehicle: VehicleParams = TABLE7,
                  profile: Profile | None = None, step: float = 0.01, t0: float = 0.0,
-                 disturbance_scale: float = 1.0, environment: Environment | None = None) -> None:
+                 disturbance_scale: float | np.ndarray = 1.0, environment: Environment | None = None,
+                 vehicles: int | None = None) -> None:
         if not step > 0.0:
             raise ValueError(f"RK4 step must be > 0 s, got {step}")
-        batch = any(isinstance(v, np.ndarray) for v in (*initial, disturbance_scale))
+        if vehicles is not None:
+            initial = VehicleState(*(np.broadcast_to(np.asarray(v, dtype=float), (vehicles,)).copy()
+                                     for v in initial))
+            disturbance_scale = np.broadcast_to(np.asarray(disturbance_scale, dtype=float), (vehicles,)).copy()
         if not all(np.all(np.isfinite(v)) for v in initial):
             raise ValueError(f"initial state must be finite: {initial}")
         self.environment = PAPER if environment is None else environment
@@ -52,15 +58,16 @@ class Plant:
         else:
             self.disturbance = self.forces
         self.step_size = step
-        # a batch of vehicles: every state element an array of the same shape
-        self.state = VehicleState(*(np.array(v, dtype=float) if batch else float(v) for v in initial))
+        self.vehicles = vehicles
+        self.xp = SCALAR if vehicles is None else ARRAY
+        self.state = initial if vehicles is not None else VehicleState(*(float(v) for v in initial))
         self.t0 = t0
         self.t = t0
         self.steps = 0
 
     def _current_forces(self, t: float) -> tuple:
         assert self.current is not None
-        return current_equivalent_forces(self.state.theta, self.state.psi, self.current(t), self.vehicle)
+        return current_equivalent_forces(self.state.theta, self.state.psi, self.current(t), self.vehicle, self.xp)
 
     def substeps(self, period: float) -> int:
         n = round(period / self.step_size)
@@ -75,7 +82,7 @@ class Plant:
         s = self.state
         for _ in range(self.substeps(period)):
             self.steps += 1
-            s = rk4_step(s, self.t, h, wrench, self.forces, self.vehicle, self.current)
+            s = rk4_step(s, self.t, h, wrench, self.forces, self.vehicle, self.current, self.xp)
             self.t = self.t0 + self.steps * h
         self.state = s
         return s

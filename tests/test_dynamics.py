@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 
+from autopilot.kernel.elementwise import ARRAY
 from autopilot.kernel.vehicle import TABLE7
 from link.wire import VehicleState, Wrench
 from plant.disturbance import Disturbance, SineProfile, StepProfile
@@ -57,10 +58,24 @@ def test_disturbances_of_section_4_scale_with_the_masses_and_profile():
 
 def test_state_derivative_works_element_wise_on_arrays():
     s = VehicleState(*(np.full(3, v) for v in (1, 2, 3, 0.1, 0.2, 3.0, 0.1, 0.2, 0.01, 0.02)))
-    arr = state_derivative(s, Wrench(10, 1, 1), CALM, TABLE7)
+    arr = state_derivative(s, Wrench(10, 1, 1), CALM, TABLE7, xp=ARRAY)
     one = state_derivative(VehicleState(1, 2, 3, 0.1, 0.2, 3.0, 0.1, 0.2, 0.01, 0.02), Wrench(10, 1, 1), CALM,
                            TABLE7)
     assert np.allclose([a[1] for a in arr], one)
+
+
+def test_a_plant_of_n_vehicles_broadcasts_the_initial_state_and_matches_each_vehicle_alone():
+    start = VehicleState(0, 0, 5, 0.1, 0.2, 1.5, 0, 0, 0, 0)
+    batch = Plant(start._replace(u=np.array([1.0, 2.0])), profile=SineProfile(), disturbance_scale=[1.0, 0.5],
+                  vehicles=2)
+    assert all(np.shape(v) == (2,) for v in batch.state)
+    alone = [Plant(start._replace(u=u), profile=SineProfile(), disturbance_scale=k)
+             for u, k in ((1.0, 1.0), (2.0, 0.5))]
+    for _ in range(50):
+        b = batch.advance(Wrench(80.0, 5.0, 10.0), 0.02)
+        singles = [p.advance(Wrench(80.0, 5.0, 10.0), 0.02) for p in alone]
+    for i, s in enumerate(singles):
+        assert tuple(float(v[i]) for v in b) == tuple(s)
 
 
 def test_plant_rejects_periods_that_are_not_whole_rk4_steps_and_non_finite_states():
@@ -143,7 +158,7 @@ def test_kinematics_on_arrays_matches_floats_bit_for_bit_without_warnings_at_the
     states = VehicleState(*(np.full(thetas.shape, v) for v in (0, 0, 0, 0, 0.3, 2.0, 0.1, -0.2, 0.05, 0.1)))
     states = states._replace(theta=thetas)
     with np.errstate(all="raise"):
-        arr = kinematics(states)
+        arr = kinematics(states, ARRAY)
     for i, theta in enumerate(thetas):
         one = kinematics(VehicleState(0, 0, 0, float(theta), 0.3, 2.0, 0.1, -0.2, 0.05, 0.1))
         assert tuple(float(a[i]) for a in arr) == one

@@ -172,7 +172,7 @@ def test_the_current_is_logged_as_the_damping_force_it_adds():
 def test_a_batch_of_vehicles_in_a_current_matches_each_vehicle_alone():
     spec = OceanCurrent((0.0, 0.5, 0.0), 0.05, 60.0, 2)
     speeds = np.array([1.0, 2.0, 3.0])
-    batch = Plant(START._replace(u=speeds), environment=spec)
+    batch = Plant(START._replace(u=speeds), environment=spec, vehicles=3)
     alone = [Plant(START._replace(u=float(u)), environment=spec) for u in speeds]
     for _ in range(200):
         b = batch.advance(Wrench(80.0, 0.0, 10.0), 0.02)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from autopilot.control import Controller
-from autopilot.elementwise import ARRAY
+from autopilot.kernel.elementwise import ARRAY
 from autopilot.kernel.geometry import azimuth_elevation, wrap_angle
 from autopilot.kernel.vehicle import TABLE7, VehicleParams, kinematics
 from autopilot.params import Gains
@@ -46,11 +46,9 @@ def simulate_batch(case: Case, n: int, gains: Gains | None = None, control_perio
                    disturbance_scale: float | np.ndarray = 1.0, initial: VehicleState | None = None,
                    vehicle: VehicleParams = TABLE7) -> BatchRun:
     """Fly `case` with N vehicles at once; `initial` elements may be arrays (default: the case's)."""
-    start = initial or case.initial
-    start = VehicleState(*(np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy() for v in start))
-    scale = np.broadcast_to(np.asarray(disturbance_scale, dtype=float), (n,)).copy()
     ctl = Controller(case.path, gains or Gains(), control_period, vehicle, batch=n)
-    plant = Plant(start, vehicle, case.profile, plant_step, disturbance_scale=scale)
+    plant = Plant(initial or case.initial, vehicle, case.profile, plant_step, disturbance_scale=disturbance_scale,
+                  vehicles=n)
     steps = round((case.duration if duration is None else duration) / control_period)
     off = np.empty((steps + 1, n))
     ele = np.empty((steps + 1, n))
@@ -60,7 +58,7 @@ def simulate_batch(case: Case, n: int, gains: Gains | None = None, control_perio
         out = ctl.step(plant.state)
         g = out.guidance
         off[k] = np.sqrt(g.x_e * g.x_e + g.y_e * g.y_e + g.z_e * g.z_e)
-        chi, ups = azimuth_elevation(*kinematics(plant.state)[:3], xp=ARRAY)                 # eq (19)
+        chi, ups = azimuth_elevation(*kinematics(plant.state, ARRAY)[:3], xp=ARRAY)                 # eq (19)
         ele[k] = g.ups_p - ups
         azi[k] = wrap_angle(g.chi_p - chi)
         spd[k] = g.speed

@@ -1,7 +1,7 @@
 """Rotations and angles shared by guidance and control (docs/paper-notes.md "Frames and signs").
 
 R_z(a) = [[c,-s,0],[s,c,0],[0,0,1]], R_y(a) = [[c,0,s],[0,1,0],[-s,0,c]] in NED.
-Functions take floats, or numpy arrays with `xp=ARRAY` (`autopilot.elementwise`) or `xp=numpy`.
+Functions take floats, or numpy arrays with `xp=ARRAY` (`autopilot.kernel.elementwise`) or `xp=numpy`.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from types import ModuleType
 
-from autopilot.elementwise import SCALAR, Elementary
+from autopilot.kernel.elementwise import SCALAR, Elementary
 
 TWO_PI = 2.0 * math.pi
 

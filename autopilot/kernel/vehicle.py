@@ -11,8 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
+from autopilot.kernel.elementwise import SCALAR, Elementary
 from link.wire import VehicleState
 
 
@@ -47,7 +46,7 @@ VERTICAL_CONE_COS = math.cos(math.radians(85.0))
 _CONE_COS2 = VERTICAL_CONE_COS * VERTICAL_CONE_COS
 
 
-def heading_rate(theta_cos, r):
+def heading_rate(theta_cos, r, xp: type[Elementary] = SCALAR):
     """psi' of eq (1), psi' = r / cos(theta), outside a 5 deg cone around the vertical; inside it
     (|cos(theta)| < c = cos 85 deg) psi' = r cos(theta) / c^2, equal to eq (1) at the cone's edge.
 
@@ -57,25 +56,21 @@ def heading_rate(theta_cos, r):
     while yawing needs a roll rate p = -r tan(theta), without bound at the vertical. No roll stiffness
     supplies that, so inside the cone the constraint gives way: the implied roll rate falls back to
     |p| <= |r| / c and the part of r it cannot turn into heading is lost, instead of psi' going to
-    infinity. Outside the cone the floating-point path is exactly eq (1). Floats or numpy arrays.
+    infinity. Outside the cone the floating-point path is exactly eq (1). Floats, or numpy arrays
+    with `xp=ARRAY` (`autopilot.kernel.elementwise`).
     """
-    if isinstance(theta_cos, np.ndarray):
-        outside = np.abs(theta_cos) >= VERTICAL_CONE_COS
-        return np.where(outside, r / np.where(outside, theta_cos, 1.0), r * theta_cos / _CONE_COS2)
-    if abs(theta_cos) >= VERTICAL_CONE_COS:
-        return r / theta_cos
-    return r * theta_cos / _CONE_COS2
+    outside = xp.abs(theta_cos) >= VERTICAL_CONE_COS
+    return xp.where(outside, r / xp.where(outside, theta_cos, 1.0), r * theta_cos / _CONE_COS2)
 
 
-def kinematics(s: VehicleState) -> tuple[float, float, float, float, float]:
+def kinematics(s: VehicleState, xp: type[Elementary] = SCALAR) -> tuple[float, float, float, float, float]:
     """Eq (1): (x', y', z', theta', psi') from the body speeds of `s` [m/s, rad/s].
 
     x' = c(th)c(psi)u - s(psi)v + s(th)c(psi)w; y' = c(th)s(psi)u + c(psi)v + s(th)s(psi)w;
     z' = -s(th)u + c(th)w; th' = q; psi' = r / c(th) (bounded within 5 deg of the vertical:
-    `heading_rate`). Valid for any theta on the circle. Floats or numpy arrays.
+    `heading_rate`). Valid for any theta on the circle. Floats, or numpy arrays with `xp=ARRAY`.
     """
     _, _, _, theta, psi, u, v, w, q, r = s
-    xp = np if isinstance(theta, np.ndarray) else math
     ct, st, cp, sp = xp.cos(theta), xp.sin(theta), xp.cos(psi), xp.sin(psi)
     return (ct * cp * u - sp * v + st * cp * w, ct * sp * u + cp * v + st * sp * w, -st * u + ct * w, q,
-            heading_rate(ct, r))
+            heading_rate(ct, r, xp))
