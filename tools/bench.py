@@ -9,7 +9,7 @@ renders an earlier JSON again without running anything.
 Benchmarks (BENCHMARKS, in order):
 - control, plant, helix: one control step (single and double input), one RK4 plant step, the
   300 s helix in-process;
-- batch: the helix flown by 1,000 vehicles at once (`tools.batch`), in vehicle-seconds per
+- batch: the helix flown by 1,000 vehicles at once (`tools.simulate`, `vehicles=1000`), in vehicle-seconds per
   wall-second on one core;
 - sweep: 1,000 short line runs (`tools.sweep`) on a local Dask cluster of 1 and of 2 workers;
 - lockstep, jitter, roundtrip: the 3-process helix over CAN (`tools.launch`) in lockstep, and in
@@ -182,13 +182,13 @@ def bench_batch_helix(repeats: int, vehicles: int = 1000, duration: float = 60.0
     round also flies one vehicle in-process (`tools.simulate`, recording every step, as
     `in-process 300 s helix`) for as long, and the ratio of the two throughputs is reported:
     both are measured in the same round, so the machine's load cancels out of it."""
-    from tools.batch import batch_gains, simulate_batch
+    from tools.simulate import batch_gains
 
     gains = batch_gains(vehicles, sigma=np.linspace(-0.15, 0.15, vehicles), lam=np.linspace(0.5, 1.5, vehicles))
     samples, single, ratio = [], [], []
     for _ in range(max(1, repeats // 3)):
         t0 = time.perf_counter()
-        simulate_batch(helix_case(), vehicles, gains, duration=duration)
+        simulate(helix_case(), gains, duration=duration, vehicles=vehicles)
         samples.append(vehicles * duration / (time.perf_counter() - t0))
         t0 = time.perf_counter()
         simulate(helix_case(), duration=duration)

@@ -59,7 +59,9 @@ def line_criteria(run: Run, t_event: float = 60.0) -> LineCriteria:
 
 @dataclass(frozen=True)
 class SteadyFigures:
-    """Path-following figures over the settled part of a run (t >= t_from)."""
+    """Path-following figures of one vehicle over the settled part of a run (t >= t_from [s]):
+    off-track error max and rms [m], resultant speed min and max [m/s], mean elevation ups, mean
+    path elevation ups_P and mean elevation error ups_P - ups, max |azimuth error| [deg]."""
 
     t_from: float
     off_track_max: float
@@ -68,12 +70,17 @@ class SteadyFigures:
     speed_max: float
     elevation_mean_deg: float
     path_elevation_deg: float
+    elevation_error_mean_deg: float
     azimuth_error_max_deg: float
 
 
 def steady_figures(run: Run, t_from: float) -> SteadyFigures:
-    """Off-track error, resultant speed and elevation once settled (from `t_from` [s])."""
-    i = run["t"] >= t_from
+    """Off-track error, resultant speed and elevation once settled (from `t_from` [s]) of a
+    one-vehicle run, or of `run.vehicle(i)` of a batch (both record the columns used here)."""
+    i = run["t"] >= t_from - 1e-9
+    if not np.any(i):
+        raise ValueError(f"steady figures from {t_from:g} s need a run that long; this one ends at "
+                         f"{run['t'][-1]:g} s: raise the duration or lower the settling time")
     off = run["off_track"][i]
     return SteadyFigures(
         t_from,
@@ -83,6 +90,7 @@ def steady_figures(run: Run, t_from: float) -> SteadyFigures:
         float(run["speed"][i].max()),
         float(np.degrees(run["ups"][i]).mean()),
         float(np.degrees(run["ups_p"][i]).mean()),
+        float(np.degrees(run["elevation_error"][i]).mean()),
         float(np.degrees(np.abs(run["azimuth_error"][i])).max()),
     )
 

@@ -19,11 +19,10 @@ from autopilot.control import DOUBLE_INPUT
 from autopilot.fuzzy import double_input_output, fuzzy_surface, signed_distance, surface_output
 from autopilot.kernel.runtime import CommandParser
 from autopilot.params import Gains
-from tools.batch import batch_gains, simulate_batch
 from tools.cases import line_case
 from tools.criteria import batch_line_criteria
 from tools.metrics import LineCriteria, line_criteria
-from tools.simulate import simulate
+from tools.simulate import batch_gains, simulate
 
 SIGMAS = (-0.15, 0.0, 0.15)
 TABLE5 = {0.5: (0.0546, 0.0845, 0.2364)}
@@ -56,7 +55,7 @@ def settings_criteria(control_period: float | None = None, duration: float | Non
     gains = batch_gains(len(PAPER_SETTINGS), sigma=sigma, lam=lam)
     period = {} if control_period is None else {"control_period": control_period,
                                                 "plant_step": min(0.01, control_period)}
-    run = simulate_batch(line_case(), len(PAPER_SETTINGS), gains, duration=duration, **period)
+    run = simulate(line_case(), gains, duration=duration, vehicles=len(PAPER_SETTINGS), **period)
     return batch_line_criteria(run)
 
 

@@ -1,5 +1,5 @@
 """`auv-sweep`: many runs of a paper case over a grid or a seeded random sample of parameters,
-simulated in chunks of vehicles (`tools.batch.simulate_batch`) on a Dask cluster.
+simulated in chunks of vehicles (`tools.simulate.simulate`, `vehicles=N`) on a Dask cluster.
 
 Parameters are named as in the parameter table (`FUZ_SIGMA`, `CTL_KE_Q`, ...; README), with the
 aliases `sigma`, `lambda` and `disturbance_scale` (the factor on the section 4 disturbances):
@@ -14,7 +14,7 @@ uniformly. Run ids are the positions in that plan. A combination the parameter t
 
 Criteria: the line case (default) gives the response criteria of Tables 8-9 after the
 disturbance vanishes at 60 s (definitions in `tools.metrics`); the helix case gives steady
-path-following figures from `--steady-from` seconds (`tools.criteria.BatchSteady`).
+path-following figures from `--steady-from` seconds (`tools.metrics.SteadyFigures`).
 
 Execution: a LocalCluster on 127.0.0.1 (`--workers N` processes of one thread, default one per
 core) or an existing cluster (`--scheduler tcp://host:8786`; its workers need this project
@@ -56,9 +56,9 @@ except ImportError:  # the `sweep` extra is not installed: main() says so in one
 
 from autopilot.params import PARAM_TABLE, PARAMS_BY_NAME, Gains, gains_from_params
 from plant.disturbance import StepProfile
-from tools.batch import batch_gains, simulate_batch
 from tools.cases import CASES
 from tools.criteria import LINE_CRITERIA, STEADY_FIGURES, batch_line_criteria, batch_steady
+from tools.simulate import batch_gains, simulate
 
 DISTURBANCE = "disturbance_scale"
 ALIASES: dict[str, str] = {"sigma": "FUZ_SIGMA", "lambda": "FUZ_LAMBDA", "lam": "FUZ_LAMBDA",
@@ -278,12 +278,12 @@ def run_chunk(settings: SweepSettings, runs: Sequence[PlannedRun]) -> pd.DataFra
     column = {k: np.array([r.params[k] for r in runs]) for k in runs[0].params}
     case = CASES[settings.case]()
     with np.errstate(all="ignore"):
-        batch = simulate_batch(case, n, gains, settings.control_period, settings.plant_step,
-                               settings.duration, disturbance_scale=scale)
+        batch = simulate(case, gains, control_period=settings.control_period, plant_step=settings.plant_step,
+                         duration=settings.duration, disturbance_scale=scale, vehicles=n)
         figures = (batch_line_criteria(batch, settings.t_event) if settings.case == "line"
                    else batch_steady(batch, settings.steady_from))
     table = pd.DataFrame({"run_id": [r.run_id for r in runs], **column})
-    criteria = pd.DataFrame([asdict(f) for f in figures])
+    criteria = pd.DataFrame([asdict(f) for f in figures], columns=list(settings.criteria))
     table = pd.concat([table, criteria], axis=1)
     table["finite"] = np.isfinite(criteria.to_numpy()).all(axis=1)
     return table
