@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 from autopilot.kernel.elementwise import SCALAR, Elementary
-from autopilot.kernel.vehicle import VehicleParams, kinematics
+from autopilot.kernel.vehicle import VehicleParams, attitude_trig, kinematics
 from link.wire import VehicleState, Wrench
 from plant.environment import body_current
 
@@ -37,11 +37,12 @@ def state_derivative(s: State, tau: Wrench, tau_e: Disturbance, p: VehicleParams
     pitch moment -G h sin(theta) and no roll or yaw moment, whatever theta. The only singularity of
     eq (1), psi' = r / cos(theta) at the vertical, is bounded by `autopilot.kernel.vehicle.heading_rate`.
     """
-    theta, u, v, w, q, r = s[3], s[5], s[6], s[7], s[8], s[9]
-    st = xp.sin(theta)
+    u, v, w, q, r = s[5], s[6], s[7], s[8], s[9]
+    trig = attitude_trig(s[3], s[4], xp)
+    st = trig[1]
     tau_u, tau_q, tau_r = tau
     e_u, e_v, e_w, e_q, e_r = tau_e
-    kin = kinematics(s, xp)
+    kin = kinematics(s, xp, trig)
     if current is not None:
         kin = (kin[0] + current[0], kin[1] + current[1], kin[2] + current[2], kin[3], kin[4])
     return (

@@ -81,8 +81,10 @@ def count_below_array(breakpoints: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def pick_array(values: np.ndarray, k: np.ndarray) -> np.ndarray:
-    """For values of shape (K, N): values[k[column], column] for each column."""
-    return values[k, np.arange(k.shape[0])]
+    """For values of shape (K, N): values[k[column], column] for each column (as one take of the
+    flattened rows, about half the time of the equivalent values[k, arange(N)])."""
+    n = k.shape[0]
+    return np.ravel(values).take(k * n + np.arange(n))
 
 
 class SCALAR(Elementary):

@@ -63,14 +63,21 @@ def heading_rate(theta_cos, r, xp: type[Elementary] = SCALAR):
     return xp.where(outside, r / xp.where(outside, theta_cos, 1.0), r * theta_cos / _CONE_COS2)
 
 
-def kinematics(s: VehicleState, xp: type[Elementary] = SCALAR) -> tuple[float, float, float, float, float]:
+def attitude_trig(theta, psi, xp: type[Elementary] = SCALAR) -> tuple:
+    """(cos(theta), sin(theta), cos(psi), sin(psi)): the terms of eq (1)'s rotation R_z(psi) R_y(theta)."""
+    return xp.cos(theta), xp.sin(theta), xp.cos(psi), xp.sin(psi)
+
+
+def kinematics(s: VehicleState, xp: type[Elementary] = SCALAR,
+               trig: tuple | None = None) -> tuple[float, float, float, float, float]:
     """Eq (1): (x', y', z', theta', psi') from the body speeds of `s` [m/s, rad/s].
 
     x' = c(th)c(psi)u - s(psi)v + s(th)c(psi)w; y' = c(th)s(psi)u + c(psi)v + s(th)s(psi)w;
     z' = -s(th)u + c(th)w; th' = q; psi' = r / c(th) (bounded within 5 deg of the vertical:
     `heading_rate`). Valid for any theta on the circle. Floats, or numpy arrays with `xp=ARRAY`.
+    `trig`: `attitude_trig` of the state's theta and psi, if the caller has it already.
     """
     _, _, _, theta, psi, u, v, w, q, r = s
-    ct, st, cp, sp = xp.cos(theta), xp.sin(theta), xp.cos(psi), xp.sin(psi)
+    ct, st, cp, sp = attitude_trig(theta, psi, xp) if trig is None else trig
     return (ct * cp * u - sp * v + st * cp * w, ct * sp * u + cp * v + st * sp * w, -st * u + ct * w, q,
             heading_rate(ct, r, xp))
