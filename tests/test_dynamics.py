@@ -2,6 +2,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from autopilot.kernel.elementwise import ARRAY
 from autopilot.kernel.vehicle import TABLE7
@@ -74,6 +76,28 @@ def test_a_plant_of_n_vehicles_broadcasts_the_initial_state_and_matches_each_veh
     for _ in range(50):
         b = batch.advance(Wrench(80.0, 5.0, 10.0), 0.02)
         singles = [p.advance(Wrench(80.0, 5.0, 10.0), 0.02) for p in alone]
+    for i, s in enumerate(singles):
+        assert tuple(float(v[i]) for v in b) == tuple(s)
+
+
+_angle = st.floats(-3.0, 3.0)
+_speed = st.floats(-3.0, 3.0)
+_vehicle_start = st.tuples(st.floats(-50, 50), st.floats(-50, 50), st.floats(0, 80), _angle, _angle,
+                           _speed, _speed, _speed, st.floats(-0.5, 0.5), st.floats(-0.5, 0.5))
+_wrench = st.tuples(st.floats(-500, 500), st.floats(-200, 200), st.floats(-200, 200))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(_vehicle_start, _wrench, st.floats(0.0, 2.0)), min_size=1, max_size=4))
+def test_each_vehicle_of_a_batch_plant_is_bit_identical_to_that_vehicle_alone(vehicles):
+    starts = [VehicleState(*start) for start, _, _ in vehicles]
+    batch = Plant(VehicleState(*(np.array(column) for column in zip(*starts))), profile=SineProfile(),
+                  disturbance_scale=np.array([k for _, _, k in vehicles]), vehicles=len(vehicles))
+    alone = [Plant(start, profile=SineProfile(), disturbance_scale=k) for start, (_, _, k) in zip(starts, vehicles)]
+    wrench = Wrench(*(np.array(column) for column in zip(*(w for _, w, _ in vehicles))))
+    for _ in range(5):
+        b = batch.advance(wrench, 0.02)
+        singles = [p.advance(Wrench(*w), 0.02) for p, (_, w, _) in zip(alone, vehicles)]
     for i, s in enumerate(singles):
         assert tuple(float(v[i]) for v in b) == tuple(s)
 
