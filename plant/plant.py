@@ -22,8 +22,8 @@ from plant.environment import (
 class Plant:
     """Integrates eqs (1)-(2) with RK4 at `step` [s]; `advance(wrench, period)` holds the
     wrench over one control period (an integer number of RK4 steps). With `vehicles=N` it
-    integrates a batch of N vehicles together: every state element (and the disturbance scale)
-    is then a numpy array of shape (N,), given elements broadcast to it.
+    integrates a batch of N vehicles together: every state element is then a numpy array of
+    shape (N,), given elements broadcast to it, and the disturbance scale one per vehicle or one for all.
 
     `environment` (`plant.environment`): the paper's disturbance `profile` (default), calm water
     or an ocean current; `disturbance_scale` scales the paper's disturbance only. `state` always
@@ -39,7 +39,9 @@ class Plant:
         if vehicles is not None:
             initial = VehicleState(*(np.broadcast_to(np.asarray(v, dtype=float), (vehicles,)).copy()
                                      for v in initial))
-            disturbance_scale = np.broadcast_to(np.asarray(disturbance_scale, dtype=float), (vehicles,)).copy()
+            # a scale shared by all (a float) stays a float: the disturbance is then 5 floats per stage
+            disturbance_scale = (float(disturbance_scale) if np.ndim(disturbance_scale) == 0 else
+                                 np.broadcast_to(np.asarray(disturbance_scale, dtype=float), (vehicles,)).copy())
         if not all(np.all(np.isfinite(v)) for v in initial):
             raise ValueError(f"initial state must be finite: {initial}")
         self.environment = PAPER if environment is None else environment
