@@ -33,7 +33,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from autopilot.elementwise import ARRAY, SCALAR, Elementary
 from autopilot.fuzzy import (
     FuzzySurface,
     SurfaceTable,
@@ -43,6 +42,7 @@ from autopilot.fuzzy import (
     surface_output,
 )
 from autopilot.guidance import Guidance, guidance
+from autopilot.kernel.elementwise import ARRAY, SCALAR, Elementary
 from autopilot.kernel.geometry import wrap_angle
 from autopilot.kernel.limits import saturate_float
 from autopilot.kernel.vehicle import TABLE7, VehicleParams
@@ -180,7 +180,7 @@ class Controller:
 
     With `batch=N` the same step runs on numpy arrays of N vehicles at once (state elements and
     any gain may be arrays of shape (N,)): single-input controller and one-segment paths only.
-    Every equation is the same function either way, given `autopilot.elementwise.SCALAR` or `ARRAY`.
+    Every equation is the same function either way, given `autopilot.kernel.elementwise.SCALAR` or `ARRAY`.
     """
 
     def __init__(self, path: PathSequence | None = None, gains: Gains | None = None, dt: float = 0.02,

@@ -9,7 +9,7 @@ renders an earlier JSON again without running anything.
 Benchmarks (BENCHMARKS, in order):
 - control, plant, helix: one control step (single and double input), one RK4 plant step, the
   300 s helix in-process;
-- batch: the helix flown by 1,000 vehicles at once (`tools.batch`), in vehicle-seconds per
+- batch: the helix flown by 1,000 vehicles at once (`tools.simulate`, `vehicles=1000`), in vehicle-seconds per
   wall-second on one core;
 - sweep: 1,000 short line runs (`tools.sweep`) on a local Dask cluster of 1 and of 2 workers;
 - lockstep, jitter, roundtrip: the 3-process helix over CAN (`tools.launch`) in lockstep, and in
