@@ -94,11 +94,6 @@ class MissionBrain:
         return self.vehicle.armed
 
     @property
-    def mode(self) -> Mode:
-        """The vehicle's mode (the vehicle owns it; the brain flies it)."""
-        return self.vehicle.mode
-
-    @property
     def guard(self) -> AttitudeGuard:
         return self.failsafes.guard
 

@@ -33,12 +33,11 @@ class ParamSpec:
 
     def check(self, value: float) -> None:
         """Raise ValueError naming the parameter if `value` is not finite or out of range
-        (element-wise for a numpy array of values, one per vehicle of a batch)."""
-        if isinstance(value, np.ndarray):
-            if not (np.all(np.isfinite(value)) and np.all((value >= self.minimum) & (value <= self.maximum))):
-                raise ValueError(f"{self.name}: some values are not finite or outside "
-                                 f"[{self.minimum:g}, {self.maximum:g}] {self.unit}")
-            return
+        (each of a numpy array of values, one per vehicle of a batch: the first refused is named)."""
+        for one in np.ravel(value):
+            self._check_one(float(one))
+
+    def _check_one(self, value: float) -> None:
         if not math.isfinite(value):
             raise ValueError(f"{self.name}: value {value!r} is not finite")
         if not self.minimum <= value <= self.maximum:

@@ -38,12 +38,6 @@ def hub_fixture() -> Iterator[Hub]:
     running.stop()
 
 
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 def recv_all(bus: can.BusABC, count: int, timeout: float = 2.0) -> list[can.Message]:
     """``count`` messages from ``bus`` (fewer only if ``timeout`` s pass)."""
     out: list[can.Message] = []

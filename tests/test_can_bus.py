@@ -15,7 +15,8 @@ from link.can.bus import open_bus
 from link.can.contract import encode_actuator, encode_state, encode_status
 from link.can.decoder import Decoder
 from link.can.hub import Hub, start_hub
-from tests.can_support import STATE, clean_settings_fixture, free_port, hub_fixture, listening_addresses, recv_all  # noqa: F401 (registers the fixtures hub and clean_can_settings, autouse)
+from tests.can_support import STATE, clean_settings_fixture, hub_fixture, listening_addresses, recv_all  # noqa: F401 (registers the fixtures hub and clean_can_settings, autouse)
+from tools.ports import free_tcp_port
 
 
 def test_fd_and_classic_frames_cross_the_hub_unchanged_between_two_clients(hub: Hub) -> None:
@@ -165,7 +166,7 @@ def virtual_queues(hub: Hub) -> list[object]:
 
 
 def test_bus_opened_before_the_hub_exists_connects_when_it_appears() -> None:
-    port = free_port()
+    port = free_tcp_port()
     bus = open_bus(channel=f"ws://127.0.0.1:{port}/", backoff_initial=0.02, backoff_max=0.1)
     try:
         assert not bus.connected

@@ -14,7 +14,8 @@ from pathlib import Path
 import can
 import pytest
 
-from tests.can_support import child_env, free_port
+from tests.can_support import child_env
+from tools.ports import free_tcp_port
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = child_env()
@@ -115,7 +116,7 @@ def test_pcan_without_hardware_is_one_line_naming_the_driver(tmp_path) -> None:
 
 
 def test_a_wrong_hub_port_is_one_line_within_the_connect_timeout(tmp_path) -> None:
-    port = free_port()
+    port = free_tcp_port()
     code, first, wall = auv_run("--can-channel", f"ws://127.0.0.1:{port}/", "--can-connect-timeout", "1",
                                 "--run-dir", str(tmp_path))
     assert code == 2
@@ -126,7 +127,7 @@ def test_a_wrong_hub_port_is_one_line_within_the_connect_timeout(tmp_path) -> No
 
 
 def test_a_process_given_a_wrong_hub_port_exits_2_naming_the_url(tmp_path) -> None:
-    port = free_port()
+    port = free_tcp_port()
     done = subprocess.run([sys.executable, "-m", "plant.process", "--scenario", "helix", "--no-rerun",
                            "--run-dir", str(tmp_path), "--can-channel", f"ws://127.0.0.1:{port}/",
                            "--can-connect-timeout", "0.5"], capture_output=True, text=True, cwd=ROOT, env=ENV,

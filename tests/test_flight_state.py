@@ -21,12 +21,12 @@ from autopilot.mavlink.events import (
 )
 from autopilot.mavlink.flight import DISARM_MODE, MISSION_END_MODE, FlightState
 from autopilot.mavlink.telemetry import TelemetrySnapshot
-from autopilot.mission import Home, Mission, MissionItem, MissionStore
+from autopilot.mission import Mission, MissionItem, MissionStore
 from autopilot.mission_protocol import ACTIVE, COMPLETE, NOT_STARTED, PAUSED, MissionProtocol
 from autopilot.modes import Identity, Mode
 from link.wire import VehicleState
+from tests.support.home import HOME
 
-HOME = Home(43.0, 5.0, 0.0)
 READY = TelemetrySnapshot(0.0, VehicleState(*[0.0] * 10))
 NOT_READY = dataclasses.replace(READY, prearm_ok=False, prearm_reason="depth sensor")
 HEARTBEAT, MISSION_CURRENT = mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_MISSION_CURRENT

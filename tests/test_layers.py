@@ -1,6 +1,6 @@
 """The layers a reader sees in the tree hold in the code: `link/` holds wires and imports nothing
 above it, the plant takes only the kernel of the autopilot, the autopilot never the plant, and
-the kernel nothing of the tools (every import statement, lazy ones included)."""
+the kernel nothing but itself and `link` (every import statement, lazy ones included)."""
 
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ def offending(folder: str, forbidden: tuple[str, ...], allowed: tuple[str, ...] 
     ("link", ("autopilot", "plant", "tools"), ()),
     ("plant", ("autopilot",), ("autopilot.kernel",)),
     ("autopilot", ("plant",), ()),
-    ("autopilot/kernel", ("tools", "plant", "autopilot.brain", "autopilot.mavlink", "autopilot.node"), ()),
+    ("autopilot/kernel", ("tools", "plant", "autopilot"), ("autopilot.kernel",)),
 ])
 def test_each_layer_imports_only_what_is_below_it(folder, forbidden, allowed):
     assert offending(folder, forbidden, allowed) == {}

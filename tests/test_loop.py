@@ -11,65 +11,55 @@ import pytest
 
 from autopilot.kernel.loop import CsvLog, LoopStats, Pacer, SpeedupMeter
 from autopilot.kernel.runtime import set_realtime_priority
-
-
-class FakeClock:
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def __call__(self) -> float:
-        return self.t
-
-    def idle(self, seconds: float) -> None:
-        self.t += seconds
+from tests.support.clock import FakeClock
 
 
 def test_pacer_counts_overruns_of_the_loops_work_apart_from_missed_deadlines() -> None:
-    clock = FakeClock()
+    clock = FakeClock(0.0)
     pacer = Pacer(0.02, speedup=10.0, clock=clock)  # 2 ms interval
-    assert pacer.wait(clock.idle) == 0.0
+    assert pacer.wait(clock.sleep) == 0.0
     clock.t += 0.0005  # 0.5 ms of work: on time
-    assert pacer.wait(clock.idle) == pytest.approx(0.002)
+    assert pacer.wait(clock.sleep) == pytest.approx(0.002)
     clock.t += 0.003  # 3 ms of work: an overrun, but the next deadline (4 ms + 2 ms) still holds
-    assert pacer.wait(clock.idle) == pytest.approx(0.005)  # late: no sleep
+    assert pacer.wait(clock.sleep) == pytest.approx(0.005)  # late: no sleep
     assert (pacer.overruns, pacer.missed_deadlines) == (1, 0)
     clock.t += 0.0001
-    assert pacer.wait(clock.idle) == pytest.approx(0.006)  # back in phase
+    assert pacer.wait(clock.sleep) == pytest.approx(0.006)  # back in phase
     clock.t = 0.0125  # the machine stalled 6.5 ms: an overrun and a missed deadline, skipped
-    assert pacer.wait(clock.idle) == pytest.approx(0.0125)
+    assert pacer.wait(clock.sleep) == pytest.approx(0.0125)
     assert (pacer.overruns, pacer.missed_deadlines) == (2, 1)
     assert pacer.overrun_log == [(0.002, 3.0), (0.006, 6.5)]
     clock.t += 0.0001
-    assert pacer.wait(clock.idle) == pytest.approx(0.014)  # the next deadline on the old grid
+    assert pacer.wait(clock.sleep) == pytest.approx(0.014)  # the next deadline on the old grid
     assert pacer.periods == pytest.approx([0.002, 0.003, 0.001, 0.0065, 0.0015])
 
 
 def test_pacer_measures_work_from_begin_work_after_a_wait_for_input() -> None:
-    clock = FakeClock()
+    clock = FakeClock(0.0)
     pacer = Pacer(0.02, speedup=10.0, clock=clock)  # 2 ms interval
-    pacer.wait(clock.idle)
+    pacer.wait(clock.sleep)
     clock.t += 0.0015  # waited 1.5 ms for the sensor sample: input, not work
     assert pacer.begin_work() == pytest.approx(0.0015)
     clock.t += 0.001  # 1 ms of work: ends 0.5 ms past the next deadline
-    assert pacer.wait(clock.idle) == pytest.approx(0.0025)  # no sleep: late, but not by a whole interval
+    assert pacer.wait(clock.sleep) == pytest.approx(0.0025)  # no sleep: late, but not by a whole interval
     assert (pacer.overruns, pacer.missed_deadlines) == (0, 0)
     assert pacer.works == pytest.approx([0.001])
     assert pacer.begin_work() == pytest.approx(0.0025)  # no wait this time
     clock.t += 0.0021  # work over the interval: an overrun, measured from begin_work
-    pacer.wait(clock.idle)
+    pacer.wait(clock.sleep)
     assert pacer.overruns == 1 and pacer.overrun_log == [(0.0025, 2.1)]
     clock.t += 0.004  # 4 ms without begin_work: an overrun from the wake-up, and a missed deadline
-    pacer.wait(clock.idle)
+    pacer.wait(clock.sleep)
     assert (pacer.overruns, pacer.missed_deadlines) == (2, 1)
 
 
 def test_loop_stats_take_a_pacers_figures() -> None:
-    clock = FakeClock()
+    clock = FakeClock(0.0)
     pacer = Pacer(0.02, speedup=10.0, clock=clock)
-    pacer.wait(clock.idle)
+    pacer.wait(clock.sleep)
     for work in (0.0005, 0.0005, 0.0045):
         clock.t += work
-        pacer.wait(clock.idle)
+        pacer.wait(clock.sleep)
     stats = LoopStats("plant", "realtime x10")
     stats.take(pacer)
     assert (stats.overruns, stats.missed_deadlines, len(stats.overrun_log)) == (1, 1, 1)
@@ -78,12 +68,12 @@ def test_loop_stats_take_a_pacers_figures() -> None:
 
 
 def test_pacer_keeps_a_bounded_overrun_log() -> None:
-    clock = FakeClock()
+    clock = FakeClock(0.0)
     pacer = Pacer(0.01, clock=clock, keep_overruns=3)
-    pacer.wait(clock.idle)
+    pacer.wait(clock.sleep)
     for _ in range(10):
         clock.t += 0.05
-        pacer.wait(clock.idle)
+        pacer.wait(clock.sleep)
     assert pacer.overruns == 10 and len(pacer.overrun_log) == 3
 
 
@@ -140,16 +130,16 @@ def test_an_impossible_rt_priority_is_refused_with_a_warning(caplog) -> None:
 
 
 def test_a_rebasing_pacer_measures_the_next_deadline_from_a_late_wake_up_instead_of_catching_up() -> None:
-    clock = FakeClock()
+    clock = FakeClock(0.0)
     pacer = Pacer(0.02, speedup=10.0, clock=clock, rebase=True)  # 2 ms interval
-    pacer.wait(clock.idle)
+    pacer.wait(clock.sleep)
     clock.t += 0.0035  # the input came 3.5 ms late: 1.5 ms past the next deadline
-    assert pacer.wait(clock.idle) == pytest.approx(0.0035)  # no sleep: late
+    assert pacer.wait(clock.sleep) == pytest.approx(0.0035)  # no sleep: late
     clock.t += 0.0001
-    assert pacer.wait(clock.idle) == pytest.approx(0.0055)  # one interval after the late wake-up, not at 4 ms
+    assert pacer.wait(clock.sleep) == pytest.approx(0.0055)  # one interval after the late wake-up, not at 4 ms
     clock.t += 0.0100  # 10 ms late: a missed deadline, and again no burst of catch-up steps
-    assert pacer.wait(clock.idle) == pytest.approx(0.0155)
-    assert pacer.wait(clock.idle) == pytest.approx(0.0175)
+    assert pacer.wait(clock.sleep) == pytest.approx(0.0155)
+    assert pacer.wait(clock.sleep) == pytest.approx(0.0175)
     assert pacer.missed_deadlines == 1
 
 

@@ -11,14 +11,14 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from autopilot.mission import Home, ItemRejected, Mission, MissionItem, MissionStore
+from autopilot.mission import ItemRejected, Mission, MissionItem, MissionStore
 from autopilot.mission_checks import TrackEnd, check_item, check_leg
 from autopilot.mission_plan import build_plan, limited_helix, limited_line
 from autopilot.mission_protocol import MissionProtocol, Notice, Peer
 from autopilot.params import VEHICLE_PARAMS, VehicleConfig
 from autopilot.path import Helix, Line, path_elevation
+from tests.support.home import HOME
 
-HOME = Home(43.0, 5.0, 0.0)
 GCS = Peer(255, 190, "gcs")
 R = mavlink
 LIMIT = math.radians(30.0)  # the limit these cases are written for (the default is 20 deg)

@@ -9,14 +9,14 @@ from __future__ import annotations
 import math
 
 from autopilot.control import Controller
-from autopilot.mission import Home, Mission, MissionItem
+from autopilot.mission import Mission, MissionItem
 from autopilot.mission_plan import build_plan
 from autopilot.params import VehicleConfig
 from autopilot.path import Line, PathSequence
 from link.wire import VehicleState
 from plant.plant import Plant
+from tests.support.home import HOME
 
-HOME = Home(43.0, 5.0, 0.0)
 DT = 0.02
 LEG_TIMEOUT = 400.0  # s of simulated time per leg
 REACHED = 5.0  # m: closest approach to the end of each item's last leg (no turning on the spot)

@@ -14,8 +14,8 @@ from autopilot.mission_checks import check_item
 from autopilot.mission_plan import build_plan
 from autopilot.params import VehicleConfig
 from autopilot.path import Helix, Line
+from tests.support.home import HOME
 
-HOME = Home(43.0, 5.0, 0.0)
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 CM = 0.015  # m: 1e-7 deg quantisation of lat/lon is about 1.1 cm
 

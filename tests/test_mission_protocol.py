@@ -12,11 +12,11 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from autopilot.mavlink.events import CurrentItemSet, MissionReplaced
-from autopilot.mission import Home, Mission, MissionStore, ned_to_geodetic
+from autopilot.mission import Mission, MissionStore, ned_to_geodetic
 from autopilot.mission_protocol import ACTIVE, NO_MISSION, NOT_STARTED, MissionProtocol, Notice, Outgoing, Peer
 from autopilot.params import VehicleConfig
+from tests.support.home import HOME
 
-HOME = Home(43.0, 5.0, 0.0)
 GCS = Peer(255, 190, "gcs-address")
 OTHER = Peer(245, 190, "other-address")
 R = mavlink  # MAV_MISSION_* result codes

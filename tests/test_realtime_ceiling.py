@@ -28,6 +28,7 @@ from plant.node import PlantNode, invalid_state, published_values
 from plant.plant import Plant
 from plant.process import environment_from_args
 from plant.process import parser as plant_parser
+from tests.support.clock import FakeClock
 from tools import demo
 from tools.cases import helix_case
 from tools.demo import main as demo_main
@@ -39,17 +40,6 @@ from tools.simulate import simulate
 
 PERIOD = 0.02
 HELIX_DISTURBANCE = SineProfile(1.0, 0.1, 0.2)  # the paper's helix case (tools/cases.py)
-
-
-class FakeClock:
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def __call__(self) -> float:
-        return self.t
-
-    def sleep(self, seconds: float) -> None:
-        self.t += max(0.0, seconds)
 
 
 class ScriptedBus:
@@ -121,7 +111,7 @@ def realtime_node(bus: ScriptedBus, clock: FakeClock, speedup: float, duration: 
 
 
 def test_a_lockstep_plant_tumbling_under_the_helix_disturbance_keeps_publishing_theta_wrapped() -> None:
-    clock = FakeClock()
+    clock = FakeClock(0.0)
     bus = ScriptedBus(clock)
     steps = Steps()
     node = PlantNode(bus, tumbling_plant(), PERIOD, lockstep=True, duration=20.0, clock=clock, telemetry=steps)
@@ -150,7 +140,7 @@ def test_any_finite_attitude_can_be_published_and_only_what_the_wire_cannot_carr
 
 
 def test_a_non_finite_state_is_reported_as_non_finite_and_the_plant_holds_and_keeps_answering() -> None:
-    clock = FakeClock()
+    clock = FakeClock(0.0)
     bus = ScriptedBus(clock)
     plant = tumbling_plant()
     node = PlantNode(bus, plant, PERIOD, lockstep=True, duration=2.0, clock=clock, announce_interval=0.25)
@@ -177,7 +167,7 @@ def test_a_non_finite_state_is_reported_as_non_finite_and_the_plant_holds_and_ke
 
 
 def test_above_x1_a_slow_autopilot_makes_the_plant_wait_and_simulated_time_fall_behind() -> None:
-    clock = FakeClock()
+    clock = FakeClock(0.0)
     bus = ScriptedBus(clock, latency=0.005, tau_u=50.0)  # 5 ms per answer; the x10 interval is 2 ms
     steps = Steps()
     node = realtime_node(bus, clock, speedup=10.0, duration=2.0, telemetry=steps)
@@ -194,7 +184,7 @@ def test_above_x1_a_slow_autopilot_makes_the_plant_wait_and_simulated_time_fall_
 
 
 def test_above_x1_a_fast_autopilot_runs_at_the_ceiling_without_waiting() -> None:
-    clock = FakeClock()
+    clock = FakeClock(0.0)
     bus = ScriptedBus(clock, latency=0.0005)
     node = realtime_node(bus, clock, speedup=10.0, duration=2.0)
     stats = node.run(should_stop=lambda: clock() > 60.0)
@@ -203,7 +193,7 @@ def test_above_x1_a_fast_autopilot_runs_at_the_ceiling_without_waiting() -> None
 
 
 def test_at_x1_the_wall_clock_rules_and_the_plant_does_not_wait_for_a_late_command() -> None:
-    clock = FakeClock()
+    clock = FakeClock(0.0)
     bus = ScriptedBus(clock, latency=0.03, tau_u=50.0)  # answers arrive 1.5 periods late
     steps = Steps()
     node = realtime_node(bus, clock, speedup=1.0, duration=2.0, telemetry=steps)
@@ -216,7 +206,7 @@ def test_at_x1_the_wall_clock_rules_and_the_plant_does_not_wait_for_a_late_comma
 
 
 def test_above_x1_a_dead_autopilot_costs_stalls_then_zero_forces_within_the_command_timeout() -> None:
-    clock = FakeClock()
+    clock = FakeClock(0.0)
     bus = ScriptedBus(clock, latency=0.0005, tau_u=50.0, answers=lambda counter: counter < 25)
     steps = Steps()
     node = realtime_node(bus, clock, speedup=10.0, duration=3.0, telemetry=steps, command_timeout=0.1)
@@ -233,7 +223,7 @@ def test_above_x1_a_dead_autopilot_costs_stalls_then_zero_forces_within_the_comm
 
 
 def test_above_x1_commands_resuming_after_a_timeout_are_waited_for_again() -> None:
-    clock = FakeClock()
+    clock = FakeClock(0.0)
     bus = ScriptedBus(clock, latency=0.005, answers=lambda counter: not 25 <= counter < 60)
     node = realtime_node(bus, clock, speedup=10.0, duration=3.0, command_timeout=0.1)
     stats = node.run(should_stop=lambda: clock() > 60.0)
@@ -338,7 +328,7 @@ def test_the_plant_applies_only_what_its_actuators_give():
     assert limits.apply(Wrench(1e6, -1e7, float("nan"))) == Wrench(limits.tau_u, -limits.tau_q, 0.0)
     assert limits.apply(Wrench(100.0, -200.0, 300.0)) == Wrench(100.0, -200.0, 300.0)
     initial = helix_case().initial
-    clock = FakeClock()
+    clock = FakeClock(0.0)
     node = PlantNode(ScriptedBus(clock), Plant(initial), PERIOD, lockstep=True, clock=clock)
     node._advance(Wrench(1e6, 0.0, 0.0), 0)
     reference = Plant(initial)

@@ -99,7 +99,7 @@ def bench(tmp_path):
 def fly_mission(b: Bench, limit: float) -> list[int]:
     reached: list[int] = []
     end = b.t + limit
-    while b.t < end and b.brain.mode is Mode.AUTO:
+    while b.t < end and b.vehicle.mode is Mode.AUTO:
         b.run(5.0)
         reached += [m.seq for m in b.take("MISSION_ITEM_REACHED")]
     return reached
@@ -116,7 +116,7 @@ def test_arm_and_wait_in_manual_then_the_mission_is_flown_after_a_recovery(bench
     assert bench.start_mission() == mavlink.MAV_RESULT_ACCEPTED
     reached = fly_mission(bench, 600.0)
     texts = [text for _, text in bench.texts()]
-    assert 3 in reached and bench.brain.mode is not Mode.AUTO, (reached, texts[-5:])
+    assert 3 in reached and bench.vehicle.mode is not Mode.AUTO, (reached, texts[-5:])
     assert any(t.startswith("attitude: pitch") for t in texts) and any("level again" in t for t in texts)
     assert all(finite(s) for _, s, _ in bench.samples)
     # after the mission: the end-of-mission hold keeps the vehicle level under the disturbance
@@ -209,11 +209,11 @@ def test_hold_after_a_clear_or_an_upload_in_auto_holds_under_the_disturbance(ben
     else:
         assert bench.upload(behind_then_helix()) == mavlink.MAV_MISSION_ACCEPTED
     bench.run(1.0)
-    mode = bench.brain.mode
+    mode = bench.vehicle.mode
     bench.run(300.0)
     last = [s for _, s, _ in bench.samples[-10000:]]
     assert max(abs(wrap_angle(s.theta)) for s in last) < math.radians(35.0), mode
-    assert bench.brain.armed and bench.brain.mode is mode
+    assert bench.brain.armed and bench.vehicle.mode is mode
 
 
 def test_an_item_passed_far_from_its_end_is_reported(tmp_path):

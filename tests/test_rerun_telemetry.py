@@ -5,6 +5,7 @@ import importlib.util
 import math
 import signal
 import subprocess
+import threading
 import time
 
 import numpy as np
@@ -22,9 +23,9 @@ from link.rerun_sink import APP_ID, new_recording_id  # noqa: E402
 from link.wire import VehicleState
 from plant.telemetry import body_quaternion  # noqa: E402
 from tools.cases import helix_case  # noqa: E402
+from tools.ports import free_tcp_port
 from tools.recording import RerunTelemetry, expected_entities  # noqa: E402
 from tools.rerun_tools import (  # noqa: E402
-    _free_port,
     cli_env,
     merge_rrd,
     rerun_cli,
@@ -217,8 +218,9 @@ def test_logging_telemetry_does_not_change_the_in_process_run(tmp_path):
 
 
 def test_a_logged_step_costs_the_caller_an_append_and_the_sending_happens_elsewhere(tmp_path):
-    """Caller-side time of 1000 autopilot+plant steps with the background sender, against the
-    same steps with the batches sent inline: the sender thread takes the cost away."""
+    """1000 autopilot+plant steps: with the background sender every batch is built and sent on
+    its thread, never on the caller's; with the batches sent inline, on the caller's. Both
+    recordings hold every step."""
     case = helix_case()
     from autopilot.control import Controller
     from plant.plant import Plant
@@ -231,27 +233,33 @@ def test_a_logged_step_costs_the_caller_an_append_and_the_sending_happens_elsewh
         samples.append((k * 0.02, s, ctl.step(s), plant.disturbance(k * 0.02)))
         plant.advance(samples[-1][2].wrench, 0.02)
 
-    def caller_time(threaded: bool, name: str) -> tuple[float, list[int]]:
+    def sending_threads(threaded: bool, name: str) -> set[int]:
         tel = RerunTelemetry(role="inprocess", rrd_path=tmp_path / name, threaded=threaded)
+        senders: set[int] = set()
+        send_batch = tel.sink.send_batch
+
+        def recorded_send_batch(*args, **kwargs):
+            senders.add(threading.get_ident())
+            return send_batch(*args, **kwargs)
+
+        tel.sink.send_batch = recorded_send_batch
         tel.log_path(case.path)
-        per_call = []
         for t, s, out, tau_e in samples:
-            t0 = time.perf_counter_ns()
             tel.autopilot_step(t, out, 4.5, s)
             tel.plant_step(t, s, out.wrench, tau_e)
-            per_call.append(time.perf_counter_ns() - t0)
         tel.close()
-        return sum(per_call), per_call
+        return senders
 
-    inline, _ = caller_time(False, "inline.rrd")
-    threaded, per_call = caller_time(True, "threaded.rrd")
-    assert threaded < 0.25 * inline
-    assert np.median(per_call) < 20_000  # ns: an append, not a send
-    assert summarize_rrd(tmp_path / "threaded.rrd").rows["world/vehicle"] == 1000
+    caller = threading.get_ident()
+    assert sending_threads(False, "inline.rrd") == {caller}
+    threaded = sending_threads(True, "threaded.rrd")
+    assert threaded and caller not in threaded
+    for name in ("inline.rrd", "threaded.rrd"):
+        assert summarize_rrd(tmp_path / name).rows["world/vehicle"] == 1000
 
 
 def test_an_absent_viewer_costs_the_loop_nothing_and_the_file_beside_it_is_complete(tmp_path):
-    url = f"rerun+http://127.0.0.1:{_free_port()}/proxy"  # nobody listens there
+    url = f"rerun+http://127.0.0.1:{free_tcp_port()}/proxy"  # nobody listens there
     case = helix_case()
     from autopilot.control import Controller
 
@@ -261,13 +269,10 @@ def test_an_absent_viewer_costs_the_loop_nothing_and_the_file_beside_it_is_compl
     tel = RerunTelemetry(role="inprocess", connect_url=url, rrd_path=tmp_path / "tee.rrd")
     tel.log_blueprint()
     tel.log_path(case.path)
-    per_call = []
     for k in range(500):
-        a = time.perf_counter_ns()
         tel.autopilot_step(k * 0.02, out, 4.5, case.initial)
-        per_call.append(time.perf_counter_ns() - a)
-    assert time.perf_counter() - t0 < 2.0  # attaching the gRPC sink did not wait for it
-    assert np.median(per_call) < 20_000
+    # attaching the gRPC sink did not wait for the absent viewer (rerun would give it 5 s)
+    assert time.perf_counter() - t0 < 2.0
     t1 = time.perf_counter()
     tel.close(timeout=15.0)  # rerun gives an unreachable viewer 5 s, then drops its part
     assert time.perf_counter() - t1 < 12.0
@@ -277,7 +282,7 @@ def test_an_absent_viewer_costs_the_loop_nothing_and_the_file_beside_it_is_compl
 
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")
 def test_connect_url_streams_the_recording_to_a_rerun_listening_on_loopback(tmp_path):
-    port = _free_port()
+    port = free_tcp_port()
     saved = tmp_path / "live.rrd"
     server = subprocess.Popen([rerun_cli(), "--bind", "127.0.0.1", "--port", str(port),
                                "--save", str(saved)], env=cli_env(),

@@ -109,7 +109,7 @@ class Checker:
             assert b.command(mavlink.MAV_CMD_REQUEST_MESSAGE, msg_id) == mavlink.MAV_RESULT_ACCEPTED
         hb = b.heartbeats()[-1]
         assert bool(hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED) == b.brain.armed
-        assert hb.custom_mode == custom_mode(b.identity, b.brain.mode)
+        assert hb.custom_mode == custom_mode(b.identity, b.vehicle.mode)
         if critical:
             assert hb.system_status in (mavlink.MAV_STATE_CRITICAL, mavlink.MAV_STATE_EMERGENCY), conditions
         sys_status = b.take("SYS_STATUS")[-1]
@@ -169,12 +169,12 @@ def test_random_ground_station_sessions_keep_the_vehicle_flyable_and_honest(tmp_
             bench.set_mode(Mode.AUTO)
             bench.start_mission()
             checker.check()
-            flying = bench.brain.mode is Mode.AUTO and bench.brain.plan is not None
+            flying = bench.vehicle.mode is Mode.AUTO and bench.brain.plan is not None
             # time enough for the plan's path at the slowest speed a session sets, and more
             length = sum(leg.segment.w_end * math.hypot(*leg.segment.derivative(0.0))
                          for leg in (bench.brain.plan.legs if flying else ()) if leg.segment is not None)
             for _ in range(round((1.5 * length / 2.0 + 120.0) / 5.0)):
-                if not (bench.brain.mode is Mode.AUTO and bench.brain.plan is not None):
+                if not (bench.vehicle.mode is Mode.AUTO and bench.brain.plan is not None):
                     break
                 bench.run(5.0)
                 checker.check()

@@ -15,9 +15,9 @@ from pymavlink import mavutil
 
 from autopilot.param_store import ParamStore
 from tests.can_support import child_env
-from tools.demo import free_udp_port
 from tools.ground_station import GroundStation
 from tools.mission_files import read_mission, same_item
+from tools.ports import free_udp_port
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "examples" / "helix.waypoints"

@@ -23,7 +23,6 @@ from autopilot.brain import MissionBrain  # noqa: E402
 from autopilot.control import Controller  # noqa: E402
 from autopilot.mavlink.vehicle import MavlinkVehicle  # noqa: E402
 from autopilot.modes import Identity, Mode  # noqa: E402
-from autopilot.path import Line, PathSequence  # noqa: E402
 from link.wire import VehicleState  # noqa: E402
 from plant.disturbance import NoProfile, Profile  # noqa: E402
 from plant.plant import Plant  # noqa: E402
@@ -49,8 +48,7 @@ class Bench:
                                       home=HOME, clock=lambda: self.t)
         for name, value in (params or {}).items():
             self.vehicle.params.set(name, value)
-        placeholder = PathSequence((Line((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), extend=True),))
-        self.brain = MissionBrain(self.vehicle, Controller(placeholder, self.vehicle.params.gains(), PERIOD))
+        self.brain = MissionBrain(self.vehicle, Controller(None, self.vehicle.params.gains(), PERIOD))
         self.identity = Identity(identity)
         self.gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.gcs.bind(("127.0.0.1", 0))

@@ -29,12 +29,11 @@ mavutil.set_dialect("ardupilotmega")  # MAVLink 2 clients even if mavutil was im
 
 from autopilot.mavlink.telemetry import TelemetrySnapshot  # noqa: E402
 from autopilot.mavlink.vehicle import MavlinkVehicle  # noqa: E402
-from autopilot.mission import Home  # noqa: E402
 from link.wire import VehicleState  # noqa: E402
 from tests.stations import RawStation  # noqa: E402
 from tests.support.clock import FakeClock  # noqa: E402
+from tests.support.home import HOME  # noqa: E402
 
-HOME = Home(43.0, 5.0, 0.0)
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 SNAPSHOT = TelemetrySnapshot(time=0.0, state=VehicleState(x=90.0, y=-5.0, z=55.0, theta=0.02, psi=3 * math.pi / 4,
                                                           u=3.0, v=0.1, w=-0.05, q=0.01, r=-0.02),

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import socket
 import sys
 import time
 from pathlib import Path
@@ -44,16 +43,11 @@ from tools.launch import (
 )
 from tools.metrics import format_steady, steady_figures
 from tools.mission_files import GcsError, Item, read_mission
+from tools.ports import free_udp_port
 from tools.simulate import Run
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_MISSION = ROOT / "examples" / "helix.waypoints"
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def parser() -> argparse.ArgumentParser:

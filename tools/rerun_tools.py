@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import tempfile
@@ -40,6 +39,7 @@ from autopilot.params import Gains
 from link.rerun_sink import TIMELINE, new_recording_id
 from plant.plant import Plant
 from tools.cases import helix_case
+from tools.ports import free_tcp_port
 from tools.recording import RerunTelemetry
 
 
@@ -262,12 +262,6 @@ def bench_loop_jitter(seconds: float = 20.0, rate_hz: float = 50.0, block: float
 # --- screenshot --------------------------------------------------------------------------------
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _connect_viewer(viewer: subprocess.Popen, log: Any, url: str, cmd: list[str], renderer: str,
                     deadline: float) -> Any:
     """rerun's ViewerClient of the headless `viewer` once it answers at `url`; RerunToolError if it
@@ -316,7 +310,7 @@ def screenshot(rrd: str | Path, png: str | Path, size: str = "2000x1150",
     if not rrd.is_file():
         raise RerunToolError(f"no such .rrd: {rrd}")
     png.parent.mkdir(parents=True, exist_ok=True)
-    port = _free_port()
+    port = free_tcp_port()
     url = f"rerun+http://127.0.0.1:{port}/proxy"
     cmd = [rerun_cli(), "--headless", "--renderer", renderer, "--window-size", size,
            "--bind", "127.0.0.1", "--port", str(port), "--hide-welcome-screen"]

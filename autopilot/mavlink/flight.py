@@ -28,6 +28,7 @@ from autopilot.mavlink.events import ArmedChanged, CurrentItemSet, MissionStart,
 from autopilot.mission import Mission
 from autopilot.mission_protocol import ACTIVE, COMPLETE, NOT_STARTED, PAUSED, MissionProtocol
 from autopilot.modes import Identity, Mode
+from autopilot.modes.flight import MODE_CLASSES, arming_refusal
 
 if TYPE_CHECKING:
     from autopilot.mavlink.telemetry import TelemetrySnapshot
@@ -81,6 +82,9 @@ class FlightState:
                 raise Refused(f"arming refused: {snapshot.prearm_reason or 'pre-arm checks failed'}")
             if snapshot.failsafe:
                 raise Refused(f"arming refused: failsafe active ({snapshot.failsafe})")
+            refusal = arming_refusal(self._mode, self.missions.has_flown_items())  # the mode's rules
+            if refusal is not None:
+                raise Refused(refusal)
         self._set_armed(True)
 
     def disarm(self) -> None:
@@ -107,7 +111,7 @@ class FlightState:
 
     def check_auto(self) -> None:
         """Raise Refused if AUTO cannot be entered now."""
-        if not self.missions.has_flown_items():
+        if MODE_CLASSES[Mode.AUTO].requires_mission and not self.missions.has_flown_items():
             raise Refused("AUTO refused: no mission to fly; upload one first")
         if self.identity is Identity.ARDUSUB and not self._armed:
             raise Refused("AUTO refused: arm first (the ardusub identity never shows AUTO "
