@@ -48,7 +48,7 @@ from autopilot.modes import Mode
 from autopilot.modes.flight import MANUAL_TIMEOUT, MODE_CLASSES, FlightMode, Stick, flight_mode
 from autopilot.modes.paths import end_loiter, hold_circle
 from autopilot.path import Helix, PathSequence, Segment
-from autopilot.recovery import AttitudeGuard, recovery_wrench
+from autopilot.recovery import recovery_wrench
 from link.wire import ZERO_WRENCH, VehicleState, Wrench
 
 log = logging.getLogger("autopilot")
@@ -92,10 +92,6 @@ class MissionBrain:
     @property
     def armed(self) -> bool:
         return self.vehicle.armed
-
-    @property
-    def guard(self) -> AttitudeGuard:
-        return self.failsafes.guard
 
     @property
     def current_item(self) -> int:
@@ -198,7 +194,7 @@ class MissionBrain:
         the mode's law resumes when the guard lets go."""
         recovering = self.failsafes.watch_attitude(state, self.controller.gains.recovery_pitch, self.speed_d(),
                                                    controlled)
-        if self.guard.left and controlled:
+        if self.failsafes.guard.left and controlled:
             self.controller.resume()
         return recovering and controlled
 

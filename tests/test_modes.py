@@ -214,7 +214,7 @@ def failsafe_mode_holds(bench: Bench, action: str) -> None:
     rules = MODE_CLASSES[bench.vehicle.mode]
     assert rules.holds_depth or rules.surfaces, bench.vehicle.mode
     bench.run(PERIOD)
-    if not bench.brain.guard.recovering and bench.brain.flying is not None:
+    if not bench.brain.failsafes.guard.recovering and bench.brain.flying is not None:
         assert type(bench.brain.flying) is MODE_CLASSES[bench.vehicle.mode]
 
 

@@ -212,7 +212,7 @@ def test_from_any_state_the_vehicle_returns_to_controlled_flight(tmp_path_factor
         bench.run(240.0)
         last = [s for _, s, _ in bench.samples[-2500:]]  # the last 50 s
         assert all(finite(s) for _, s, _ in bench.samples)
-        assert not bench.brain.guard.recovering
+        assert not bench.brain.failsafes.guard.recovering
         assert max(abs(wrap_angle(s.theta)) for s in last) < math.radians(45.0)
     finally:
         bench.close()
