@@ -54,7 +54,7 @@ from link.wire import ZERO_WRENCH, VehicleState, Wrench
 log = logging.getLogger("autopilot")
 
 MISS_DISTANCE = 10.0  # m: an item passed farther than this (or WP_RADIUS) is reported (_say_how_far)
-#: the mode MIS_END_ACTION (autopilot.mission.END_ACTIONS) asks for; 0 loiters on the last helix in
+#: the mode MIS_END_ACTION (`autopilot/params.py`) asks for; 0 loiters on the last helix in
 #: the vehicle's end-of-mission mode (POSHOLD)
 END_ACTION_MODES: dict[int, Mode] = {1: Mode.ALT_HOLD, 2: Mode.SURFACE}
 
@@ -84,7 +84,7 @@ class MissionBrain:
         self.flying: FlightMode | None = None  # the vehicle's mode, as entered; None: enter it at the next step
         self.manual: ManualInput | None = None
         self.speed_override: float | None = None
-        self.telemetry = None  # a RerunTelemetry, set by the process when Rerun is on
+        self.telemetry = None  # an AutopilotTelemetry (autopilot/telemetry.py), set by the process when Rerun is on
         self.failsafes = Failsafes(vehicle, self.condition)
         self._end_loiter: Helix | None = None
 

@@ -44,7 +44,6 @@ from autopilot.fuzzy import (
 from autopilot.guidance import Guidance, guidance
 from autopilot.kernel.elementwise import ARRAY, SCALAR, Elementary
 from autopilot.kernel.geometry import wrap_angle
-from autopilot.kernel.limits import saturate_float
 from autopilot.kernel.vehicle import TABLE7, VehicleParams
 from autopilot.params import Gains
 from autopilot.path import PathSequence, clamp_to_domain_start
@@ -78,8 +77,6 @@ def desired_rates(theta_d_dot: float, psi_d_dot: float, e_theta: float, e_psi: f
             psi_d_dot + k_psi * e_psi + (1.0 - 1.0 / cos(theta)) * r)
 
 
-#: value clamped to [-limit, limit], a non-finite value 0 (floats; `ARRAY.saturate` for arrays).
-saturate = saturate_float
 
 
 NAN_GUIDANCE = Guidance(*(math.nan,) * len(Guidance._fields))

@@ -15,11 +15,6 @@ from autopilot.kernel.geometry import azimuth_elevation, rotate_zy_transposed
 from autopilot.params import Gains
 
 
-def clip_unit(x: float, xp: type[Elementary] = SCALAR) -> float:
-    """x clamped to [-1, 1], the domain of asin (floats, or arrays with `xp=ARRAY`)."""
-    return xp.clip(x, -1.0, 1.0)
-
-
 def path_errors(p: tuple[float, float, float], p_path: tuple[float, float, float],
                 chi_p: float, ups_p: float, xp: type[Elementary] = SCALAR) -> tuple[float, float, float]:
     """Eq (6): [x_e, y_e, z_e] = R_F^T (p - p_P), along-, cross- and vertical-track errors [m]."""

@@ -31,8 +31,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from autopilot.control import feedforward_terms, saturate
+from autopilot.control import feedforward_terms
 from autopilot.kernel.geometry import wrap_angle
+from autopilot.kernel.limits import saturate_float
 from autopilot.kernel.vehicle import VehicleParams
 from autopilot.params import Gains
 from link.wire import VehicleState, Wrench
@@ -56,11 +57,11 @@ def recovery_wrench(state: VehicleState, model: VehicleParams, gains: Gains, spe
     tau_u0, tau_q0, tau_r0 = feedforward_terms(model, state.theta, state.u, state.v, state.w,
                                                state.q, state.r)
     pitch = wrap_angle(state.theta)
-    q_ref = saturate(-K_PITCH * pitch, Q_MAX)
+    q_ref = saturate_float(-K_PITCH * pitch, Q_MAX)
     u_ref = speed_d * max(0.0, 1.0 - abs(pitch) / SURGE_PITCH)
-    return Wrench(saturate(tau_u0 + model.m11 * K_SURGE * (u_ref - state.u), gains.tau_u_max),
-                  saturate(tau_q0 + model.m55 * K_RATE * (q_ref - state.q), gains.tau_q_max),
-                  saturate(tau_r0 + model.m66 * K_RATE * (0.0 - state.r), gains.tau_r_max))
+    return Wrench(saturate_float(tau_u0 + model.m11 * K_SURGE * (u_ref - state.u), gains.tau_u_max),
+                  saturate_float(tau_q0 + model.m55 * K_RATE * (q_ref - state.q), gains.tau_q_max),
+                  saturate_float(tau_r0 + model.m66 * K_RATE * (0.0 - state.r), gains.tau_r_max))
 
 
 def is_level(state: VehicleState, speed_d: float) -> bool:

@@ -35,12 +35,21 @@ def offending(folder: str, forbidden: tuple[str, ...], allowed: tuple[str, ...] 
 
 @pytest.mark.parametrize(("folder", "forbidden", "allowed"), [
     ("link", ("autopilot", "plant", "tools"), ()),
-    ("plant", ("autopilot",), ("autopilot.kernel",)),
-    ("autopilot", ("plant",), ()),
+    ("plant", ("autopilot", "tools"), ("autopilot.kernel", "tools.scenarios")),
+    ("autopilot", ("plant", "tools"), ("tools.scenarios",)),
     ("autopilot/kernel", ("tools", "plant", "autopilot"), ("autopilot.kernel",)),
 ])
 def test_each_layer_imports_only_what_is_below_it(folder, forbidden, allowed):
     assert offending(folder, forbidden, allowed) == {}
+
+
+def test_only_the_process_commands_reach_the_paper_cases_by_name():
+    """The one upward import: `auv-autopilot --scenario helix` and `auv-plant --scenario helix` take
+    the paper's cases by name from tools/scenarios.py (a lazy import in each command's main);
+    nothing else in autopilot/ or plant/ touches tools/."""
+    users = {str(p.relative_to(ROOT)) for folder in ("autopilot", "plant") for p in (ROOT / folder).rglob("*.py")
+             if any(m.startswith("tools") for m in imported_modules(p))}
+    assert users == {"autopilot/process.py", "plant/process.py"}
 
 
 def test_the_layer_check_sees_a_lazy_import(tmp_path):

@@ -20,6 +20,7 @@ from link.mavlink.signing import enable_outgoing
 from tests import vehicle_session as vs
 from tests.stations import RawStation
 from tests.support.clock import FakeClock
+from tools.ports import free_tcp_port
 
 ardusub = vs.ardusub  # the fixture
 
@@ -38,10 +39,7 @@ def test_udpout_reaches_a_listening_ground_station(tmp_path: Path) -> None:
 
 
 def test_tcp_connection_is_parsed_as_a_stream(tmp_path: Path) -> None:
-    probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
+    port = free_tcp_port()
     running = vs.Running(tmp_path, connections=[f"tcpin:127.0.0.1:{port}"])
     station = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255,
                                          source_component=190)

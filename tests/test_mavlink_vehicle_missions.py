@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
-import socket
 import subprocess
 import sys
 import threading
@@ -20,9 +18,8 @@ from autopilot.mavlink.events import MissionStart
 from autopilot.mission import ned_to_geodetic
 from autopilot.modes import Mode
 from tests import vehicle_session as vs
-
-MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
-
+from tools.flow_clients import MAVPROXY
+from tools.ports import free_udp_port
 
 ardusub = vs.ardusub  # the fixture
 
@@ -130,10 +127,7 @@ class MavproxyOnStdin:
     """Real MAVProxy listening on a free UDP port, driven on its stdin; its output is collected."""
 
     def __init__(self, cwd: Path) -> None:
-        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        probe.bind(("127.0.0.1", 0))
-        self.port = probe.getsockname()[1]
-        probe.close()
+        self.port = free_udp_port()
         self.proc = subprocess.Popen(
             [sys.executable, MAVPROXY, f"--master=udpin:127.0.0.1:{self.port}", "--no-state",
              "--default-modules=link,wp,ftp,param,arm,mode,misc,cmdlong"],

@@ -2,7 +2,7 @@
 deterministic stream of (category, python-can message) for a seed and a CAN profile.
 
 CAN categories (`CAN_CATEGORIES`), every one rejected by the receivers' decoders
-(`link.can.contract.Decoder`): ``unknown_id`` (ids outside the contract, 11 and 29 bit),
+(`link.can.decoder.Decoder`): ``unknown_id`` (ids outside the contract, 11 and 29 bit),
 ``truncated_state`` / ``truncated_actuator`` (FD frames shorter than the DBC length),
 ``nan_state`` / ``inf_actuator`` (non-finite values), ``out_of_range_state``,
 ``wrong_profile`` (classic parts on the FD profile), ``fd_flag`` (an FD message sent as a

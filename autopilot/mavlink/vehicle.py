@@ -28,7 +28,7 @@ The control loop owns one `MavlinkVehicle` and, once per iteration, in its own t
    system_status and the SYS_STATUS health bits follow the active `conditions`.
 
 Events: `autopilot.mavlink.events` (build a `MissionStart`'s plan with `vehicle.plan(start, first,
-last)`; the latest MANUAL_CONTROL is also kept in `vehicle.manual`).
+last)`).
 
 Rules it enforces here: messages addressed to another system or component are ignored (R1.7,
 R11.3); every COMMAND_LONG / COMMAND_INT for this vehicle gets exactly one COMMAND_ACK, to the
@@ -118,9 +118,8 @@ class MavlinkVehicle:
         self._text = StatusText()
         self._streams = StreamTable()
         self._snapshot: TelemetrySnapshot | None = None
-        self.manual: ManualInput | None = None  # the latest MANUAL_CONTROL
         self.loop_load: float | None = None  # the control loop's own figure (set_loop_load)
-        self._telemetry = None  # a RerunTelemetry: conditions also go there as events
+        self._telemetry = None  # an AutopilotTelemetry (autopilot/telemetry.py): conditions also go there as events
         self.last_gcs_heartbeat: float | None = None
         try:
             self.transport = open_transport(connections, sysid, self.stats, trusted_links)
@@ -279,7 +278,7 @@ class MavlinkVehicle:
         self._flush()
 
     def plan(self, start: Vec3, first: int | None = None, last: int | None = None) -> MissionPlan:
-        """`autopilot.mission.build_plan` for the active mission with this vehicle's home,
+        """`autopilot.mission_plan.build_plan` for the active mission with this vehicle's home,
         identity, NAV_SPEED and limits (a DO_CHANGE_SPEED *command* is the loop's to apply:
         it arrives as a SpeedChange event)."""
         return build_plan(self.mission, start=start, home=self.home,
@@ -446,8 +445,7 @@ class MavlinkVehicle:
             self.outbox.events.append(ParamChanged(reply.changed, self.params.value(reply.changed)))
 
     def _on_manual_control(self, msg: Any, peer: Peer, now: float) -> None:
-        self.manual = ManualInput(msg.x, msg.y, msg.z, msg.r, msg.buttons, now)
-        self.outbox.events.append(self.manual)
+        self.outbox.events.append(ManualInput(msg.x, msg.y, msg.z, msg.r, msg.buttons, now))
 
     def _on_reply(self, msg: Any, peer: Peer, now: float) -> None:
         """MAVFTP (R8) and PING: `autopilot.mavlink.replies` answers, or says nothing."""

@@ -29,7 +29,8 @@ from __future__ import annotations
 
 from typing import ClassVar, Protocol
 
-from autopilot.control import Controller, ControlOutput, saturate
+from autopilot.control import Controller, ControlOutput
+from autopilot.kernel.limits import saturate_float
 from autopilot.mission_plan import MissionPlan
 from autopilot.modes import Mode
 from autopilot.modes.paths import heading_line, hold_circle, surface_path
@@ -76,8 +77,9 @@ def manual_wrench(stick: Stick | None, gains: Gains) -> Wrench:
     x, z, r = stick
     # MANUAL_CONTROL axes are +-1000 (z 0..1000, 500 neutral) but int16 on the wire: scale,
     # then saturate, so no input can ask for more than LIM_TAU_*
-    return Wrench(saturate(x / 1000.0, 1.0) * gains.tau_u_max, saturate((z - 500) / 500.0, 1.0) * gains.tau_q_max,
-                  saturate(r / 1000.0, 1.0) * gains.tau_r_max)
+    return Wrench(saturate_float(x / 1000.0, 1.0) * gains.tau_u_max,
+                  saturate_float((z - 500) / 500.0, 1.0) * gains.tau_q_max,
+                  saturate_float(r / 1000.0, 1.0) * gains.tau_r_max)
 
 
 class FlightMode:
