@@ -77,8 +77,6 @@ def desired_rates(theta_d_dot: float, psi_d_dot: float, e_theta: float, e_psi: f
             psi_d_dot + k_psi * e_psi + (1.0 - 1.0 / cos(theta)) * r)
 
 
-
-
 NAN_GUIDANCE = Guidance(*(math.nan,) * len(Guidance._fields))
 
 

@@ -11,8 +11,8 @@ from autopilot.control import (
     filter_coefficients,
     filtered_rate,
     law_mean_over_hold,
-    saturate,
 )
+from autopilot.kernel.limits import saturate_float
 from autopilot.kernel.vehicle import TABLE7
 from autopilot.params import Gains
 from autopilot.path import Line, PathSequence
@@ -40,8 +40,8 @@ def test_desired_yaw_rate_eq21_gives_psi_dot_equal_to_the_reference_when_tracked
 
 
 def test_saturate_clamps_and_never_passes_a_non_finite_value():
-    assert saturate(5.0, 2.0) == 2.0 and saturate(-5.0, 2.0) == -2.0 and saturate(1.0, 2.0) == 1.0
-    assert saturate(math.nan, 2.0) == 0.0 and saturate(math.inf, 2.0) == 0.0
+    assert saturate_float(5.0, 2.0) == 2.0 and saturate_float(-5.0, 2.0) == -2.0 and saturate_float(1.0, 2.0) == 1.0
+    assert saturate_float(math.nan, 2.0) == 0.0 and saturate_float(math.inf, 2.0) == 0.0
 
 
 def test_filtered_rate_follows_a_ramp_and_ignores_angle_wrap():

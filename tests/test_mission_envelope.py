@@ -18,18 +18,13 @@ from autopilot.mission_protocol import MissionProtocol, Notice, Peer
 from autopilot.params import VEHICLE_PARAMS, VehicleConfig
 from autopilot.path import Helix, Line, path_elevation
 from tests.support.home import HOME
+from tests.support.items import local
 
 GCS = Peer(255, 190, "gcs")
 R = mavlink
 LIMIT = math.radians(30.0)  # the limit these cases are written for (the default is 20 deg)
 CONFIG = VehicleConfig(max_elevation=LIMIT)
 
-
-def local(seq: int, command: int, n: float = 0.0, e: float = 0.0, depth: float = 0.0,
-          p1: float = 0.0, p2: float = 0.0, p3: float = 0.0, p4: float = math.nan,
-          frame: int = 1) -> MissionItem:
-    """An item in LOCAL_NED: x/y metres * 1e4, z = depth."""
-    return MissionItem(seq, frame, command, 0, 1, p1, p2, p3, p4, round(n * 1e4), round(e * 1e4), depth)
 
 
 def to_msg(item: MissionItem):

@@ -16,15 +16,12 @@ from autopilot.path import Line, PathSequence
 from link.wire import VehicleState
 from plant.plant import Plant
 from tests.support.home import HOME
+from tests.support.items import local
 
 DT = 0.02
 LEG_TIMEOUT = 400.0  # s of simulated time per leg
 REACHED = 5.0  # m: closest approach to the end of each item's last leg (no turning on the spot)
 
-
-def local(seq: int, command: int, n: float = 0.0, e: float = 0.0, depth: float = 0.0,
-          p1: float = 0.0, p3: float = 0.0) -> MissionItem:
-    return MissionItem(seq, 1, command, 0, 1, p1, 0.0, p3, math.nan, round(n * 1e4), round(e * 1e4), depth)
 
 
 def fly(items: list[MissionItem], start: VehicleState, config: VehicleConfig | None = None) -> dict[int, float]:

@@ -15,17 +15,11 @@ from autopilot.mission_plan import build_plan
 from autopilot.params import VehicleConfig
 from autopilot.path import Helix, Line
 from tests.support.home import HOME
+from tests.support.items import local
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 CM = 0.015  # m: 1e-7 deg quantisation of lat/lon is about 1.1 cm
 
-
-def local(seq: int, command: int, n: float = 0.0, e: float = 0.0, depth: float = 0.0,
-          p1: float = 0.0, p2: float = 0.0, p3: float = 0.0, p4: float = math.nan,
-          frame: int = 1) -> MissionItem:
-    """An item in LOCAL_NED: x/y metres * 1e4, z = depth."""
-    return MissionItem(seq, frame, command, 0, 1, p1, p2, p3, p4, round(n * 1e4),
-                       round(e * 1e4), depth)
 
 
 def speed(seq: int, value: float) -> MissionItem:

@@ -15,7 +15,7 @@ from autopilot.param_store import ParamStore, handle_param_message
 from autopilot.persist import DurableWriter, atomic_write
 from tests.test_param_encoding import param_set
 
-HOME = (47.0, 8.0, 0.0)
+WRITER_HOME = (47.0, 8.0, 0.0)  # not tests.support.home.HOME: item coordinates offset from it by seq
 
 
 class GatedDisk:
@@ -117,13 +117,14 @@ def test_a_param_set_that_cannot_be_saved_leaves_the_value_and_later_sets_start_
 def test_a_mission_upload_is_acknowledged_only_once_its_file_is_durable(tmp_path: Path) -> None:
     disk = GatedDisk()
     writer = DurableWriter(disk.write)
-    protocol = MissionProtocol(MissionStore(tmp_path, writer=writer), home=Home(*HOME))
+    protocol = MissionProtocol(MissionStore(tmp_path, writer=writer), home=Home(*WRITER_HOME))
     gcs = Peer(255, 190, ("127.0.0.1", 14550))
     assert protocol.handle(mavlink.MAVLink_mission_count_message(1, 1, 2, 0), gcs, 0.0)
     out: list = []
     for seq in range(2):
         item = MissionItem(seq=seq, frame=0, command=16, current=0, autocontinue=1, param1=0.0, param2=0.0,
-                           param3=0.0, param4=0.0, x=int(HOME[0] * 1e7) + seq, y=int(HOME[1] * 1e7), z=0.0)
+                           param3=0.0, param4=0.0, x=int(WRITER_HOME[0] * 1e7) + seq, y=int(WRITER_HOME[1] * 1e7),
+                           z=0.0)
         out = protocol.handle(item.to_mavlink(1, 1, 0), gcs, 0.1 * seq)
     assert out == [] and len(protocol.mission) == 0  # the last item is in, the file is not yet
     # a download meanwhile (MAVProxy lists before the ACK) gets the mission being saved
