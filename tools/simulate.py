@@ -23,7 +23,7 @@ from autopilot.kernel.elementwise import ARRAY
 from autopilot.kernel.geometry import azimuth_elevation, wrap_angle
 from autopilot.kernel.vehicle import TABLE7, VehicleParams, kinematics
 from autopilot.params import Gains
-from autopilot.record import COLUMNS, record_row
+from autopilot.record import COLUMNS, step_row
 from link.wire import VehicleState, Wrench, float32_round
 from plant.node import published_values
 from plant.plant import Plant
@@ -67,14 +67,15 @@ def batch_gains(n: int, base: Gains | None = None, **varying: np.ndarray) -> Gai
 
 
 class _Columns:
-    """Every column of COLUMNS of one vehicle, one `record_row` per step."""
+    """Every column of COLUMNS of one vehicle, one `step_row` per step (the record the nodes build)."""
 
-    def __init__(self, path, speed_d: float) -> None:
-        self.path, self.speed_d = path, speed_d
+    def __init__(self) -> None:
         self.rows: list[tuple[float, ...]] = []
 
-    def add(self, k: int, t: float, sample: VehicleState, out: ControlOutput) -> None:
-        self.rows.append(record_row(t, sample, out, self.path, self.speed_d))
+    def add(self, k: int, t: float, sample: VehicleState, out: ControlOutput) -> tuple[float, ...]:
+        row = step_row(t, sample, out)
+        self.rows.append(row)
+        return row
 
     def data(self, t: np.ndarray) -> dict[str, np.ndarray]:
         array = np.array(self.rows, dtype=float).reshape(-1, len(COLUMNS))
@@ -131,16 +132,18 @@ def simulate(case: Case, gains: Gains | None = None, controller: str = SINGLE_IN
     pilot, truth = (telemetry, telemetry) if telemetry is None or not isinstance(telemetry, tuple) else telemetry
     if pilot is not None:
         _log_start(pilot, case, gains, steps * control_period)
-    recorder = (_Columns(ctl.path, gains.speed) if vehicles is None
+    recorder = (_Columns() if vehicles is None
                 else _PathSignals(steps + 1 if record else 0, vehicles))
     for k in range(steps + 1):
         t = k * control_period
         sample = VehicleState(*float32_round(published_values(plant.state))) if wire_float32 else plant.state
         out = ctl.step(sample)
-        if record:
-            recorder.add(k, t, sample, out)
+        row = recorder.add(k, t, sample, out) if record else None
         if pilot is not None:
-            pilot.autopilot_step(t, out, gains.speed, sample)
+            if row is not None:  # the step's record, built once, for the run and for Rerun
+                pilot.record(row)
+            else:
+                pilot.autopilot_step(t, out, gains.speed, sample)
             truth.plant_step(t, plant.state, out.wrench, plant.disturbance(t))
             if out.path_index != ctl.state.path_index:
                 pilot.event(t, f"segment {out.path_index} complete")
