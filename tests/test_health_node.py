@@ -162,6 +162,11 @@ def run_node(node: AutopilotNode, clock: FakeClock, script: dict[float, Callable
     node.run(should_stop)
 
 
+def silent_between(bus: PlantBus, start: float, end: float) -> dict[float, Callable[[], None]]:
+    """A `run_node` script: the plant says nothing from `start` to `end` [s after the start]."""
+    return {start: lambda: setattr(bus, "silent", True), end: lambda: setattr(bus, "silent", False)}
+
+
 def lockstep_node(**options: Any) -> tuple[AutopilotNode, PlantBus, RecordingBrain, FakeClock]:
     clock = FakeClock()
     bus = PlantBus(clock, lockstep=True)
@@ -199,13 +204,7 @@ def test_lockstep_plant_that_stops_advancing_is_reported_stalled_and_cleared_whe
 def test_lockstep_navigation_lost_while_armed_is_critical_with_zero_forces_and_cleared_when_back() -> None:
     node, bus, brain, clock = lockstep_node()
 
-    def silence() -> None:
-        bus.silent = True
-
-    def speak() -> None:
-        bus.silent = False
-
-    run_node(node, clock, {1.0: silence, 4.0: speak}, until=6.0)
+    run_node(node, clock, silent_between(bus, 1.0, 4.0), until=6.0)
     assert brain.changes("navigation") == [CRITICAL, None]
     assert brain.lost and brain.back == [False]  # the plant_lost / plant_back calls stay
     zero = [c for c in bus.commands if (c.tau_u, c.tau_q, c.tau_r) == (0.0, 0.0, 0.0)]
@@ -230,13 +229,7 @@ def test_plant_faults_in_its_status_frame_are_critical_and_cleared_when_clean() 
 def test_realtime_navigation_lost_is_critical_and_cleared_when_state_is_back() -> None:
     node, bus, brain, clock = realtime_node()
 
-    def silence() -> None:
-        bus.silent = True
-
-    def speak() -> None:
-        bus.silent = False
-
-    run_node(node, clock, {1.0: silence, 2.0: speak}, until=3.0)
+    run_node(node, clock, silent_between(bus, 1.0, 2.0), until=3.0)
     assert brain.changes("navigation") == [CRITICAL, None]
     assert "timing" not in [c[0] for c in brain.conditions]  # an idle loop keeps its period
 
@@ -297,14 +290,12 @@ def test_mission_brain_tells_a_ground_station_a_lost_plant_by_heartbeat_and_stat
         tmp_path: Path, fake_clock: FakeClock) -> None:
     from autopilot.brain import MissionBrain
     from autopilot.control import Controller
-    from autopilot.path import Line, PathSequence
 
     if not hasattr(MissionBrain, "condition"):
         pytest.skip("MissionBrain.condition is not there yet (the lead's slice)")
     clock = fake_clock
     vehicle = MavlinkVehicle(["udpin:127.0.0.1:0"], state_dir=tmp_path, home=HOME, clock=clock)
-    controller = Controller(PathSequence((Line((0.0, 0.0, 10.0), (1.0, 0.0, 10.0), extend=True),)),
-                            vehicle.params.gains(), PERIOD)
+    controller = Controller(None, vehicle.params.gains(), PERIOD)
     brain = MissionBrain(vehicle, controller)
     bus = PlantBus(clock, lockstep=True)
     node = AutopilotNode(bus, brain, PERIOD, lockstep=True, lockstep_timeout=1.0, clock=clock)
@@ -314,13 +305,7 @@ def test_mission_brain_tells_a_ground_station_a_lost_plant_by_heartbeat_and_stat
         station.send(mavlink.MAVLink_command_long_message(1, 1, 400, 0, 1.0, 21196.0, 0, 0, 0, 0, 0))  # force arm
         time.sleep(0.05)
 
-        def silence() -> None:
-            bus.silent = True
-
-        def speak() -> None:
-            bus.silent = False
-
-        run_node(node, clock, {1.0: silence, 3.0: speak}, until=4.5)  # before FS_GCS_TIMEOUT (5 s)
+        run_node(node, clock, silent_between(bus, 1.0, 3.0), until=4.5)  # before FS_GCS_TIMEOUT (5 s)
         got = station.received()
         told = texts(got)
         lost, back = (CRITICAL, "navigation state lost: zero forces"), (NOTICE, "navigation state back")
