@@ -161,7 +161,8 @@ def test_a_normal_stop_leaves_no_lost_link_warning_in_the_nodes_logs(tmp_path) -
                               can_fd=True, no_rerun=True)
     try:
         url = start_hub(fleet)
-        nodes = [fleet.start(name, node_args(f"{name}.process", scenario, args, url))
+        own_port = {"plant": [], "autopilot": ["--mavlink", "udpin:127.0.0.1:0"]}  # not the default 14551
+        nodes = [fleet.start(name, node_args(f"{name}.process", scenario, args, url) + own_port[name])
                  for name in ("plant", "autopilot")]
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not all(" period " in c.log_path.read_text() for c in nodes):
