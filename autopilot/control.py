@@ -23,27 +23,30 @@ the law by about a control period, which at 50 Hz made the line case's elevation
 larger than the continuous law's; now every drop of Tables 8 and 9 is within 3.5 % of it.
 
 Angle differences are wrapped so psi_d crossing +-pi does not kick the derivative.
+
+The whole step from the sampled state and the virtual target to the wrench is one compiled
+function of floats and float arrays (`control_law`, `autopilot.kernel.compiled`): the gains, the
+nominal model and the fuzzy surface as constant vectors built once per `set_gains`, the memories
+(filters, integrals, the law's last values) as one float vector it updates in place. A batch of
+vehicles is a compiled loop calling it once per vehicle (`control_law_batch`). `Controller` is the
+Python side: the path (the virtual target's position and hand-overs), missed samples, and the
+`ControlOutput` the rest of the autopilot reads.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass, field, fields
+from enum import IntEnum
 from typing import NamedTuple
 
 import numpy as np
 
-from autopilot.fuzzy import (
-    FuzzySurface,
-    SurfaceTable,
-    double_input_output,
-    fuzzy_surface,
-    signed_distance,
-    surface_output,
-)
-from autopilot.guidance import Guidance, guidance
-from autopilot.kernel.elementwise import ARRAY, SCALAR, Elementary
+from autopilot.fuzzy import FuzzySurface, double_input_output, fuzzy_surface, signed_distance, surface_value
+from autopilot.guidance import Guidance, guidance_values
+from autopilot.kernel.compiled import compiled
 from autopilot.kernel.geometry import wrap_angle
+from autopilot.kernel.limits import saturate_float
 from autopilot.kernel.vehicle import TABLE7, VehicleParams
 from autopilot.params import Gains
 from autopilot.path import PathSequence, clamp_to_domain_start
@@ -54,27 +57,43 @@ DOUBLE_INPUT = "double"
 
 _new_tuple = tuple.__new__  # _new_tuple(ControlOutput, fields) is ControlOutput(*fields) without a Python call
 
+#: The order of the gains vector `control_law` unpacks: every field of `Gains`.
+GAIN_ORDER = tuple(f.name for f in fields(Gains))
+#: The order of the model vector: every field of `VehicleParams` (Table 7).
+MODEL_ORDER = tuple(f.name for f in fields(VehicleParams))
+#: Where each gain and model coefficient sits in its vector (`gains[GAIN.k_theta]` in compiled code).
+GAIN = IntEnum("GAIN", {name: i for i, name in enumerate(GAIN_ORDER)})
+MODEL = IntEnum("MODEL", {name: i for i, name in enumerate(MODEL_ORDER)})
 
-def feedforward_terms(model: VehicleParams, theta: float, u: float, v: float, w: float,
-                      q: float, r: float, sin=math.sin) -> tuple[float, float, float]:
-    """Feedback-linearising terms under eq (23) [N, N m, N m]:
-    tau_u0 = -m22 v r + m33 w q + d11 u; tau_q0 = (m11 - m33) u w + d55 q + G h sin(theta);
+
+def model_vector(model: VehicleParams) -> np.ndarray:
+    """The Table 7 coefficients of `model` as a float vector in MODEL_ORDER."""
+    return np.array(astuple(model), dtype=float)
+
+
+@compiled
+def feedforward_terms(model: np.ndarray, theta: float, u: float, v: float, w: float,
+                      q: float, r: float) -> tuple[float, float, float]:
+    """Feedback-linearising terms under eq (23) [N, N m, N m] of the nominal model (a
+    `model_vector`): tau_u0 = -m22 v r + m33 w q + d11 u; tau_q0 = (m11 - m33) u w + d55 q + G h sin(theta);
     tau_r0 = (m22 - m11) u v + d66 r."""
-    m = model
+    m11, m22, m33 = model[MODEL.m11], model[MODEL.m22], model[MODEL.m33]
+    d11, d55, d66 = model[MODEL.d11], model[MODEL.d55], model[MODEL.d66]
+    G, h = model[MODEL.G], model[MODEL.h]
     return (
-        -m.m22 * v * r + m.m33 * w * q + m.d11 * u,
-        (m.m11 - m.m33) * u * w + m.d55 * q + m.G * m.h * sin(theta),
-        (m.m22 - m.m11) * u * v + m.d66 * r,
+        -m22 * v * r + m33 * w * q + d11 * u,
+        (m11 - m33) * u * w + d55 * q + G * h * math.sin(theta),
+        (m22 - m11) * u * v + d66 * r,
     )
 
 
+@compiled
 def desired_rates(theta_d_dot: float, psi_d_dot: float, e_theta: float, e_psi: float,
-                  theta: float, r: float, k_theta: float, k_psi: float,
-                  cos=math.cos) -> tuple[float, float]:
+                  theta: float, r: float, k_theta: float, k_psi: float) -> tuple[float, float]:
     """Eq (21): q_d = theta_d_dot + k_theta e_theta;
     r_d = psi_d_dot + k_psi e_psi + (1 - 1/cos(theta)) r, with the measured r [rad/s]."""
     return (theta_d_dot + k_theta * e_theta,
-            psi_d_dot + k_psi * e_psi + (1.0 - 1.0 / cos(theta)) * r)
+            psi_d_dot + k_psi * e_psi + (1.0 - 1.0 / math.cos(theta)) * r)
 
 
 NAN_GUIDANCE = Guidance(*(math.nan,) * len(Guidance._fields))
@@ -85,7 +104,7 @@ class ControlOutput(NamedTuple):
     desired resultant speed U_d it used, the path it followed (the virtual target was at
     `path_index`, `w` of it) and the mission item it flew (-1: none). The record of a step
     (`autopilot.record.record_row`) and the MAVLink telemetry read these, never a value
-    worked out again elsewhere."""
+    worked out again elsewhere. For a batch every float field is an array of its vehicles."""
 
     guidance: Guidance
     path_index: int
@@ -109,6 +128,11 @@ class ControlOutput(NamedTuple):
     item: int = -1
 
 
+#: The law's signals of ControlOutput (e_theta .. f_r), in the order `control_law` returns them.
+LAW_SIGNALS = ControlOutput._fields[3:16]
+
+
+@compiled
 def filtered_rate(rate: float, change: float, keep: float, gain: float) -> float:
     """The filtered derivative of a sampled signal (see module docstring):
     D_k = keep D_k-1 + gain (x_k - x_k-1), with `change` = x_k - x_k-1 (wrapped for an angle)
@@ -116,54 +140,229 @@ def filtered_rate(rate: float, change: float, keep: float, gain: float) -> float
     return keep * rate + gain * change
 
 
-def filter_coefficients(tau: float, span: float, xp: type[Elementary] = SCALAR) -> tuple[float, float]:
+def filter_coefficients(tau: float | np.ndarray, span: float) -> tuple:
     """(keep, gain) of the filtered derivative D_k = keep D_k-1 + gain (x_k - x_k-1) over a
     sampling interval `span` [s]: the exact solution of T D' + D = x' for x linear between the
     samples, keep = e^(-span/T), gain = (1 - keep) / span (T = 0: keep 0, the pure difference).
-    `tau` may be an array (a batch, `xp=ARRAY`)."""
-    keep = xp.exp(-span / xp.maximum(tau, 1e-300))  # T = 0: e^-inf = 0
+    `tau` may be an array (one per vehicle of a batch)."""
+    keep = np.exp(-span / np.maximum(tau, 1e-300))  # T = 0: e^-inf = 0
+    if np.ndim(keep) == 0:
+        keep = float(keep)
     return keep, (1.0 - keep) / span
 
 
-def law_mean_over_hold(law: tuple, previous: tuple[tuple, ...], periods: int = 1) -> tuple:
+@compiled
+def law_mean_over_hold(law: tuple[float, float, float], previous: np.ndarray, count: int,
+                       periods: int = 1) -> tuple[float, float, float]:
     """The law's mean over the control period its value is held for, predicted from `law`
-    (now) and `previous` (the values one and two periods before, newest first; fewer after a
-    restart): the Adams-Bashforth weights (23, -16, 5) / 12 with two previous values, (3, -1) / 2
-    with one (a previous value `periods` periods old: a slope over that span), none: `law`."""
-    if not previous:
-        return law
+    (now) and the first `count` rows of `previous` (the values one and two periods before, newest
+    first; fewer after a restart): the Adams-Bashforth weights (23, -16, 5) / 12 with two previous
+    values, (3, -1) / 2 with one (a previous value `periods` periods old: a slope over that span),
+    none: `law`."""
     u, q, r = law
-    u1, q1, r1 = previous[0]
-    if len(previous) == 1 or periods != 1:
+    if count == 0:
+        return law
+    u1, q1, r1 = previous[0, 0], previous[0, 1], previous[0, 2]
+    if count == 1 or periods != 1:
         lead = 0.5 / periods
         return (u + lead * (u - u1), q + lead * (q - q1), r + lead * (r - r1))
-    u2, q2, r2 = previous[1]
+    u2, q2, r2 = previous[1, 0], previous[1, 1], previous[1, 2]
     return ((23.0 * u - 16.0 * u1 + 5.0 * u2) / 12.0, (23.0 * q - 16.0 * q1 + 5.0 * q2) / 12.0,
             (23.0 * r - 16.0 * r1 + 5.0 * r2) / 12.0)
 
 
 #: Filtered signals, in the order the controller differentiates them.
 FILTERED = ("theta_d", "psi_d", "e_u", "e_q", "e_r", "u_d", "q_d", "r_d")
-NO_RATES = (0.0,) * len(FILTERED)
+
+# The memory vector of one vehicle's controller (`control_law` updates it in place): a flag, the
+# last samples and filtered derivatives of the FILTERED signals, the integrals of eq (26) and
+# the fuzzy outputs they last added, the unsaturated law of up to the last two steps one period
+# apart (newest first) and how many of those are known.
+STARTED = 0
+SAMPLES = 1
+RATES = SAMPLES + len(FILTERED)
+INTEGRALS = RATES + len(FILTERED)
+FUZZY_PREVIOUS = INTEGRALS + 3
+LAW_PREVIOUS = FUZZY_PREVIOUS + 3
+LAW_COUNT = LAW_PREVIOUS + 6
+MEMORY_SIZE = LAW_COUNT + 1
+
+
+@compiled
+def _fuzzy_channels(e_u: float, e_q: float, e_r: float, e_u_dot: float, e_q_dot: float, e_r_dot: float,
+                    gains: np.ndarray, double_input: bool, surface_x: np.ndarray, surface_kappa: np.ndarray,
+                    surface_gamma: np.ndarray) -> tuple:
+    """The three channels' fuzzy inputs and outputs (d_u, d_q, d_r, f_u, f_q, f_r): the signed
+    distances of eq (25) and the surface of eq (32), or for the double-input controller the
+    scaled errors and Fig. 3's output."""
+    k_e_u, k_e_q, k_e_r = gains[GAIN.k_e_u], gains[GAIN.k_e_q], gains[GAIN.k_e_r]
+    k_edot_u, k_edot_q, k_edot_r = gains[GAIN.k_edot_u], gains[GAIN.k_edot_q], gains[GAIN.k_edot_r]
+    a, lam = gains[GAIN.a], gains[GAIN.lam]
+    if double_input:                                                                # Fig. 3
+        return (k_e_u * e_u, k_e_q * e_q, k_e_r * e_r,
+                double_input_output(k_e_u * e_u, k_edot_u * e_u_dot, a, lam),
+                double_input_output(k_e_q * e_q, k_edot_q * e_q_dot, a, lam),
+                double_input_output(k_e_r * e_r, k_edot_r * e_r_dot, a, lam))
+    d_u = signed_distance(k_e_u * e_u, k_edot_u * e_u_dot, lam)                      # eq (25)
+    d_q = signed_distance(k_e_q * e_q, k_edot_q * e_q_dot, lam)
+    d_r = signed_distance(k_e_r * e_r, k_edot_r * e_r_dot, lam)
+    return (d_u, d_q, d_r, surface_value(surface_x, surface_kappa, surface_gamma, d_u),  # eq (32)
+            surface_value(surface_x, surface_kappa, surface_gamma, d_q),
+            surface_value(surface_x, surface_kappa, surface_gamma, d_r))
+
+
+@compiled
+def _law(state, fuzzy: tuple, u_d_dot: float, q_d_dot: float, r_d_dot: float, dt: float, periods: int,
+         gains: np.ndarray, model: np.ndarray, memory: np.ndarray) -> tuple[float, float, float]:
+    """Eq (26): integrate the fuzzy outputs (trapezoidal rule), add the feedforward terms and the
+    desired rates' derivatives, and hold the law's predicted mean over the next period, saturated."""
+    k_f_u, k_f_q, k_f_r = gains[GAIN.k_f_u], gains[GAIN.k_f_q], gains[GAIN.k_f_r]
+    m11, m55, m66 = model[MODEL.m11], model[MODEL.m55], model[MODEL.m66]
+    started = memory[STARTED] != 0.0
+    f_u, f_q, f_r = fuzzy
+    f_u0, f_q0, f_r0 = (memory[FUZZY_PREVIOUS], memory[FUZZY_PREVIOUS + 1], memory[FUZZY_PREVIOUS + 2]) \
+        if started else fuzzy
+    memory[FUZZY_PREVIOUS], memory[FUZZY_PREVIOUS + 1], memory[FUZZY_PREVIOUS + 2] = f_u, f_q, f_r
+    integral_u = memory[INTEGRALS] + k_f_u * (f_u + f_u0) * (0.5 * dt)                 # eq (26)
+    integral_q = memory[INTEGRALS + 1] + k_f_q * (f_q + f_q0) * (0.5 * dt)
+    integral_r = memory[INTEGRALS + 2] + k_f_r * (f_r + f_r0) * (0.5 * dt)
+    memory[INTEGRALS], memory[INTEGRALS + 1], memory[INTEGRALS + 2] = integral_u, integral_q, integral_r
+    tau_u0, tau_q0, tau_r0 = feedforward_terms(model, state[3], state[5], state[6], state[7], state[8], state[9])
+    law = (tau_u0 + m11 * (u_d_dot + integral_u),                                    # eq (26)
+           tau_q0 + m55 * (q_d_dot + integral_q),
+           tau_r0 + m66 * (r_d_dot + integral_r))
+    previous = memory[LAW_PREVIOUS:LAW_COUNT].reshape(2, 3)
+    count = int(memory[LAW_COUNT]) if started else 0
+    held = law_mean_over_hold(law, previous, count, periods)
+    if count > 0 and periods == 1:
+        previous[1, :] = previous[0, :]
+        memory[LAW_COUNT] = 2.0
+    else:
+        memory[LAW_COUNT] = 1.0
+    previous[0, 0], previous[0, 1], previous[0, 2] = law
+    return (saturate_float(held[0], gains[GAIN.tau_u_max]), saturate_float(held[1], gains[GAIN.tau_q_max]),
+            saturate_float(held[2], gains[GAIN.tau_r_max]))
+
+
+@compiled
+def control_law(state, target, tangent, speed_d: float, keep: float, gain: float, dt: float, periods: int,
+                double_input: bool, gains: np.ndarray, model: np.ndarray, surface_x: np.ndarray,
+                surface_kappa: np.ndarray, surface_gamma: np.ndarray, memory: np.ndarray) -> tuple:
+    """One control period of one vehicle: guidance (eqs 4-18) on the sampled `state` (x, y, z,
+    theta, psi, u, v, w, q, r) and the virtual target p_P(w) `target` with tangent p_P'(w)
+    `tangent`, the attitude errors (20), desired rates (21), speed errors (22), the fuzzy channels
+    (25, 32 or Fig. 3) and the law (26), over `dt` = `periods` control periods with the filter
+    coefficients `keep`, `gain` of that span. `gains` in GAIN_ORDER, `model` in MODEL_ORDER, the
+    surface as `surface_arrays`; `memory` (MEMORY_SIZE) is updated. Returns (the 16 values of
+    `Guidance`, the 13 LAW_SIGNALS, the saturated wrench). The first sample after a (re)start
+    (memory[STARTED] = 0) has no previous one: derivatives 0, integrals advance by k_f f dt, the
+    wrench is not extrapolated."""
+    k_theta, k_psi, rate_max = gains[GAIN.k_theta], gains[GAIN.k_psi], gains[GAIN.rate_max]
+    x, y, z, theta, psi, u, v, w, q, r = state[0], state[1], state[2], state[3], state[4], state[5], \
+        state[6], state[7], state[8], state[9]
+    g = guidance_values(x, y, z, u, v, w, target[0], target[1], target[2], tangent[0], tangent[1], tangent[2],
+                        speed_d, gains[GAIN.k_chi], gains[GAIN.k_y], gains[GAIN.delta_y], gains[GAIN.k_ups],
+                        gains[GAIN.k_z], gains[GAIN.delta_z], gains[GAIN.k_x], gains[GAIN.flow_max],
+                        gains[GAIN.pitch_max])
+    u_d, theta_d, psi_d = g[13], g[14], g[15]
+    e_theta = wrap_angle(theta_d - theta)                                            # eq (20)
+    e_psi = wrap_angle(psi_d - psi)
+    started = memory[STARTED] != 0.0
+    samples = memory[SAMPLES:RATES]
+    rates = memory[RATES:INTEGRALS]
+    if started:
+        theta_d_dot = filtered_rate(rates[0], wrap_angle(theta_d - samples[0]), keep, gain)
+        psi_d_dot = filtered_rate(rates[1], wrap_angle(psi_d - samples[1]), keep, gain)
+    else:
+        theta_d_dot = psi_d_dot = 0.0
+    q_d, r_d = desired_rates(theta_d_dot, psi_d_dot, e_theta, e_psi, theta, r, k_theta, k_psi)  # eq (21)
+    # not in the paper: a turn-back (e_psi near pi) asks for a yaw rate the vehicle cannot
+    # follow without sliding sideways into the flow limits; the paper's cases stay inside
+    q_d, r_d = saturate_float(q_d, rate_max), saturate_float(r_d, rate_max)
+    e_u, e_q, e_r = u_d - u, q_d - q, r_d - r                                        # eq (22)
+    new = (theta_d, psi_d, e_u, e_q, e_r, u_d, q_d, r_d)
+    if started:
+        rates[0], rates[1] = theta_d_dot, psi_d_dot
+        for k in range(2, len(FILTERED)):
+            rates[k] = filtered_rate(rates[k], new[k] - samples[k], keep, gain)
+    else:
+        rates[:] = 0.0
+    for k in range(len(FILTERED)):
+        samples[k] = new[k]
+    d_u, d_q, d_r, f_u, f_q, f_r = _fuzzy_channels(e_u, e_q, e_r, rates[2], rates[3], rates[4], gains,
+                                                   double_input, surface_x, surface_kappa, surface_gamma)
+    wrench = _law(state, (f_u, f_q, f_r), rates[5], rates[6], rates[7], dt, periods, gains, model, memory)
+    memory[STARTED] = 1.0
+    return g, (e_theta, e_psi, q_d, r_d, e_u, e_q, e_r, d_u, d_q, d_r, f_u, f_q, f_r), wrench
+
+
+#: Columns of a batch step's output row: Guidance, LAW_SIGNALS, the wrench.
+BATCH_COLUMNS = len(Guidance._fields) + len(LAW_SIGNALS) + 3
+
+
+@compiled
+def control_law_batch(states: np.ndarray, targets: np.ndarray, tangents: np.ndarray, speeds: np.ndarray,
+                      keeps: np.ndarray, filter_gains: np.ndarray, dt: float, periods: int,
+                      gains: np.ndarray, model: np.ndarray, surface_x: np.ndarray, surface_kappa: np.ndarray,
+                      surface_gamma: np.ndarray, memory: np.ndarray, out: np.ndarray) -> None:
+    """`control_law` (single-input) for each row i of a batch: vehicle i's state, target, tangent,
+    speed, filter coefficients, gains, surface and memory; its output row (BATCH_COLUMNS) goes to out[i]."""
+    for i in range(states.shape[0]):
+        g, signals, wrench = control_law(states[i], targets[i], tangents[i], speeds[i], keeps[i],
+                                         filter_gains[i], dt, periods, False, gains[i], model, surface_x[i],
+                                         surface_kappa[i], surface_gamma[i], memory[i])
+        row = out[i]
+        for k in range(16):
+            row[k] = g[k]
+        for k in range(13):
+            row[16 + k] = signals[k]
+        for k in range(3):
+            row[29 + k] = wrench[k]
 
 
 @dataclass(slots=True)
 class ControllerState:
-    """Mutable state of the discrete controller: path position and the per-channel memories
-    (integrals of eq 26 with the fuzzy outputs they last added, the last samples and filtered
-    derivatives of the FILTERED signals in that order, and the unsaturated law of up to the last
-    two steps one period apart, newest first, from which the held wrench is predicted)."""
+    """Mutable state of the discrete controller: the path position, kept here, and the memory
+    vector `control_law` updates (see STARTED .. LAW_COUNT; one row per vehicle for a batch)."""
 
     path_index: int = 0
-    w: float = 0.0
-    integral_u: float = 0.0
-    integral_q: float = 0.0
-    integral_r: float = 0.0
-    started: bool = False
-    samples: tuple[float, ...] = (0.0,) * len(FILTERED)
-    rates: tuple[float, ...] = (0.0,) * len(FILTERED)
-    fuzzy_previous: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    law_previous: tuple[tuple[float, float, float], ...] = ()
+    w: float | np.ndarray = 0.0
+    memory: np.ndarray = field(default_factory=lambda: np.zeros(MEMORY_SIZE))
+
+    @property
+    def started(self) -> bool:
+        return bool(np.all(self.memory[..., STARTED] != 0.0))
+
+    def restart_filters(self) -> None:
+        """The next sample starts the derivative filters and the held-law prediction afresh."""
+        self.memory[..., STARTED] = 0.0
+
+    @property
+    def samples(self) -> np.ndarray:
+        return self.memory[..., SAMPLES:RATES]
+
+    @property
+    def rates(self) -> np.ndarray:
+        return self.memory[..., RATES:INTEGRALS]
+
+    @property
+    def integral_u(self) -> float:
+        return self.memory[..., INTEGRALS]
+
+    @property
+    def integral_q(self) -> float:
+        return self.memory[..., INTEGRALS + 1]
+
+    @property
+    def integral_r(self) -> float:
+        return self.memory[..., INTEGRALS + 2]
+
+
+def _vectors(values: list, n: int | None) -> np.ndarray:
+    """Rows of constants: one vector, or for a batch of n one row per vehicle (values broadcast)."""
+    if n is None:
+        return np.array([float(v) for v in values])
+    return np.column_stack([np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in values])
 
 
 class Controller:
@@ -173,9 +372,9 @@ class Controller:
     (Fig. 3); both use the switching-line slope lambda of the gains (sigma is single-input only).
     The gains may be swapped between steps (`set_gains`); the memories are kept.
 
-    With `batch=N` the same step runs on numpy arrays of N vehicles at once (state elements and
-    any gain may be arrays of shape (N,)): single-input controller and one-segment paths only.
-    Every equation is the same function either way, given `autopilot.kernel.elementwise.SCALAR` or `ARRAY`.
+    With `batch=N` the same step runs for N vehicles at once (state elements and any gain may be
+    arrays of shape (N,)): single-input controller and one-segment paths only. Every vehicle of
+    a batch is stepped by the very same compiled `control_law` as one vehicle alone.
     """
 
     def __init__(self, path: PathSequence | None = None, gains: Gains | None = None, dt: float = 0.02,
@@ -189,19 +388,38 @@ class Controller:
         if batch is not None and (controller != SINGLE_INPUT or path is None or len(path.segments) != 1):
             raise ValueError("a batch runs the single-input controller on a one-segment path")
         self.path = path
-        self.dt = dt
+        self.dt = float(dt)
         self.model = model
+        self._model = model_vector(model)
         self.kind = controller
+        self._double_input = controller == DOUBLE_INPUT
         self.batch = batch
-        self._xp = SCALAR if batch is None else ARRAY
-        self.state = ControllerState()
+        self.state = self._fresh_state(0, 0.0)
         self.set_gains(gains or Gains())
+
+    def _fresh_state(self, path_index: int, w: float | np.ndarray) -> ControllerState:
+        shape = (MEMORY_SIZE,) if self.batch is None else (self.batch, MEMORY_SIZE)
+        if self.batch is not None:
+            w = np.broadcast_to(np.asarray(w, dtype=float), (self.batch,)).copy()
+        return ControllerState(path_index, w, np.zeros(shape))
 
     def set_gains(self, gains: Gains) -> None:
         self.gains = gains
         self.surface: FuzzySurface = fuzzy_surface(gains.sigma, gains.lam, gains.a)
-        self._table = self.surface if self.batch is None else SurfaceTable.of(self.surface, self.batch)
-        self._keep, self._gain = filter_coefficients(gains.deriv_tau, self.dt, self._xp)
+        n = self.batch
+        self._gains = _vectors([getattr(gains, name) for name in GAIN_ORDER], n)
+        self._surface = tuple(_vectors(list(values), n) for values in
+                              (self.surface.x, self.surface.kappa, self.surface.gamma))
+        self._keep, self._gain = self._filter_vectors(1)
+
+    def _filter_vectors(self, periods: int) -> tuple:
+        """(keep, gain) of the filtered derivatives over `periods` control periods (one per vehicle
+        for a batch)."""
+        keep, gain = filter_coefficients(self.gains.deriv_tau, periods * self.dt)
+        if self.batch is None:
+            return keep, gain
+        return (np.broadcast_to(keep, (self.batch,)).astype(float),
+                np.broadcast_to(gain, (self.batch,)).astype(float))
 
     def set_path(self, path: PathSequence, index: int = 0, w: float = 0.0) -> None:
         """Follow a new path from segment `index` at parameter `w`. The integrals (what the law
@@ -210,17 +428,17 @@ class Controller:
         self.path = path
         self.state.path_index = index
         self.state.w = w
-        self.state.started = False
+        self.state.restart_filters()
 
     def reset(self) -> None:
         """Forget integrators and filters (after a period without control)."""
-        self.state = ControllerState(path_index=self.state.path_index, w=self.state.w)
+        self.state = self._fresh_state(self.state.path_index, self.state.w)
 
     def resume(self) -> None:
         """Take over again after another law flew the vehicle (attitude recovery): the
         derivative filters restart on the next sample; the integrals (what the law has learnt
         of the disturbance) and the path position are kept."""
-        self.state.started = False
+        self.state.restart_filters()
 
     def step(self, state: VehicleState, speed_d: float | None = None, periods: int = 1,
              item: int = -1) -> ControlOutput:
@@ -228,44 +446,45 @@ class Controller:
         the step (ControlOutput). `speed_d` overrides the desired resultant speed U_d [m/s];
         `item` is the mission item flown, carried into the output. `periods` > 1: samples were
         missed (a real-time loop fell behind), filters, integrals and the path parameter advance
-        by that many control periods. The first sample after a (re)start has no previous one:
-        derivatives 0, integrals advance by k_f f dt, the wrench is not extrapolated."""
-        g, cs, xp = self.gains, self.state, self._xp
-        speed_d = g.speed if speed_d is None else speed_d
-        if self.batch is None and not math.isfinite(sum(state)):
+        by that many control periods."""
+        speed_d = self.gains.speed if speed_d is None else speed_d
+        if self.batch is not None:
+            return self._step_batch(state, speed_d, periods, item)
+        if not math.isfinite(sum(state)):
             return self.held_output(ZERO_WRENCH, speed_d, item)  # command nothing, keep every memory
         if self.path is None:
             raise RuntimeError("Controller.step: no path to follow (set_path first)")
-        segment = self.path.segments[cs.path_index]
-        gd = guidance((state.x, state.y, state.z), state.u, state.v, state.w, segment.position(cs.w, xp),
-                      segment.derivative(cs.w, xp), g, speed_d, xp)
-        theta_d, psi_d, u_d = gd.theta_d, gd.psi_d, gd.u_d
-        e_theta = wrap_angle(theta_d - state.theta)                                 # eq (20)
-        e_psi = wrap_angle(psi_d - state.psi)
-        keep, gain = self._filter(periods)
-        x0, d0 = cs.samples, cs.rates
-        if cs.started:
-            theta_d_dot = filtered_rate(d0[0], wrap_angle(theta_d - x0[0]), keep, gain)
-            psi_d_dot = filtered_rate(d0[1], wrap_angle(psi_d - x0[1]), keep, gain)
-        else:
-            theta_d_dot = psi_d_dot = 0.0
-        q_d, r_d = desired_rates(theta_d_dot, psi_d_dot, e_theta, e_psi, state.theta,
-                                 state.r, g.k_theta, g.k_psi, xp.cos)               # eq (21)
-        # not in the paper: a turn-back (e_psi near pi) asks for a yaw rate the vehicle cannot
-        # follow without sliding sideways into the flow limits; the paper's cases stay inside
-        q_d, r_d = xp.saturate(q_d, g.rate_max), xp.saturate(r_d, g.rate_max)
-        e_u, e_q, e_r = u_d - state.u, q_d - state.q, r_d - state.r                 # eq (22)
-        samples = (theta_d, psi_d, e_u, e_q, e_r, u_d, q_d, r_d)
-        rates = (theta_d_dot, psi_d_dot, *self._signal_rates(samples, keep, gain)) if cs.started else NO_RATES
-        cs.samples, cs.rates = samples, rates
-        dt = self.dt * periods
-        d_u, d_q, d_r, f_u, f_q, f_r = self._fuzzy(e_u, e_q, e_r, rates[2], rates[3], rates[4])
-        wrench = self._law(state, (f_u, f_q, f_r), rates[5], rates[6], rates[7], dt, periods)
+        cs = self.state
         index, w = cs.path_index, cs.w
-        cs.path_index, cs.w = self._advance(index, w + gd.w_dot * dt)               # eq (10)
-        cs.started = True
-        return _new_tuple(ControlOutput, (gd, index, w, e_theta, e_psi, q_d, r_d, e_u, e_q, e_r,  # = ControlOutput(...)
-                                          d_u, d_q, d_r, f_u, f_q, f_r, wrench, speed_d, self.path, item))
+        segment = self.path.segments[index]
+        keep, gain = (self._keep, self._gain) if periods == 1 else self._filter_vectors(periods)
+        dt = self.dt * periods
+        x, y, z = self._surface
+        g, signals, wrench = control_law(state, segment.position(w), segment.derivative(w), float(speed_d), keep,
+                                         gain, dt, periods, self._double_input, self._gains, self._model, x, y, z,
+                                         cs.memory)
+        cs.path_index, cs.w = self.path.advance(index, w + g[9] * dt)                # eq (10): w_dot
+        return _new_tuple(ControlOutput, (_new_tuple(Guidance, g), index, w, *signals,  # = ControlOutput(...)
+                                          _new_tuple(Wrench, wrench), speed_d, self.path, item))
+
+    def _step_batch(self, state: VehicleState, speed_d: float | np.ndarray, periods: int,
+                    item: int) -> ControlOutput:
+        """`step` for a batch: one compiled loop over the vehicles (`control_law_batch`)."""
+        cs, n = self.state, self.batch
+        assert self.path is not None and n is not None
+        segment = self.path.segments[0]
+        keep, gain = (self._keep, self._gain) if periods == 1 else self._filter_vectors(periods)
+        dt = self.dt * periods
+        w = cs.w
+        out = np.empty((n, BATCH_COLUMNS))
+        control_law_batch(np.column_stack(np.broadcast_arrays(*state)), np.column_stack(segment.position(w, np)),
+                          np.column_stack(np.broadcast_arrays(*segment.derivative(w, np))),
+                          np.broadcast_to(np.asarray(speed_d, dtype=float), (n,)), keep, gain, dt, periods,
+                          self._gains, self._model, *self._surface, cs.memory, out)
+        columns = out.T
+        guidance = Guidance(*columns[:16])
+        cs.w = clamp_to_domain_start(w + guidance.w_dot * dt, np)                    # eq (10)
+        return ControlOutput(guidance, 0, w, *columns[16:29], Wrench(*columns[29:32]), speed_d, self.path, item)
 
     def held_output(self, wrench: Wrench, speed_d: float, item: int = -1) -> ControlOutput:
         """The output of a step this controller did not compute (a non-finite sample, another
@@ -273,72 +492,6 @@ class Controller:
         `wrench` as commanded, the path position where it is."""
         cs = self.state
         return ControlOutput(NAN_GUIDANCE, cs.path_index, cs.w, *(math.nan,) * 13, wrench, speed_d, self.path, item)
-
-    def _filter(self, periods: int) -> tuple[float, float]:
-        """(keep, gain) of the filtered derivatives over `periods` control periods."""
-        if periods == 1:
-            return self._keep, self._gain
-        return filter_coefficients(self.gains.deriv_tau, periods * self.dt, self._xp)
-
-    def _signal_rates(self, samples: tuple, keep: float, gain: float) -> tuple[float, ...]:
-        """The filtered derivatives of e_u, e_q, e_r, u_d, q_d, r_d (FILTERED[2:]) from their
-        new `samples` and the last ones."""
-        x0, d0 = self.state.samples, self.state.rates
-        return (filtered_rate(d0[2], samples[2] - x0[2], keep, gain),
-                filtered_rate(d0[3], samples[3] - x0[3], keep, gain),
-                filtered_rate(d0[4], samples[4] - x0[4], keep, gain),
-                filtered_rate(d0[5], samples[5] - x0[5], keep, gain),
-                filtered_rate(d0[6], samples[6] - x0[6], keep, gain),
-                filtered_rate(d0[7], samples[7] - x0[7], keep, gain))
-
-    def _fuzzy(self, e_u: float, e_q: float, e_r: float, e_u_dot: float, e_q_dot: float,
-               e_r_dot: float) -> tuple[float, ...]:
-        """The three channels' fuzzy inputs and outputs (d_u, d_q, d_r, f_u, f_q, f_r): the signed
-        distances of eq (25) and the surface of eq (32), or for the double-input controller the
-        scaled errors and Fig. 3's output."""
-        g = self.gains
-        lam = g.lam
-        if self.kind == SINGLE_INPUT:                                               # eq (25), (32)
-            table, xp = self._table, self._xp
-            d_u = signed_distance(g.k_e_u * e_u, g.k_edot_u * e_u_dot, lam)
-            d_q = signed_distance(g.k_e_q * e_q, g.k_edot_q * e_q_dot, lam)
-            d_r = signed_distance(g.k_e_r * e_r, g.k_edot_r * e_r_dot, lam)
-            return (d_u, d_q, d_r, surface_output(table, d_u, xp), surface_output(table, d_q, xp),
-                    surface_output(table, d_r, xp))
-        scaled = ((g.k_e_u * e_u, g.k_edot_u * e_u_dot), (g.k_e_q * e_q, g.k_edot_q * e_q_dot),
-                  (g.k_e_r * e_r, g.k_edot_r * e_r_dot))
-        return (scaled[0][0], scaled[1][0], scaled[2][0],                           # Fig. 3
-                *(double_input_output(e, e_dot, g.a, lam) for e, e_dot in scaled))
-
-    def _law(self, state: VehicleState, fuzzy: tuple[float, float, float], u_d_dot: float,
-             q_d_dot: float, r_d_dot: float, dt: float, periods: int) -> Wrench:
-        """Eq (26): integrate the fuzzy outputs, add the feedforward terms and the desired
-        rates' derivatives, and hold the law's predicted mean over the next period, saturated."""
-        g, cs, m, xp = self.gains, self.state, self.model, self._xp
-        f_u, f_q, f_r = fuzzy
-        f_u0, f_q0, f_r0 = cs.fuzzy_previous if cs.started else fuzzy
-        cs.fuzzy_previous = fuzzy
-        cs.integral_u = cs.integral_u + g.k_f_u * (f_u + f_u0) * (0.5 * dt)       # eq (26)
-        cs.integral_q = cs.integral_q + g.k_f_q * (f_q + f_q0) * (0.5 * dt)
-        cs.integral_r = cs.integral_r + g.k_f_r * (f_r + f_r0) * (0.5 * dt)
-        tau_u0, tau_q0, tau_r0 = feedforward_terms(m, state.theta, state.u, state.v,
-                                                   state.w, state.q, state.r, xp.sin)
-        law = (tau_u0 + m.m11 * (u_d_dot + cs.integral_u),                         # eq (26)
-               tau_q0 + m.m55 * (q_d_dot + cs.integral_q),
-               tau_r0 + m.m66 * (r_d_dot + cs.integral_r))
-        previous = cs.law_previous if cs.started else ()
-        held = law_mean_over_hold(law, previous, periods)
-        cs.law_previous = (law, previous[0]) if previous and periods == 1 else (law,)
-        saturate_ = xp.saturate
-        return _new_tuple(Wrench, (saturate_(held[0], g.tau_u_max), saturate_(held[1], g.tau_q_max),
-                                   saturate_(held[2], g.tau_r_max)))
-
-    def _advance(self, index: int, w: float) -> tuple[int, float]:
-        """The path position after the virtual target moved to parameter `w` (eq 10): along the
-        path's segments, or for a batch (one segment) clamped to its domain start."""
-        if self.batch is None:
-            return self.path.advance(index, w)
-        return index, clamp_to_domain_start(w, np)
 
     @property
     def finished(self) -> bool:

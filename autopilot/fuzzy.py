@@ -15,12 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.kernel.elementwise import SCALAR, Elementary
+from autopilot.kernel.compiled import compiled
 from autopilot.params import sigma_limit
 
 RULE_INTERCEPTS: tuple[float, ...] = (-1.0, -2.0 / 3.0, -1.0 / 3.0, 0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0)
 
 
+@compiled
 def signed_distance(e_bar: float, e_bar_dot: float, lam: float) -> float:
     """Eq (25): d = (e_bar + lambda e_bar_dot) / sqrt(1 + lambda^2), the signed distance of the
     scaled phase-plane point (e_bar, e_bar_dot) to the switching line L_ZE of eq (24)."""
@@ -75,11 +76,26 @@ def fuzzy_surface(sigma: float, lam: float, a: float = 0.2) -> FuzzySurface:
     return FuzzySurface(sigma, lam, a, x, tuple(kappa), tuple(gamma))
 
 
-def surface_output(surface: FuzzySurface | SurfaceTable, d: float, xp: type[Elementary] = SCALAR) -> float:
-    """Eq (32): f(d) = kappa_k d + gamma_k on the interval k that contains d (k = the number of
-    breakpoints below d). For a batch: a SurfaceTable, d an array and `xp=ARRAY`."""
-    k = xp.count_below(surface.x, d)
-    return xp.pick(surface.kappa, k) * d + xp.pick(surface.gamma, k)
+@compiled
+def surface_value(x: np.ndarray, kappa: np.ndarray, gamma: np.ndarray, d: float) -> float:
+    """Eq (32): f(d) = kappa_k d + gamma_k on the interval k that contains d, k = the number of
+    breakpoints x below d (the arrays of a FuzzySurface, as `surface_arrays` gives them)."""
+    k = 0
+    for breakpoint in x:
+        if breakpoint < d:
+            k += 1
+    return kappa[k] * d + gamma[k]
+
+
+def surface_arrays(surface: FuzzySurface) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The breakpoints, slopes and intercepts of `surface` as float arrays (for `surface_value`)."""
+    return (np.array(surface.x, dtype=float), np.array(surface.kappa, dtype=float),
+            np.array(surface.gamma, dtype=float))
+
+
+def surface_output(surface: FuzzySurface, d: float) -> float:
+    """Eq (32) of `surface` at d (`surface_value`)."""
+    return surface_value(*surface_arrays(surface), float(d))
 
 
 def memberships(x: tuple[float, ...], d: float) -> tuple[float, ...]:
@@ -103,23 +119,6 @@ def weighted_average_output(surface: FuzzySurface, d: float) -> float:
     return sum(m * (surface.a * d + b) for m, b in zip(mu, RULE_INTERCEPTS)) / sum(mu)
 
 
-@dataclass(frozen=True)
-class SurfaceTable:
-    """A FuzzySurface of a batch as arrays: x (7, N), kappa and gamma (8, N), one column per
-    vehicle (a surface shared by all vehicles is broadcast to N columns)."""
-
-    x: np.ndarray
-    kappa: np.ndarray
-    gamma: np.ndarray
-
-    @classmethod
-    def of(cls, surface: FuzzySurface, n: int) -> SurfaceTable:
-        def table(values: tuple) -> np.ndarray:
-            return np.stack([np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in values])
-
-        return cls(table(surface.x), table(surface.kappa), table(surface.gamma))
-
-
 # Double-input controller (section 3.2.1, Fig. 3): 7 triangular sets per input, centred at
 # -1, -2/3, ..., 1 (saturating at the ends), 49 rules whose consequent index follows the
 # Toeplitz pattern clamp(i + j) and whose consequents are the same TSK lines a d + b as above,
@@ -131,34 +130,36 @@ class SurfaceTable:
 # two agree on the rule grid and along the diagonal e' = e_dot', and differ in between (product
 # inference) and where the Toeplitz index is clamped. At lambda = 1 the plane is (e_bar,
 # e_bar_dot) itself.
-_CENTRES: tuple[float, ...] = tuple(k / 3.0 for k in range(-3, 4))
 
 
-def _triangle_degrees(value: float) -> list[float]:
-    degrees = []
-    for i, c in enumerate(_CENTRES):
-        if (i == 0 and value <= c) or (i == 6 and value >= c):
-            degrees.append(1.0)
-        else:
-            degrees.append(max(0.0, 1.0 - abs(value - c) * 3.0))
-    return degrees
+@compiled
+def triangle_degree(value: float, i: int) -> float:
+    """Degree of `value` in the i-th (0..6) triangular set of the double-input controller, centred
+    at (i - 3) / 3, with width 1/3 on each side; the outer two saturate at 1 beyond their centre."""
+    centre = (i - 3) / 3.0
+    if (i == 0 and value <= centre) or (i == 6 and value >= centre):
+        return 1.0
+    return max(0.0, 1.0 - abs(value - centre) * 3.0)
 
 
+@compiled
 def double_input_output(e_bar: float, e_bar_dot: float, a: float = 0.2, lam: float = 1.0) -> float:
     """Fig. 3 double-input TSK controller with switching-line slope `lam`: 7 x 7 rules on the
     plane 2 / (1 + lambda) (e_bar, lambda e_bar_dot) (see above) with product inference and
     weighted average defuzzification; rule (i, j) outputs a d + b_clamp(i+j) with d the signed
     distance of eq (25), (e_bar + lambda e_bar_dot) / sqrt(1 + lambda^2)."""
     scale = 2.0 / (1.0 + lam)
-    mu_e = _triangle_degrees(scale * e_bar)
-    mu_edot = _triangle_degrees(scale * (lam * e_bar_dot))
+    e_scaled = scale * e_bar
+    e_dot_scaled = scale * (lam * e_bar_dot)
     d = signed_distance(e_bar, e_bar_dot, lam)
     num = 0.0
     den = 0.0
-    for i, me in enumerate(mu_e):
+    for i in range(7):
+        me = triangle_degree(e_scaled, i)
         if me == 0.0:
             continue
-        for j, md in enumerate(mu_edot):
+        for j in range(7):
+            md = triangle_degree(e_dot_scaled, j)
             if md == 0.0:
                 continue
             weight = me * md

@@ -7,23 +7,29 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import time
 from functools import partial
 from pathlib import Path
 
 from autopilot.brain import MissionBrain
 from autopilot.control import DOUBLE_INPUT, SINGLE_INPUT, Controller
 from autopilot.kernel import runtime
+from autopilot.kernel.geometry import azimuth_elevation
+from autopilot.kernel.vehicle import TABLE7
 from autopilot.mavlink.vehicle import DEFAULT_CONNECTIONS, MavlinkVehicle
 from autopilot.modes import Identity
 from autopilot.node import AutopilotNode
 from autopilot.param_store import parse_param_assignments
 from autopilot.params import Gains
+from autopilot.path import Line, PathSequence
 from autopilot.path_follower import PathFollower
+from autopilot.recovery import recovery_wrench
 from autopilot.scenario import path_from_dicts
 from autopilot.telemetry import AutopilotTelemetry
 from link.can.bus import open_checked_bus
 from link.mavlink.signing import key_from_file, key_from_text
 from link.mavlink.tlog import TelemetryLog
+from link.wire import VehicleState
 
 log = logging.getLogger("autopilot")
 
@@ -107,6 +113,22 @@ def follow_scenario(args: argparse.Namespace, scenario: dict, overrides: dict[st
                         duration)
 
 
+def warm_up(controller: str) -> None:
+    """Load the compiled maths (`autopilot.kernel.compiled`) before the loop's first period needs
+    it: the first call of each compiled function loads its machine code, 0.1-0.5 s, or compiles it
+    on a machine's first run, seconds; inside the loop that stall would starve the plant of commands.
+    Runs what the loop runs, with the types it uses: two control steps of a throw-away controller of
+    the same kind, the attitude recovery law and the angles the step record logs."""
+    t0 = time.perf_counter()
+    state = VehicleState(0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+    ctl = Controller(PathSequence((Line((0.0, 0.0, 1.0), (1.0, 0.0, 1.0), extend=True),)), controller=controller)
+    ctl.step(state)
+    ctl.step(state)
+    recovery_wrench(state, TABLE7, Gains(), 1.0)
+    azimuth_elevation(1.0, 0.0, 0.0)
+    log.info("compiled maths ready in %.2f s", time.perf_counter() - t0)
+
+
 def close_vehicle(vehicle: MavlinkVehicle) -> None:
     vehicle.close()
     vehicle.tlog.close()
@@ -134,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(brain, MissionBrain):
             close_vehicle(brain.vehicle)
         return 2
+    warm_up(args.controller)
     vehicle = brain.vehicle  # None when following a scenario
     node = AutopilotNode(bus, brain, period, bus.profile, args.lockstep, args.speedup, args.stale_periods,
                          log_path=args.run_dir / "autopilot.csv", telemetry=telemetry)

@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from autopilot.control import feedforward_terms
+from autopilot.control import feedforward_terms, model_vector
 from autopilot.kernel.geometry import wrap_angle
 from autopilot.kernel.limits import saturate_float
 from autopilot.kernel.vehicle import VehicleParams
@@ -54,7 +54,7 @@ EXIT_SPEED_FRACTION = 0.8  # of the desired speed U_d
 def recovery_wrench(state: VehicleState, model: VehicleParams, gains: Gains, speed_d: float) -> Wrench:
     """The recovery law of the module docstring: level pitch, zero yaw rate, surge at `speed_d`
     (U_d) [m/s]. Works from any attitude (theta on the whole circle); returns the saturated wrench."""
-    tau_u0, tau_q0, tau_r0 = feedforward_terms(model, state.theta, state.u, state.v, state.w,
+    tau_u0, tau_q0, tau_r0 = feedforward_terms(model_vector(model), state.theta, state.u, state.v, state.w,
                                                state.q, state.r)
     pitch = wrap_angle(state.theta)
     q_ref = saturate_float(-K_PITCH * pitch, Q_MAX)

@@ -1,5 +1,6 @@
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -11,6 +12,7 @@ from autopilot.control import (
     filter_coefficients,
     filtered_rate,
     law_mean_over_hold,
+    model_vector,
 )
 from autopilot.kernel.limits import saturate_float
 from autopilot.kernel.vehicle import TABLE7
@@ -24,7 +26,7 @@ CALM = (0.0, 0.0, 0.0, 0.0, 0.0)
 
 def test_feedforward_terms_cancel_the_model_so_each_channel_follows_its_input():
     s = VehicleState(0, 0, 0, 0.2, 0.1, 3.0, 0.4, -0.3, 0.05, -0.07)
-    tau_u0, tau_q0, tau_r0 = feedforward_terms(TABLE7, s.theta, s.u, s.v, s.w, s.q, s.r)
+    tau_u0, tau_q0, tau_r0 = feedforward_terms(model_vector(TABLE7), s.theta, s.u, s.v, s.w, s.q, s.r)
     a_u, a_q, a_r = 0.1, -0.02, 0.03
     wrench = Wrench(tau_u0 + TABLE7.m11 * a_u, tau_q0 + TABLE7.m55 * a_q, tau_r0 + TABLE7.m66 * a_r)
     d = state_derivative(s, wrench, CALM, TABLE7)
@@ -89,7 +91,7 @@ def test_discretisation_is_exact_for_ramps_and_parabolas(tau, dt, slope, coeffic
 
     b = t + dt
     mean = c0 + c1 * (t + b) / 2 + c2 * (t * t + t * b + b * b) / 3
-    held = law_mean_over_hold(law(t), (law(t - dt), law(t - 2 * dt)))
+    held = law_mean_over_hold(law(t), np.array((law(t - dt), law(t - 2 * dt))), 2)
     assert held[0] == pytest.approx(mean, rel=1e-9, abs=1e-6 * (1 + abs(c2) * (1 + t) ** 2))
 
 
@@ -108,13 +110,16 @@ def test_held_law_is_its_mean_over_the_next_period_for_a_parabola_or_a_line():
                 -1.0 + 0.25 * (a + b), 7.0)
 
     t, dt = 1.3, 0.02
-    three = law_mean_over_hold(law(t), (law(t - dt), law(t - 2 * dt)))
+    def previous(*times):  # the law at these times, newest first, as the controller keeps them
+        return np.array([law(time) for time in times] + [(0.0, 0.0, 0.0)] * (2 - len(times)))
+
+    three = law_mean_over_hold(law(t), previous(t - dt, t - 2 * dt), 2)
     assert three == pytest.approx(mean_next(t, dt), rel=1e-12)
-    two = law_mean_over_hold(law(t), (law(t - dt),))
+    two = law_mean_over_hold(law(t), previous(t - dt), 1)
     assert two[1] == pytest.approx(mean_next(t, dt)[1], rel=1e-12)   # linear: exact from two
-    late = law_mean_over_hold(law(t), (law(t - 3 * dt), law(t - 4 * dt)), periods=3)
+    late = law_mean_over_hold(law(t), previous(t - 3 * dt, t - 4 * dt), 2, 3)
     assert late[1] == pytest.approx(mean_next(t, dt)[1], rel=1e-12)  # a slope over the missed span
-    assert law_mean_over_hold(law(t), ()) == law(t)                  # nothing known: the law itself
+    assert law_mean_over_hold(law(t), previous(), 0) == law(t)       # nothing known: the law itself
 
 
 def test_integral_follows_the_trapezoidal_rule_of_the_fuzzy_output():

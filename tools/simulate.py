@@ -90,7 +90,7 @@ class _PathSignals:
 
     def add(self, k: int, t: float, sample: VehicleState, out: ControlOutput) -> None:
         g, s = out.guidance, self.signals
-        chi, ups = azimuth_elevation(*kinematics(sample, ARRAY)[:3], xp=ARRAY)              # eq (19)
+        chi, ups = azimuth_elevation(*kinematics(sample, ARRAY)[:3])             # eq (19)
         s["off_track"][k] = np.sqrt(g.x_e * g.x_e + g.y_e * g.y_e + g.z_e * g.z_e)
         s["ups"][k] = ups
         s["ups_p"][k] = g.ups_p
