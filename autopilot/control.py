@@ -152,21 +152,20 @@ def filter_coefficients(tau: float | np.ndarray, span: float) -> tuple:
 
 
 @compiled
-def law_mean_over_hold(law: tuple[float, float, float], previous: np.ndarray, count: int,
-                       periods: int = 1) -> tuple[float, float, float]:
+def law_mean_over_hold(law: tuple[float, float, float], previous: tuple[float, float, float],
+                       before: tuple[float, float, float], count: int, periods: int = 1) -> tuple[float, float, float]:
     """The law's mean over the control period its value is held for, predicted from `law`
-    (now) and the first `count` rows of `previous` (the values one and two periods before, newest
-    first; fewer after a restart): the Adams-Bashforth weights (23, -16, 5) / 12 with two previous
-    values, (3, -1) / 2 with one (a previous value `periods` periods old: a slope over that span),
-    none: `law`."""
+    (now) and the first `count` of `previous`, `before` (its values one and two periods before;
+    fewer are known after a restart): the Adams-Bashforth weights (23, -16, 5) / 12 with two,
+    (3, -1) / 2 with one (a previous value `periods` periods old: a slope over that span), none: `law`."""
     u, q, r = law
     if count == 0:
         return law
-    u1, q1, r1 = previous[0, 0], previous[0, 1], previous[0, 2]
+    u1, q1, r1 = previous
     if count == 1 or periods != 1:
         lead = 0.5 / periods
         return (u + lead * (u - u1), q + lead * (q - q1), r + lead * (r - r1))
-    u2, q2, r2 = previous[1, 0], previous[1, 1], previous[1, 2]
+    u2, q2, r2 = before
     return ((23.0 * u - 16.0 * u1 + 5.0 * u2) / 12.0, (23.0 * q - 16.0 * q1 + 5.0 * q2) / 12.0,
             (23.0 * r - 16.0 * r1 + 5.0 * r2) / 12.0)
 
@@ -191,13 +190,13 @@ MEMORY_SIZE = LAW_COUNT + 1
 @compiled
 def _fuzzy_channels(e_u: float, e_q: float, e_r: float, e_u_dot: float, e_q_dot: float, e_r_dot: float,
                     gains: np.ndarray, double_input: bool, surface_x: np.ndarray, surface_kappa: np.ndarray,
-                    surface_gamma: np.ndarray) -> tuple:
+                    surface_gamma: np.ndarray, row: int) -> tuple:
     """The three channels' fuzzy inputs and outputs (d_u, d_q, d_r, f_u, f_q, f_r): the signed
     distances of eq (25) and the surface of eq (32), or for the double-input controller the
-    scaled errors and Fig. 3's output."""
-    k_e_u, k_e_q, k_e_r = gains[GAIN.k_e_u], gains[GAIN.k_e_q], gains[GAIN.k_e_r]
-    k_edot_u, k_edot_q, k_edot_r = gains[GAIN.k_edot_u], gains[GAIN.k_edot_q], gains[GAIN.k_edot_r]
-    a, lam = gains[GAIN.a], gains[GAIN.lam]
+    scaled errors and Fig. 3's output (gains and surface of vehicle `row`)."""
+    k_e_u, k_e_q, k_e_r = gains[row, GAIN.k_e_u], gains[row, GAIN.k_e_q], gains[row, GAIN.k_e_r]
+    k_edot_u, k_edot_q, k_edot_r = gains[row, GAIN.k_edot_u], gains[row, GAIN.k_edot_q], gains[row, GAIN.k_edot_r]
+    a, lam = gains[row, GAIN.a], gains[row, GAIN.lam]
     if double_input:                                                                # Fig. 3
         return (k_e_u * e_u, k_e_q * e_q, k_e_r * e_r,
                 double_input_output(k_e_u * e_u, k_edot_u * e_u_dot, a, lam),
@@ -206,93 +205,107 @@ def _fuzzy_channels(e_u: float, e_q: float, e_r: float, e_u_dot: float, e_q_dot:
     d_u = signed_distance(k_e_u * e_u, k_edot_u * e_u_dot, lam)                      # eq (25)
     d_q = signed_distance(k_e_q * e_q, k_edot_q * e_q_dot, lam)
     d_r = signed_distance(k_e_r * e_r, k_edot_r * e_r_dot, lam)
-    return (d_u, d_q, d_r, surface_value(surface_x, surface_kappa, surface_gamma, d_u),  # eq (32)
-            surface_value(surface_x, surface_kappa, surface_gamma, d_q),
-            surface_value(surface_x, surface_kappa, surface_gamma, d_r))
+    return (d_u, d_q, d_r, surface_value(surface_x, surface_kappa, surface_gamma, row, d_u),  # eq (32)
+            surface_value(surface_x, surface_kappa, surface_gamma, row, d_q),
+            surface_value(surface_x, surface_kappa, surface_gamma, row, d_r))
 
 
 @compiled
-def _law(state, fuzzy: tuple, u_d_dot: float, q_d_dot: float, r_d_dot: float, dt: float, periods: int,
-         gains: np.ndarray, model: np.ndarray, memory: np.ndarray) -> tuple[float, float, float]:
-    """Eq (26): integrate the fuzzy outputs (trapezoidal rule), add the feedforward terms and the
-    desired rates' derivatives, and hold the law's predicted mean over the next period, saturated."""
-    k_f_u, k_f_q, k_f_r = gains[GAIN.k_f_u], gains[GAIN.k_f_q], gains[GAIN.k_f_r]
-    m11, m55, m66 = model[MODEL.m11], model[MODEL.m55], model[MODEL.m66]
-    started = memory[STARTED] != 0.0
+def _law(body: tuple, fuzzy: tuple, u_d_dot: float, q_d_dot: float, r_d_dot: float, dt: float, periods: int,
+         gains: np.ndarray, model: np.ndarray, memory: np.ndarray, row: int) -> tuple[float, float, float]:
+    """Eq (26) for vehicle `row` at pitch and body speeds `body` = (theta, u, v, w, q, r):
+    integrate the fuzzy outputs (trapezoidal rule), add the feedforward
+    terms and the desired rates' derivatives, and hold the law's predicted mean over the next
+    period, saturated."""
+    k_f_u, k_f_q, k_f_r = gains[row, GAIN.k_f_u], gains[row, GAIN.k_f_q], gains[row, GAIN.k_f_r]
+    started = memory[row, STARTED] != 0.0
     f_u, f_q, f_r = fuzzy
-    f_u0, f_q0, f_r0 = (memory[FUZZY_PREVIOUS], memory[FUZZY_PREVIOUS + 1], memory[FUZZY_PREVIOUS + 2]) \
-        if started else fuzzy
-    memory[FUZZY_PREVIOUS], memory[FUZZY_PREVIOUS + 1], memory[FUZZY_PREVIOUS + 2] = f_u, f_q, f_r
-    integral_u = memory[INTEGRALS] + k_f_u * (f_u + f_u0) * (0.5 * dt)                 # eq (26)
-    integral_q = memory[INTEGRALS + 1] + k_f_q * (f_q + f_q0) * (0.5 * dt)
-    integral_r = memory[INTEGRALS + 2] + k_f_r * (f_r + f_r0) * (0.5 * dt)
-    memory[INTEGRALS], memory[INTEGRALS + 1], memory[INTEGRALS + 2] = integral_u, integral_q, integral_r
-    tau_u0, tau_q0, tau_r0 = feedforward_terms(model, state[3], state[5], state[6], state[7], state[8], state[9])
-    law = (tau_u0 + m11 * (u_d_dot + integral_u),                                    # eq (26)
-           tau_q0 + m55 * (q_d_dot + integral_q),
-           tau_r0 + m66 * (r_d_dot + integral_r))
-    previous = memory[LAW_PREVIOUS:LAW_COUNT].reshape(2, 3)
-    count = int(memory[LAW_COUNT]) if started else 0
-    held = law_mean_over_hold(law, previous, count, periods)
-    if count > 0 and periods == 1:
-        previous[1, :] = previous[0, :]
-        memory[LAW_COUNT] = 2.0
-    else:
-        memory[LAW_COUNT] = 1.0
-    previous[0, 0], previous[0, 1], previous[0, 2] = law
-    return (saturate_float(held[0], gains[GAIN.tau_u_max]), saturate_float(held[1], gains[GAIN.tau_q_max]),
-            saturate_float(held[2], gains[GAIN.tau_r_max]))
+    f_u0, f_q0, f_r0 = (memory[row, FUZZY_PREVIOUS], memory[row, FUZZY_PREVIOUS + 1],
+                        memory[row, FUZZY_PREVIOUS + 2]) if started else fuzzy
+    memory[row, FUZZY_PREVIOUS], memory[row, FUZZY_PREVIOUS + 1], memory[row, FUZZY_PREVIOUS + 2] = fuzzy
+    integral_u = memory[row, INTEGRALS] + k_f_u * (f_u + f_u0) * (0.5 * dt)           # eq (26)
+    integral_q = memory[row, INTEGRALS + 1] + k_f_q * (f_q + f_q0) * (0.5 * dt)
+    integral_r = memory[row, INTEGRALS + 2] + k_f_r * (f_r + f_r0) * (0.5 * dt)
+    memory[row, INTEGRALS], memory[row, INTEGRALS + 1], memory[row, INTEGRALS + 2] = integral_u, integral_q, integral_r
+    tau_u0, tau_q0, tau_r0 = feedforward_terms(model, *body)
+    law = (tau_u0 + model[MODEL.m11] * (u_d_dot + integral_u),                       # eq (26)
+           tau_q0 + model[MODEL.m55] * (q_d_dot + integral_q),
+           tau_r0 + model[MODEL.m66] * (r_d_dot + integral_r))
+    count = int(memory[row, LAW_COUNT]) if started else 0
+    previous = (memory[row, LAW_PREVIOUS], memory[row, LAW_PREVIOUS + 1], memory[row, LAW_PREVIOUS + 2])
+    before = (memory[row, LAW_PREVIOUS + 3], memory[row, LAW_PREVIOUS + 4], memory[row, LAW_PREVIOUS + 5])
+    held = law_mean_over_hold(law, previous, before, count, periods)
+    keep_previous = count > 0 and periods == 1
+    if keep_previous:
+        memory[row, LAW_PREVIOUS + 3], memory[row, LAW_PREVIOUS + 4], memory[row, LAW_PREVIOUS + 5] = previous
+    memory[row, LAW_COUNT] = 2.0 if keep_previous else 1.0
+    memory[row, LAW_PREVIOUS], memory[row, LAW_PREVIOUS + 1], memory[row, LAW_PREVIOUS + 2] = law
+    return (saturate_float(held[0], gains[row, GAIN.tau_u_max]), saturate_float(held[1], gains[row, GAIN.tau_q_max]),
+            saturate_float(held[2], gains[row, GAIN.tau_r_max]))
 
 
 @compiled
-def control_law(state, target, tangent, speed_d: float, keep: float, gain: float, dt: float, periods: int,
-                double_input: bool, gains: np.ndarray, model: np.ndarray, surface_x: np.ndarray,
-                surface_kappa: np.ndarray, surface_gamma: np.ndarray, memory: np.ndarray) -> tuple:
-    """One control period of one vehicle: guidance (eqs 4-18) on the sampled `state` (x, y, z,
-    theta, psi, u, v, w, q, r) and the virtual target p_P(w) `target` with tangent p_P'(w)
-    `tangent`, the attitude errors (20), desired rates (21), speed errors (22), the fuzzy channels
-    (25, 32 or Fig. 3) and the law (26), over `dt` = `periods` control periods with the filter
-    coefficients `keep`, `gain` of that span. `gains` in GAIN_ORDER, `model` in MODEL_ORDER, the
-    surface as `surface_arrays`; `memory` (MEMORY_SIZE) is updated. Returns (the 16 values of
+def _filtered_signals(new: tuple, theta_d_dot: float, psi_d_dot: float, started: bool, keep: float, gain: float,
+                      memory: np.ndarray, row: int) -> tuple[float, float, float, float, float, float]:
+    """Store the new samples of the FILTERED signals of vehicle `row` and their filtered
+    derivatives (the first two, angles, given wrapped; 0 on a first sample); returns the
+    derivatives of e_u, e_q, e_r, u_d, q_d, r_d."""
+    for k in range(len(FILTERED)):
+        rate = 0.0
+        if started:
+            rate = theta_d_dot if k == 0 else (psi_d_dot if k == 1 else
+                                               filtered_rate(memory[row, RATES + k], new[k] - memory[row, SAMPLES + k],
+                                                             keep, gain))
+        memory[row, RATES + k] = rate
+        memory[row, SAMPLES + k] = new[k]
+    return (memory[row, RATES + 2], memory[row, RATES + 3], memory[row, RATES + 4], memory[row, RATES + 5],
+            memory[row, RATES + 6], memory[row, RATES + 7])
+
+
+@compiled
+def control_law(x: float, y: float, z: float, theta: float, psi: float, u: float, v: float, w: float, q: float,
+                r: float, x_p: float, y_p: float, z_p: float, tx: float, ty: float, tz: float, speed_d: float,
+                keep: float, gain: float, dt: float, periods: int, double_input: bool, gains: np.ndarray,
+                model: np.ndarray, surface_x: np.ndarray, surface_kappa: np.ndarray, surface_gamma: np.ndarray,
+                memory: np.ndarray, row: int) -> tuple:
+    """One control period of vehicle `row`: guidance (eqs 4-18) on the sampled state (x, y, z,
+    theta, psi, u, v, w, q, r, as `VehicleState`) and the virtual target p_P(w) = (x_p, y_p, z_p)
+    with tangent p_P'(w) = (tx, ty, tz), the attitude errors (20), desired rates (21), speed
+    errors (22), the fuzzy channels (25, 32 or Fig. 3) and the law (26), over `dt` = `periods`
+    control periods with the filter coefficients `keep`, `gain` of that span.
+
+    Row `row` of `gains` (GAIN_ORDER), of the surface arrays (`surface_arrays`) and of `memory`
+    (MEMORY_SIZE, updated) is the vehicle's; `model` is in MODEL_ORDER. Returns (the 16 values of
     `Guidance`, the 13 LAW_SIGNALS, the saturated wrench). The first sample after a (re)start
-    (memory[STARTED] = 0) has no previous one: derivatives 0, integrals advance by k_f f dt, the
-    wrench is not extrapolated."""
-    k_theta, k_psi, rate_max = gains[GAIN.k_theta], gains[GAIN.k_psi], gains[GAIN.rate_max]
-    x, y, z, theta, psi, u, v, w, q, r = state[0], state[1], state[2], state[3], state[4], state[5], \
-        state[6], state[7], state[8], state[9]
-    g = guidance_values(x, y, z, u, v, w, target[0], target[1], target[2], tangent[0], tangent[1], tangent[2],
-                        speed_d, gains[GAIN.k_chi], gains[GAIN.k_y], gains[GAIN.delta_y], gains[GAIN.k_ups],
-                        gains[GAIN.k_z], gains[GAIN.delta_z], gains[GAIN.k_x], gains[GAIN.flow_max],
-                        gains[GAIN.pitch_max])
+    (memory STARTED = 0) has no previous one: derivatives 0, integrals advance by k_f f dt, the
+    wrench is not extrapolated. The state and target come as separate floats: a call from Python
+    unpacks them faster than tuples."""
+    g = guidance_values(x, y, z, u, v, w, x_p, y_p, z_p, tx, ty, tz, speed_d,
+                        gains[row, GAIN.k_chi], gains[row, GAIN.k_y], gains[row, GAIN.delta_y],
+                        gains[row, GAIN.k_ups], gains[row, GAIN.k_z], gains[row, GAIN.delta_z], gains[row, GAIN.k_x],
+                        gains[row, GAIN.flow_max], gains[row, GAIN.pitch_max])
     u_d, theta_d, psi_d = g[13], g[14], g[15]
     e_theta = wrap_angle(theta_d - theta)                                            # eq (20)
     e_psi = wrap_angle(psi_d - psi)
-    started = memory[STARTED] != 0.0
-    samples = memory[SAMPLES:RATES]
-    rates = memory[RATES:INTEGRALS]
+    started = memory[row, STARTED] != 0.0
+    theta_d_dot = psi_d_dot = 0.0
     if started:
-        theta_d_dot = filtered_rate(rates[0], wrap_angle(theta_d - samples[0]), keep, gain)
-        psi_d_dot = filtered_rate(rates[1], wrap_angle(psi_d - samples[1]), keep, gain)
-    else:
-        theta_d_dot = psi_d_dot = 0.0
-    q_d, r_d = desired_rates(theta_d_dot, psi_d_dot, e_theta, e_psi, theta, r, k_theta, k_psi)  # eq (21)
+        theta_d_dot = filtered_rate(memory[row, RATES], wrap_angle(theta_d - memory[row, SAMPLES]), keep, gain)
+        psi_d_dot = filtered_rate(memory[row, RATES + 1], wrap_angle(psi_d - memory[row, SAMPLES + 1]), keep, gain)
+    q_d, r_d = desired_rates(theta_d_dot, psi_d_dot, e_theta, e_psi, theta, r,       # eq (21)
+                             gains[row, GAIN.k_theta], gains[row, GAIN.k_psi])
     # not in the paper: a turn-back (e_psi near pi) asks for a yaw rate the vehicle cannot
     # follow without sliding sideways into the flow limits; the paper's cases stay inside
+    rate_max = gains[row, GAIN.rate_max]
     q_d, r_d = saturate_float(q_d, rate_max), saturate_float(r_d, rate_max)
     e_u, e_q, e_r = u_d - u, q_d - q, r_d - r                                        # eq (22)
-    new = (theta_d, psi_d, e_u, e_q, e_r, u_d, q_d, r_d)
-    if started:
-        rates[0], rates[1] = theta_d_dot, psi_d_dot
-        for k in range(2, len(FILTERED)):
-            rates[k] = filtered_rate(rates[k], new[k] - samples[k], keep, gain)
-    else:
-        rates[:] = 0.0
-    for k in range(len(FILTERED)):
-        samples[k] = new[k]
-    d_u, d_q, d_r, f_u, f_q, f_r = _fuzzy_channels(e_u, e_q, e_r, rates[2], rates[3], rates[4], gains,
-                                                   double_input, surface_x, surface_kappa, surface_gamma)
-    wrench = _law(state, (f_u, f_q, f_r), rates[5], rates[6], rates[7], dt, periods, gains, model, memory)
-    memory[STARTED] = 1.0
+    e_u_dot, e_q_dot, e_r_dot, u_d_dot, q_d_dot, r_d_dot = _filtered_signals(
+        (theta_d, psi_d, e_u, e_q, e_r, u_d, q_d, r_d), theta_d_dot, psi_d_dot, started, keep, gain, memory, row)
+    d_u, d_q, d_r, f_u, f_q, f_r = _fuzzy_channels(e_u, e_q, e_r, e_u_dot, e_q_dot, e_r_dot, gains, double_input,
+                                                   surface_x, surface_kappa, surface_gamma, row)
+    wrench = _law((theta, u, v, w, q, r), (f_u, f_q, f_r), u_d_dot, q_d_dot, r_d_dot, dt, periods, gains, model,
+                  memory, row)
+    memory[row, STARTED] = 1.0
     return g, (e_theta, e_psi, q_d, r_d, e_u, e_q, e_r, d_u, d_q, d_r, f_u, f_q, f_r), wrench
 
 
@@ -305,63 +318,70 @@ def control_law_batch(states: np.ndarray, targets: np.ndarray, tangents: np.ndar
                       keeps: np.ndarray, filter_gains: np.ndarray, dt: float, periods: int,
                       gains: np.ndarray, model: np.ndarray, surface_x: np.ndarray, surface_kappa: np.ndarray,
                       surface_gamma: np.ndarray, memory: np.ndarray, out: np.ndarray) -> None:
-    """`control_law` (single-input) for each row i of a batch: vehicle i's state, target, tangent,
-    speed, filter coefficients, gains, surface and memory; its output row (BATCH_COLUMNS) goes to out[i]."""
-    for i in range(states.shape[0]):
-        g, signals, wrench = control_law(states[i], targets[i], tangents[i], speeds[i], keeps[i],
-                                         filter_gains[i], dt, periods, False, gains[i], model, surface_x[i],
-                                         surface_kappa[i], surface_gamma[i], memory[i])
-        row = out[i]
+    """`control_law` (single-input) for each vehicle i of a batch: its state states[:, i] (one row
+    per state element), target targets[:, i], tangent tangents[:, i], speed, filter coefficients and
+    row i of the gains, surface and memory; its output (BATCH_COLUMNS) goes to out[:, i]."""
+    for i in range(states.shape[1]):
+        g, signals, wrench = control_law(states[0, i], states[1, i], states[2, i], states[3, i], states[4, i],
+                                         states[5, i], states[6, i], states[7, i], states[8, i], states[9, i],
+                                         targets[0, i], targets[1, i], targets[2, i], tangents[0, i], tangents[1, i],
+                                         tangents[2, i], speeds[i], keeps[i], filter_gains[i], dt, periods, False,
+                                         gains, model, surface_x, surface_kappa, surface_gamma, memory, i)
         for k in range(16):
-            row[k] = g[k]
+            out[k, i] = g[k]
         for k in range(13):
-            row[16 + k] = signals[k]
+            out[16 + k, i] = signals[k]
         for k in range(3):
-            row[29 + k] = wrench[k]
+            out[29 + k, i] = wrench[k]
 
 
 @dataclass(slots=True)
 class ControllerState:
     """Mutable state of the discrete controller: the path position, kept here, and the memory
-    vector `control_law` updates (see STARTED .. LAW_COUNT; one row per vehicle for a batch)."""
+    `control_law` updates, one row of MEMORY_SIZE (see STARTED .. LAW_COUNT) per vehicle; `vehicles`
+    is None for one vehicle (one row, read as floats) or N for a batch (arrays of N)."""
 
     path_index: int = 0
     w: float | np.ndarray = 0.0
-    memory: np.ndarray = field(default_factory=lambda: np.zeros(MEMORY_SIZE))
+    vehicles: int | None = None
+    memory: np.ndarray = field(default_factory=lambda: np.zeros((1, MEMORY_SIZE)))
+
+    def _column(self, index: int) -> float | np.ndarray:
+        column = self.memory[:, index]
+        return float(column[0]) if self.vehicles is None else column
 
     @property
     def started(self) -> bool:
-        return bool(np.all(self.memory[..., STARTED] != 0.0))
+        return bool(np.all(self.memory[:, STARTED] != 0.0))
 
     def restart_filters(self) -> None:
         """The next sample starts the derivative filters and the held-law prediction afresh."""
-        self.memory[..., STARTED] = 0.0
-
-    @property
-    def samples(self) -> np.ndarray:
-        return self.memory[..., SAMPLES:RATES]
+        self.memory[:, STARTED] = 0.0
 
     @property
     def rates(self) -> np.ndarray:
-        return self.memory[..., RATES:INTEGRALS]
+        """The filtered derivatives of the FILTERED signals (one row per vehicle of a batch)."""
+        rates = self.memory[:, RATES:INTEGRALS]
+        return rates[0] if self.vehicles is None else rates
 
     @property
-    def integral_u(self) -> float:
-        return self.memory[..., INTEGRALS]
+    def integral_u(self) -> float | np.ndarray:
+        return self._column(INTEGRALS)
 
     @property
-    def integral_q(self) -> float:
-        return self.memory[..., INTEGRALS + 1]
+    def integral_q(self) -> float | np.ndarray:
+        return self._column(INTEGRALS + 1)
 
     @property
-    def integral_r(self) -> float:
-        return self.memory[..., INTEGRALS + 2]
+    def integral_r(self) -> float | np.ndarray:
+        return self._column(INTEGRALS + 2)
 
 
 def _vectors(values: list, n: int | None) -> np.ndarray:
-    """Rows of constants: one vector, or for a batch of n one row per vehicle (values broadcast)."""
+    """Rows of constants, one per vehicle: one row, or for a batch of n one row per vehicle
+    (values broadcast)."""
     if n is None:
-        return np.array([float(v) for v in values])
+        return np.array([[float(v) for v in values]])
     return np.column_stack([np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in values])
 
 
@@ -398,10 +418,9 @@ class Controller:
         self.set_gains(gains or Gains())
 
     def _fresh_state(self, path_index: int, w: float | np.ndarray) -> ControllerState:
-        shape = (MEMORY_SIZE,) if self.batch is None else (self.batch, MEMORY_SIZE)
         if self.batch is not None:
             w = np.broadcast_to(np.asarray(w, dtype=float), (self.batch,)).copy()
-        return ControllerState(path_index, w, np.zeros(shape))
+        return ControllerState(path_index, w, self.batch, np.zeros((self.batch or 1, MEMORY_SIZE)))
 
     def set_gains(self, gains: Gains) -> None:
         self.gains = gains
@@ -459,10 +478,9 @@ class Controller:
         segment = self.path.segments[index]
         keep, gain = (self._keep, self._gain) if periods == 1 else self._filter_vectors(periods)
         dt = self.dt * periods
-        x, y, z = self._surface
-        g, signals, wrench = control_law(state, segment.position(w), segment.derivative(w), float(speed_d), keep,
-                                         gain, dt, periods, self._double_input, self._gains, self._model, x, y, z,
-                                         cs.memory)
+        g, signals, wrench = control_law(*state, *segment.position(w), *segment.derivative(w), float(speed_d),
+                                         keep, gain, dt, periods, self._double_input, self._gains, self._model,
+                                         *self._surface, cs.memory, 0)
         cs.path_index, cs.w = self.path.advance(index, w + g[9] * dt)                # eq (10): w_dot
         return _new_tuple(ControlOutput, (_new_tuple(Guidance, g), index, w, *signals,  # = ControlOutput(...)
                                           _new_tuple(Wrench, wrench), speed_d, self.path, item))
@@ -476,12 +494,12 @@ class Controller:
         keep, gain = (self._keep, self._gain) if periods == 1 else self._filter_vectors(periods)
         dt = self.dt * periods
         w = cs.w
-        out = np.empty((n, BATCH_COLUMNS))
-        control_law_batch(np.column_stack(np.broadcast_arrays(*state)), np.column_stack(segment.position(w, np)),
-                          np.column_stack(np.broadcast_arrays(*segment.derivative(w, np))),
+        out = np.empty((BATCH_COLUMNS, n))
+        control_law_batch(np.stack(np.broadcast_arrays(*state)), np.stack(segment.position(w, np)),
+                          np.stack(np.broadcast_arrays(*segment.derivative(w, np))),
                           np.broadcast_to(np.asarray(speed_d, dtype=float), (n,)), keep, gain, dt, periods,
                           self._gains, self._model, *self._surface, cs.memory, out)
-        columns = out.T
+        columns = out
         guidance = Guidance(*columns[:16])
         cs.w = clamp_to_domain_start(w + guidance.w_dot * dt, np)                    # eq (10)
         return ControlOutput(guidance, 0, w, *columns[16:29], Wrench(*columns[29:32]), speed_d, self.path, item)

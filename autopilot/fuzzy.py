@@ -25,7 +25,7 @@ RULE_INTERCEPTS: tuple[float, ...] = (-1.0, -2.0 / 3.0, -1.0 / 3.0, 0.0, 1.0 / 3
 def signed_distance(e_bar: float, e_bar_dot: float, lam: float) -> float:
     """Eq (25): d = (e_bar + lambda e_bar_dot) / sqrt(1 + lambda^2), the signed distance of the
     scaled phase-plane point (e_bar, e_bar_dot) to the switching line L_ZE of eq (24)."""
-    return (e_bar + lam * e_bar_dot) / (1.0 + lam * lam) ** 0.5
+    return (e_bar + lam * e_bar_dot) / math.sqrt(1.0 + lam * lam)
 
 
 def breakpoints(sigma: float, lam: float) -> tuple[float, ...]:
@@ -77,25 +77,27 @@ def fuzzy_surface(sigma: float, lam: float, a: float = 0.2) -> FuzzySurface:
 
 
 @compiled
-def surface_value(x: np.ndarray, kappa: np.ndarray, gamma: np.ndarray, d: float) -> float:
+def surface_value(x: np.ndarray, kappa: np.ndarray, gamma: np.ndarray, row: int, d: float) -> float:
     """Eq (32): f(d) = kappa_k d + gamma_k on the interval k that contains d, k = the number of
-    breakpoints x below d (the arrays of a FuzzySurface, as `surface_arrays` gives them)."""
+    breakpoints x below d, for the surface in row `row` of the arrays (one row per vehicle, as
+    `surface_arrays` gives them for one)."""
     k = 0
-    for breakpoint in x:
-        if breakpoint < d:
+    for i in range(x.shape[1]):
+        if x[row, i] < d:
             k += 1
-    return kappa[k] * d + gamma[k]
+    return kappa[row, k] * d + gamma[row, k]
 
 
 def surface_arrays(surface: FuzzySurface) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The breakpoints, slopes and intercepts of `surface` as float arrays (for `surface_value`)."""
-    return (np.array(surface.x, dtype=float), np.array(surface.kappa, dtype=float),
-            np.array(surface.gamma, dtype=float))
+    """The breakpoints, slopes and intercepts of `surface` as float arrays of one row (for
+    `surface_value`)."""
+    return (np.array([surface.x], dtype=float), np.array([surface.kappa], dtype=float),
+            np.array([surface.gamma], dtype=float))
 
 
 def surface_output(surface: FuzzySurface, d: float) -> float:
     """Eq (32) of `surface` at d (`surface_value`)."""
-    return surface_value(*surface_arrays(surface), float(d))
+    return surface_value(*surface_arrays(surface), 0, float(d))
 
 
 def memberships(x: tuple[float, ...], d: float) -> tuple[float, ...]:

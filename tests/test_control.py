@@ -1,6 +1,5 @@
 import math
 
-import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -91,7 +90,7 @@ def test_discretisation_is_exact_for_ramps_and_parabolas(tau, dt, slope, coeffic
 
     b = t + dt
     mean = c0 + c1 * (t + b) / 2 + c2 * (t * t + t * b + b * b) / 3
-    held = law_mean_over_hold(law(t), np.array((law(t - dt), law(t - 2 * dt))), 2)
+    held = law_mean_over_hold(law(t), law(t - dt), law(t - 2 * dt), 2)
     assert held[0] == pytest.approx(mean, rel=1e-9, abs=1e-6 * (1 + abs(c2) * (1 + t) ** 2))
 
 
@@ -110,16 +109,14 @@ def test_held_law_is_its_mean_over_the_next_period_for_a_parabola_or_a_line():
                 -1.0 + 0.25 * (a + b), 7.0)
 
     t, dt = 1.3, 0.02
-    def previous(*times):  # the law at these times, newest first, as the controller keeps them
-        return np.array([law(time) for time in times] + [(0.0, 0.0, 0.0)] * (2 - len(times)))
-
-    three = law_mean_over_hold(law(t), previous(t - dt, t - 2 * dt), 2)
+    unknown = (math.nan,) * 3  # a value the count says is not known is never read
+    three = law_mean_over_hold(law(t), law(t - dt), law(t - 2 * dt), 2)
     assert three == pytest.approx(mean_next(t, dt), rel=1e-12)
-    two = law_mean_over_hold(law(t), previous(t - dt), 1)
+    two = law_mean_over_hold(law(t), law(t - dt), unknown, 1)
     assert two[1] == pytest.approx(mean_next(t, dt)[1], rel=1e-12)   # linear: exact from two
-    late = law_mean_over_hold(law(t), previous(t - 3 * dt, t - 4 * dt), 2, 3)
+    late = law_mean_over_hold(law(t), law(t - 3 * dt), law(t - 4 * dt), 2, 3)
     assert late[1] == pytest.approx(mean_next(t, dt)[1], rel=1e-12)  # a slope over the missed span
-    assert law_mean_over_hold(law(t), previous(), 0) == law(t)       # nothing known: the law itself
+    assert law_mean_over_hold(law(t), unknown, unknown, 0) == law(t)  # nothing known: the law itself
 
 
 def test_integral_follows_the_trapezoidal_rule_of_the_fuzzy_output():

@@ -2,14 +2,21 @@
 (guidance, fuzzy surfaces, the law, eqs 1-2 and RK4) is one plain Python function of floats,
 decorated with `compiled`, which numba turns into machine code on its first call.
 
-Why: a control step is some 300 floating-point operations and 30 trigonometric calls; the
+Why: a control step is some 300 floating-point operations and 40 transcendental calls; the
 interpreter spends about 20 times that on dispatch, which held the control step, the batch of
 vehicles and the lockstep speed back (docs/benchmarks.md). Compiled, the same source is the only
 implementation, for one vehicle and for a batch (a compiled loop over the vehicles calling the
 very same function), so a batch vehicle is bit-identical to that vehicle flown alone.
 
-- `cache=True`: the machine code is kept in `__pycache__` beside each module and reused by every
-  later process (the first run on a machine compiles, a few seconds; later ones load it).
+- The machine code is cached on disk and reused by every later process: the first run on a
+  machine compiles (some seconds), later ones load it (0.1-0.5 s; the processes do that before
+  their loop starts, `warm_up` in autopilot/process.py and plant/process.py).
+- numba checks a cached function against its own source file only, not against the compiled
+  functions it calls in other files, so an edit of `guidance.py` would leave `control.py`'s cached
+  step stale. The cache therefore lives in a folder named by a digest of every source file that
+  holds a compiled function (`KERNEL_PACKAGES`): `.numba-cache/<digest>/` at the top of the
+  checkout, or under $AUV_KERNEL_CACHE when that is set (numba's own $NUMBA_CACHE_DIR is set
+  to that folder, for this process and the ones it starts). Any edit starts a fresh folder.
 - `nogil=True`: a compiled call releases the GIL, so the Rerun sender thread runs meanwhile.
 - The error model is Python's: a float division by zero raises ZeroDivisionError, as the
   interpreted source would.
@@ -22,6 +29,38 @@ objects around them (gains, paths, states on the wire) are unpacked at their cal
 
 from __future__ import annotations
 
-from numba import njit
+import hashlib
+import os
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+#: The packages whose modules may hold compiled functions (those that use the decorator).
+KERNEL_PACKAGES = ("autopilot", "plant")
+DECORATOR = "@compiled"
+
+
+def kernel_digest(root: Path = ROOT) -> str:
+    """A digest of the source of every module of KERNEL_PACKAGES that uses the decorator."""
+    digest = hashlib.sha256()
+    for package in KERNEL_PACKAGES:
+        for path in sorted((root / package).rglob("*.py")):
+            text = path.read_bytes()
+            if DECORATOR.encode() in text:
+                digest.update(path.relative_to(root).as_posix().encode() + b"\0" + text + b"\0")
+    return digest.hexdigest()[:16]
+
+
+def cache_dir(root: Path = ROOT) -> Path:
+    """Where the machine code of this source is kept (see the module docstring)."""
+    base = os.environ.get("AUV_KERNEL_CACHE") or root / ".numba-cache"
+    return Path(base) / kernel_digest(root)
+
+
+CACHE_DIR = cache_dir()
+os.environ["NUMBA_CACHE_DIR"] = str(CACHE_DIR)  # read by numba when it is first imported, below
+
+from numba import config, njit  # noqa: E402
+
+config.CACHE_DIR = str(CACHE_DIR)  # in case numba was imported before this module
 
 compiled = njit(cache=True, nogil=True)
