@@ -501,7 +501,7 @@ class Controller:
                           self._gains, self._model, *self._surface, cs.memory, out)
         columns = out
         guidance = Guidance(*columns[:16])
-        cs.w = clamp_to_domain_start(w + guidance.w_dot * dt, np)                    # eq (10)
+        cs.w = clamp_to_domain_start(w + guidance.w_dot * dt, np.maximum)                   # eq (10)
         return ControlOutput(guidance, 0, w, *columns[16:29], Wrench(*columns[29:32]), speed_d, self.path, item)
 
     def held_output(self, wrench: Wrench, speed_d: float, item: int = -1) -> ControlOutput:

@@ -3,8 +3,7 @@
 Guidance (eqs 4-10) needs only these two functions of w; the parameterisation is free because
 eq (10) divides by |p_P'(w)|. Lines are parameterised by arc length, helices by the angle
 travelled around the centre (rad). All positions are NED metres, z = depth (positive down).
-Functions accept floats, or numpy arrays of w (pass `xp=ARRAY`, `autopilot.kernel.elementwise`,
-or `xp=numpy`).
+Functions accept floats, or numpy arrays of w (pass `xp=numpy`).
 
 Guard not in the paper: the path parameter never goes below its segment's domain start
 (`clamp_to_domain_start`, applied by `PathSequence.advance`). Eq (10)'s rate
@@ -19,24 +18,24 @@ throughout), so they are unchanged.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Protocol
 
-from autopilot.kernel.elementwise import SCALAR, Elementary
 from autopilot.kernel.geometry import azimuth_elevation
 
 Vec3 = tuple[float, float, float]
 
 
-#: The elementary functions a segment is evaluated with: `SCALAR`, `ARRAY` or the numpy module.
-Xp = type[Elementary] | ModuleType
+#: The module a segment is evaluated with: `math` for floats, `numpy` for arrays of w.
+Xp = ModuleType
 
 
-def clamp_to_domain_start(w: float, xp: Xp = SCALAR) -> float:
+def clamp_to_domain_start(w: float, maximum: Callable = max) -> float:
     """w clamped to >= 0, the start of every segment's domain (guard not in the paper, see
-    the module docstring); element-wise for numpy arrays (`xp=ARRAY` or `xp=numpy`)."""
-    return xp.maximum(w, 0.0)
+    the module docstring); element-wise for numpy arrays with `maximum=numpy.maximum`."""
+    return maximum(w, 0.0)
 
 
 class Segment(Protocol):
@@ -45,9 +44,9 @@ class Segment(Protocol):
     @property
     def w_end(self) -> float: ...
 
-    def position(self, w: float, xp: Xp = SCALAR) -> Vec3: ...
+    def position(self, w: float, xp: Xp = math) -> Vec3: ...
 
-    def derivative(self, w: float, xp: Xp = SCALAR) -> Vec3: ...
+    def derivative(self, w: float, xp: Xp = math) -> Vec3: ...
 
 
 @dataclass(frozen=True)
@@ -84,7 +83,7 @@ class Line:
             (self.end[2] - self.start[2]) / n,
         )
 
-    def position(self, w: float, xp: Xp = SCALAR) -> Vec3:
+    def position(self, w: float, xp: Xp = math) -> Vec3:
         dx, dy, dz = self.direction
         return (self.start[0] + w * dx, self.start[1] + w * dy, self.start[2] + w * dz)
 
@@ -92,7 +91,7 @@ class Line:
         """Length of the line from parameter `w` to its end [m] (inf if it extends)."""
         return max(0.0, self.w_end - w)
 
-    def derivative(self, w: float, xp: Xp = SCALAR) -> Vec3:
+    def derivative(self, w: float, xp: Xp = math) -> Vec3:
         dx, dy, dz = self.direction
         one = w * 0.0 + 1.0  # same shape as w
         return (dx * one, dy * one, dz * one)
@@ -144,7 +143,7 @@ class Helix:
     def _angle(self, w: float) -> float:
         return self.start_angle + (w if self.clockwise else -w)
 
-    def position(self, w: float, xp: Xp = SCALAR) -> Vec3:
+    def position(self, w: float, xp: Xp = math) -> Vec3:
         phi = self._angle(w)
         return (
             self.centre_x + self.radius * xp.cos(phi),
@@ -152,7 +151,7 @@ class Helix:
             self.start_z + self.dz_per_rad * w,
         )
 
-    def derivative(self, w: float, xp: Xp = SCALAR) -> Vec3:
+    def derivative(self, w: float, xp: Xp = math) -> Vec3:
         phi = self._angle(w)
         s = self.radius if self.clockwise else -self.radius
         return (-s * xp.sin(phi), s * xp.cos(phi), self.dz_per_rad + w * 0.0)

@@ -77,7 +77,7 @@ def test_clamp_to_domain_start_works_on_arrays():
     import numpy as np
 
     from autopilot.path import clamp_to_domain_start
-    assert list(clamp_to_domain_start(np.array([-1.0, 0.0, 2.5]), np)) == [0.0, 0.0, 2.5]
+    assert list(clamp_to_domain_start(np.array([-1.0, 0.0, 2.5]), np.maximum)) == [0.0, 0.0, 2.5]
     assert clamp_to_domain_start(-1e-12) == 0.0
 
 
