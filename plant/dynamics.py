@@ -1,32 +1,38 @@
-"""The 5-DOF underactuated AUV of eqs (1)-(2) and a fixed-step RK4 integrator.
+"""The 5-DOF underactuated AUV of eqs (1)-(2) and a fixed-step RK4 integrator, compiled
+(`autopilot.kernel.compiled`).
 
-State order: (x, y, z, theta, psi, u, v, w, q, r) as `autopilot.kernel.vehicle.VehicleState`. Every
-function works on floats or, element-wise with `xp=ARRAY` (`autopilot.kernel.elementwise`), on numpy
-arrays (a batch of vehicles).
+State order: (x, y, z, theta, psi, u, v, w, q, r) as `link.wire.VehicleState`; inside compiled
+code a state is a plain tuple of 10 floats, the vehicle its 12 `coefficients` (a `VehicleParams`
+is accepted too, slower to pass). `advance_vehicle` integrates one vehicle over a control period
+in one call; `advance_batch` is a compiled loop over N vehicles calling the very same function,
+so each vehicle of a batch is bit-identical to that vehicle alone.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import numpy as np
 
-from autopilot.kernel.elementwise import SCALAR, Elementary
-from autopilot.kernel.vehicle import VehicleParams, attitude_trig, kinematics
-from link.wire import VehicleState, Wrench
+from autopilot.kernel.compiled import compiled
+from autopilot.kernel.vehicle import Coefficients, attitude_trig, ned_rates
+from plant.disturbance import Forcing, disturbance_forces
 from plant.environment import body_current
 
-State = Sequence[float]
+State = tuple[float, float, float, float, float, float, float, float, float, float]
 Disturbance = tuple[float, float, float, float, float]
+NED = tuple[float, float, float]
+STILL_WATER: NED = (0.0, 0.0, 0.0)
 
 
-def state_derivative(s: State, tau: Wrench, tau_e: Disturbance, p: VehicleParams,
-                     current: Sequence[float] | None = None, xp: type[Elementary] = SCALAR) -> tuple:
-    """Eqs (1)-(2): d/dt of the state under control `tau` = (tau_u, tau_q, tau_r) [N, N m]
-    and environmental disturbance `tau_e` = (tau_Eu, tau_Ev, tau_Ew, tau_Eq, tau_Er).
+@compiled
+def state_derivative(s, tau, tau_e, p, current=STILL_WATER) -> State:
+    """Eqs (1)-(2): d/dt of the state `s` under control `tau` = (tau_u, tau_q, tau_r) [N, N m]
+    and environmental disturbance `tau_e` = (tau_Eu, tau_Ev, tau_Ew, tau_Eq, tau_Er); `p` the
+    vehicle's coefficients (`autopilot.kernel.vehicle.coefficients`).
 
     With a `current` v_c [m/s, NED], the speeds of `s` are relative to the water (nu_r) and the
-    position moves with the ground velocity R nu_r + v_c (`plant.environment`).
+    position moves with the ground velocity R nu_r + v_c (`plant.environment`); still water is 0.
 
-    Kinematics eq (1) is `autopilot.kernel.vehicle.kinematics`; dynamics eq (2):
+    Kinematics eq (1) is `autopilot.kernel.vehicle.ned_rates`; dynamics eq (2):
     m11 u' = m22 v r - m33 w q - d11 u + tau_u + tau_Eu; m22 v' = -m11 u r - d22 v + tau_Ev;
     m33 w' = m11 u q - d33 w + tau_Ew; m55 q' = (m33 - m11) u w - d55 q - G h s(th) + tau_q + tau_Eq;
     m66 r' = (m11 - m22) u v - d66 r + tau_r + tau_Er.
@@ -37,50 +43,132 @@ def state_derivative(s: State, tau: Wrench, tau_e: Disturbance, p: VehicleParams
     pitch moment -G h sin(theta) and no roll or yaw moment, whatever theta. The only singularity of
     eq (1), psi' = r / cos(theta) at the vertical, is bounded by `autopilot.kernel.vehicle.heading_rate`.
     """
+    G, h, m11, m22, m33, m55, m66, d11, d22, d33, d55, d66 = p
     u, v, w, q, r = s[5], s[6], s[7], s[8], s[9]
-    trig = attitude_trig(s[3], s[4], xp)
+    trig = attitude_trig(s[3], s[4])
     st = trig[1]
     tau_u, tau_q, tau_r = tau
     e_u, e_v, e_w, e_q, e_r = tau_e
-    kin = kinematics(s, xp, trig)
-    if current is not None:
-        kin = (kin[0] + current[0], kin[1] + current[1], kin[2] + current[2], kin[3], kin[4])
+    x_dot, y_dot, z_dot, theta_dot, psi_dot = ned_rates(trig, u, v, w, q, r)
     return (
-        *kin,
-        (p.m22 * v * r - p.m33 * w * q - p.d11 * u + tau_u + e_u) / p.m11,
-        (-p.m11 * u * r - p.d22 * v + e_v) / p.m22,
-        (p.m11 * u * q - p.d33 * w + e_w) / p.m33,
-        ((p.m33 - p.m11) * u * w - p.d55 * q - p.G * p.h * st + tau_q + e_q) / p.m55,
-        ((p.m11 - p.m22) * u * v - p.d66 * r + tau_r + e_r) / p.m66,
+        x_dot + current[0], y_dot + current[1], z_dot + current[2], theta_dot, psi_dot,
+        (m22 * v * r - m33 * w * q - d11 * u + tau_u + e_u) / m11,
+        (-m11 * u * r - d22 * v + e_v) / m22,
+        (m11 * u * q - d33 * w + e_w) / m33,
+        ((m33 - m11) * u * w - d55 * q - G * h * st + tau_q + e_q) / m55,
+        ((m11 - m22) * u * v - d66 * r + tau_r + e_r) / m66,
     )
 
 
-def rk4_step(s: State, t: float, h: float, tau: Wrench,
-             disturbance: Callable[[float], Disturbance], p: VehicleParams,
-             current: Callable[[float], Sequence[float]] | None = None,
-             xp: type[Elementary] = SCALAR) -> VehicleState:
-    """One classical Runge-Kutta step of length h [s] from time t, with the control held
-    constant (zero-order hold) and the disturbance evaluated at t, t + h/2 and t + h.
-
-    `s` and the result hold ground-relative speeds. With a `current` v_c(t) [m/s, NED], the step
-    integrates eq (2) in the water-relative speeds nu_r = nu - R^T v_c (converted at t and back
-    at t + h), the current evaluated at the same three stage times."""
-    half = 0.5 * h
-    d0 = disturbance(t)
-    dm = disturbance(t + half)
-    d1 = disturbance(t + h)
-    c0, cm, c1 = (None, None, None) if current is None else (current(t), current(t + half), current(t + h))
-    x = s if c0 is None else _shift_body_speeds(s, c0, -1.0, xp)
-    k1 = state_derivative(x, tau, d0, p, c0, xp)
-    k2 = state_derivative([a + half * b for a, b in zip(x, k1)], tau, dm, p, cm, xp)
-    k3 = state_derivative([a + half * b for a, b in zip(x, k2)], tau, dm, p, cm, xp)
-    k4 = state_derivative([a + h * b for a, b in zip(x, k3)], tau, d1, p, c1, xp)
-    sixth = h / 6.0
-    new = [a + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
-    return VehicleState(*(new if c1 is None else _shift_body_speeds(new, c1, 1.0, xp)))
+@compiled
+def as_state(s) -> State:
+    """The 10 values of `s` (a VehicleState, a tuple or an array row) as a plain tuple of floats."""
+    return (float(s[0]), float(s[1]), float(s[2]), float(s[3]), float(s[4]),
+            float(s[5]), float(s[6]), float(s[7]), float(s[8]), float(s[9]))
 
 
-def _shift_body_speeds(s: State, current: Sequence[float], sign: float, xp: type[Elementary]) -> list:
+@compiled
+def _along(x: State, a: float, k: State) -> State:
+    """x + a k: the state an RK4 stage evaluates."""
+    return (x[0] + a * k[0], x[1] + a * k[1], x[2] + a * k[2], x[3] + a * k[3], x[4] + a * k[4],
+            x[5] + a * k[5], x[6] + a * k[6], x[7] + a * k[7], x[8] + a * k[8], x[9] + a * k[9])
+
+
+@compiled
+def _rk4_sum(x: State, sixth: float, k1: State, k2: State, k3: State, k4: State) -> State:
+    """x + h/6 (k1 + 2 k2 + 2 k3 + k4), element by element."""
+    return (x[0] + sixth * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            x[1] + sixth * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            x[2] + sixth * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            x[3] + sixth * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+            x[4] + sixth * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+            x[5] + sixth * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]),
+            x[6] + sixth * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6]),
+            x[7] + sixth * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7]),
+            x[8] + sixth * (k1[8] + 2.0 * k2[8] + 2.0 * k3[8] + k4[8]),
+            x[9] + sixth * (k1[9] + 2.0 * k2[9] + 2.0 * k3[9] + k4[9]))
+
+
+@compiled
+def shift_body_speeds(s: State, current: NED, sign: float) -> State:
     """`s` with sign * R^T v_c added to its body speeds: ground -> water-relative (sign -1) and back."""
-    u_c, v_c, w_c = body_current(s[3], s[4], current, xp)
-    return [*s[:5], s[5] + sign * u_c, s[6] + sign * v_c, s[7] + sign * w_c, *s[8:]]
+    u_c, v_c, w_c = body_current(s[3], s[4], current)
+    return (s[0], s[1], s[2], s[3], s[4], s[5] + sign * u_c, s[6] + sign * v_c, s[7] + sign * w_c, s[8], s[9])
+
+
+@compiled
+def rk4_step(s, t: float, h: float, tau, forcing: Forcing, p,
+             currents: tuple[NED, NED, NED], moving: bool) -> State:
+    """One classical Runge-Kutta step of length h [s] from time t, with the control held
+    constant (zero-order hold) and the disturbance `forcing` (`plant.disturbance`) evaluated at
+    t, t + h/2 and t + h.
+
+    `s` and the result hold ground-relative speeds. In `moving` water, `currents` are v_c [m/s, NED]
+    at the same three stage times, and the step integrates eq (2) in the water-relative speeds
+    nu_r = nu - R^T v_c (converted at t and back at t + h); in still water they are zero."""
+    half = 0.5 * h
+    d0 = disturbance_forces(forcing, t)
+    dm = disturbance_forces(forcing, t + half)
+    d1 = disturbance_forces(forcing, t + h)
+    c0, cm, c1 = currents
+    x = as_state(s)
+    if moving:
+        x = shift_body_speeds(x, c0, -1.0)
+    k1 = state_derivative(x, tau, d0, p, c0)
+    k2 = state_derivative(_along(x, half, k1), tau, dm, p, cm)
+    k3 = state_derivative(_along(x, half, k2), tau, dm, p, cm)
+    k4 = state_derivative(_along(x, h, k3), tau, d1, p, c1)
+    new = _rk4_sum(x, h / 6.0, k1, k2, k3, k4)
+    return shift_body_speeds(new, c1, 1.0) if moving else new
+
+
+@compiled
+def substep_times(t: float, t0: float, steps: int, h: float, n: int) -> np.ndarray:
+    """The start times [s] of the next n RK4 steps and the time after them: t now, then
+    t0 + k h for the k-th step since t0 (a clock that does not accumulate rounding)."""
+    times = np.empty(n + 1)
+    times[0] = t
+    for i in range(1, n + 1):
+        times[i] = t0 + (steps + i) * h
+    return times
+
+
+@compiled
+def _stage_currents(currents: np.ndarray, i: int) -> tuple[NED, NED, NED]:
+    """Row i of `currents` (n, 3, 3): v_c at the three stage times of the i-th RK4 step."""
+    c = currents[i]
+    return ((c[0, 0], c[0, 1], c[0, 2]), (c[1, 0], c[1, 1], c[1, 2]), (c[2, 0], c[2, 1], c[2, 2]))
+
+
+@compiled
+def advance_vehicle(s, t: float, t0: float, steps: int, h: float, n: int, tau, forcing: Forcing,
+                    p: Coefficients, currents: np.ndarray) -> tuple[State, float]:
+    """n `rk4_step`s of h [s] from time t, the k-th step since t0 (`substep_times`), the control
+    `tau` held; returns the state and the time after them. `currents` (n, 3, 3): v_c at each
+    step's three stage times, or no rows in still water."""
+    moving = currents.shape[0] > 0
+    times = substep_times(t, t0, steps, h, n)
+    x = as_state(s)
+    still = (STILL_WATER, STILL_WATER, STILL_WATER)
+    for i in range(n):
+        stages = _stage_currents(currents, i) if moving else still
+        x = rk4_step(x, times[i], h, tau, forcing, p, stages, moving)
+    return x, times[n]
+
+
+@compiled
+def advance_batch(states: np.ndarray, t: float, t0: float, steps: int, h: float, n: int,
+                  wrenches: np.ndarray, kind: int, parameters: tuple[float, float, float],
+                  amplitudes: np.ndarray, p: Coefficients, currents: np.ndarray) -> tuple[np.ndarray, float]:
+    """`advance_vehicle` for each row of `states` (N, 10) with its own row of `wrenches` (N, 3)
+    and of disturbance `amplitudes` (N, 5): a new (N, 10) array and the time after the n steps."""
+    out = np.empty_like(states)
+    t_end = t
+    for i in range(states.shape[0]):
+        a = amplitudes[i]
+        forcing = (kind, parameters, (a[0], a[1], a[2], a[3], a[4]))
+        tau = (wrenches[i, 0], wrenches[i, 1], wrenches[i, 2])
+        new, t_end = advance_vehicle(states[i], t, t0, steps, h, n, tau, forcing, p, currents)
+        for j in range(10):
+            out[i, j] = new[j]
+    return out, t_end

@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from autopilot.kernel.elementwise import SCALAR, Elementary
-from autopilot.kernel.vehicle import VehicleParams
+from autopilot.kernel.compiled import compiled
+from autopilot.kernel.vehicle import Coefficients, attitude_trig
 
 NED = tuple[float, float, float]
 
@@ -130,21 +130,25 @@ class CurrentProcess:
         return (float(n), float(e), float(down))
 
 
-def body_current(theta, psi, current: Sequence[float], xp: type[Elementary] = SCALAR) -> tuple:
+@compiled
+def body_current(theta: float, psi: float, current: tuple[float, float, float]) -> tuple[float, float, float]:
     """nu_c = R^T v_c: the NED current `current` [m/s] in body axes (u_c, v_c, w_c) for the zero-roll
-    orientation R = R_z(psi) R_y(theta) of eq (1). Floats, or numpy arrays with `xp=ARRAY`."""
-    ct, st, cp, sp = xp.cos(theta), xp.sin(theta), xp.cos(psi), xp.sin(psi)
+    orientation R = R_z(psi) R_y(theta) of eq (1)."""
+    ct, st, cp, sp = attitude_trig(theta, psi)
     n, e, d = current
     horizontal = cp * n + sp * e
     return (ct * horizontal - st * d, -sp * n + cp * e, st * horizontal + ct * d)
 
 
-def current_equivalent_forces(theta, psi, current: Sequence[float], vehicle: VehicleParams,
-                              xp: type[Elementary] = SCALAR) -> tuple:
+@compiled
+def current_equivalent_forces(theta: float, psi: float, current: tuple[float, float, float],
+                              p: Coefficients) -> tuple[float, float, float, float, float]:
     """What a current is logged as, in place of tau_E: the damping force of eq (2) that the water's
-    motion adds to the one in still water, D nu_c = (d11 u_c, d22 v_c, d33 w_c, 0, 0) [N, N m]."""
-    u_c, v_c, w_c = body_current(theta, psi, current, xp)
-    return (vehicle.d11 * u_c, vehicle.d22 * v_c, vehicle.d33 * w_c, 0.0, 0.0)
+    motion adds to the one in still water, D nu_c = (d11 u_c, d22 v_c, d33 w_c, 0, 0) [N, N m].
+    `p`: the vehicle's `coefficients` (or the `VehicleParams` itself)."""
+    _, _, _, _, _, _, _, d11, d22, d33, _, _ = p
+    u_c, v_c, w_c = body_current(theta, psi, current)
+    return (d11 * u_c, d22 * v_c, d33 * w_c, 0.0, 0.0)
 
 
 def _option_float(value: Any, option: str) -> float:

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from autopilot.kernel.elementwise import ARRAY, SCALAR
-from autopilot.kernel.vehicle import TABLE7, VehicleParams
+from autopilot.kernel.vehicle import TABLE7, VehicleParams, coefficients
 from link.wire import VehicleState, Wrench
 from plant.disturbance import Disturbance, NoProfile, Profile
-from plant.dynamics import rk4_step
+from plant.dynamics import advance_batch, advance_vehicle, substep_times
 from plant.environment import (
     PAPER,
     CalmWater,
@@ -18,12 +17,16 @@ from plant.environment import (
     current_equivalent_forces,
 )
 
+_NO_CURRENT = np.zeros((0, 3, 3))  # still water: no current rows (`plant.dynamics.advance_vehicle`)
+
 
 class Plant:
     """Integrates eqs (1)-(2) with RK4 at `step` [s]; `advance(wrench, period)` holds the
-    wrench over one control period (an integer number of RK4 steps). With `vehicles=N` it
-    integrates a batch of N vehicles together: every state element is then a numpy array of
-    shape (N,), given elements broadcast to it, and the disturbance scale one per vehicle or one for all.
+    wrench over one control period (an integer number of RK4 steps) in one compiled call. With
+    `vehicles=N` it integrates a batch of N vehicles together (a compiled loop over them calling
+    the same function): every state element is then a numpy array of shape (N,) (a column of the
+    (N, 10) array `states`), given elements broadcast to it, and the disturbance scale one per
+    vehicle or one for all.
 
     `environment` (`plant.environment`): the paper's disturbance `profile` (default), calm water
     or an ocean current; `disturbance_scale` scales the paper's disturbance only. `state` always
@@ -37,15 +40,14 @@ class Plant:
         if not step > 0.0:
             raise ValueError(f"RK4 step must be > 0 s, got {step}")
         if vehicles is not None:
-            initial = VehicleState(*(np.broadcast_to(np.asarray(v, dtype=float), (vehicles,)).copy()
-                                     for v in initial))
-            # a scale shared by all (a float) stays a float: the disturbance is then 5 floats per stage
+            # a scale shared by all (a float) stays a float
             disturbance_scale = (float(disturbance_scale) if np.ndim(disturbance_scale) == 0 else
                                  np.broadcast_to(np.asarray(disturbance_scale, dtype=float), (vehicles,)).copy())
         if not all(np.all(np.isfinite(v)) for v in initial):
             raise ValueError(f"initial state must be finite: {initial}")
         self.environment = PAPER if environment is None else environment
         self.vehicle = vehicle
+        self._p = coefficients(vehicle)
         self.current: CurrentProcess | None = None
         if isinstance(self.environment, OceanCurrent | CalmWater):
             if not np.all(np.asarray(disturbance_scale) == 1.0):
@@ -61,15 +63,40 @@ class Plant:
             self.disturbance = self.forces
         self.step_size = step
         self.vehicles = vehicles
-        self.xp = SCALAR if vehicles is None else ARRAY
-        self.state = initial if vehicles is not None else VehicleState(*(float(v) for v in initial))
+        self._forcing = self.forces.forcing() if vehicles is None else None
+        self._amplitudes = None if vehicles is None else _per_vehicle(self.forces.amplitudes, vehicles)
+        self.state = initial
         self.t0 = t0
         self.t = t0
         self.steps = 0
 
+    @property
+    def state(self) -> VehicleState:
+        """The state: floats for one vehicle; for a batch, arrays of shape (N,) (columns of `states`)."""
+        return self._state
+
+    @state.setter
+    def state(self, value: VehicleState) -> None:
+        if self.vehicles is None:
+            self._s = tuple(float(v) for v in value)
+            self._state = VehicleState._make(self._s)
+        else:
+            self._x = np.stack([np.broadcast_to(np.asarray(v, dtype=float), (self.vehicles,)) for v in value],
+                               axis=1)
+            self._state = VehicleState(*self._x.T)
+
+    @property
+    def states(self) -> np.ndarray:
+        """A batch's state as one (N, 10) array, one vehicle a row (read only: set `state`)."""
+        return self._x
+
     def _current_forces(self, t: float) -> tuple:
         assert self.current is not None
-        return current_equivalent_forces(self.state.theta, self.state.psi, self.current(t), self.vehicle, self.xp)
+        current = self.current(t)
+        if self.vehicles is None:
+            return current_equivalent_forces(self._s[3], self._s[4], current, self._p)
+        rows = [current_equivalent_forces(s[3], s[4], current, self._p) for s in self._x]
+        return tuple(np.array(column) for column in zip(*rows))
 
     def substeps(self, period: float) -> int:
         n = round(period / self.step_size)
@@ -78,13 +105,37 @@ class Plant:
                              f"{self.step_size} s")
         return n
 
+    def _currents(self, n: int) -> np.ndarray:
+        """v_c at the three stage times of each of the next n RK4 steps (no rows in still water)."""
+        if self.current is None:
+            return _NO_CURRENT
+        h = self.step_size
+        half = 0.5 * h
+        times = substep_times(self.t, self.t0, self.steps, h, n)[:-1].tolist()
+        return np.array([[self.current(t), self.current(t + half), self.current(t + h)] for t in times])
+
     def advance(self, wrench: Wrench, period: float) -> VehicleState:
         """Integrate over `period` [s] with `wrench` held; returns the new state."""
+        n = self.substeps(period)
         h = self.step_size
-        s = self.state
-        for _ in range(self.substeps(period)):
-            self.steps += 1
-            s = rk4_step(s, self.t, h, wrench, self.forces, self.vehicle, self.current, self.xp)
-            self.t = self.t0 + self.steps * h
-        self.state = s
-        return s
+        currents = self._currents(n)
+        if self.vehicles is None:
+            tau = (float(wrench[0]), float(wrench[1]), float(wrench[2]))
+            self._s, t = advance_vehicle(self._s, self.t, self.t0, self.steps, h, n, tau, self._forcing, self._p,
+                                         currents)
+            self._state = VehicleState._make(self._s)
+        else:
+            wrenches = np.stack([np.broadcast_to(np.asarray(w, dtype=float), (self.vehicles,)) for w in wrench],
+                                axis=1)
+            profile = self.forces.profile
+            self._x, t = advance_batch(self._x, self.t, self.t0, self.steps, h, n, wrenches, profile.kind,
+                                       profile.parameters, self._amplitudes, self._p, currents)
+            self._state = VehicleState(*self._x.T)
+        self.steps += n
+        self.t = t
+        return self._state
+
+
+def _per_vehicle(amplitudes: tuple, vehicles: int) -> np.ndarray:
+    """The 5 disturbance amplitudes (floats or arrays of N) as an (N, 5) array, a vehicle a row."""
+    return np.stack([np.broadcast_to(np.asarray(a, dtype=float), (vehicles,)) for a in amplitudes], axis=1)

@@ -10,7 +10,7 @@ and "current" replace it (`plant.environment`, docs/environment.md).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from autopilot.kernel.vehicle import TABLE7, VehicleParams
@@ -39,7 +39,7 @@ class PlantSetup:
         name = next(k for k, v in _PROFILES.items() if isinstance(self.profile, v))
         data = {"initial": self.initial._asdict(), "disturbance": {"profile": name, **asdict(self.profile)},
                 "disturbance_scale": self.disturbance_scale, "rk4_step": self.rk4_step,
-                "vehicle": asdict(self.vehicle)}
+                "vehicle": self.vehicle._asdict()}
         if not isinstance(self.environment, PaperEnvironment):
             data["environment"] = environment_to_dict(self.environment)
         return data
@@ -60,7 +60,7 @@ class PlantSetup:
             if kind not in _PROFILES:
                 raise ValueError(f"disturbance profile must be one of {sorted(_PROFILES)}, got {kind!r}")
             profile = _PROFILES[kind](**{k: float(v) for k, v in dist.items()})
-            known = {f.name for f in fields(VehicleParams)}
+            known = set(VehicleParams._fields)
             overrides = data.get("vehicle", {})
             unknown = set(overrides) - known
             if unknown:

@@ -5,26 +5,25 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.kernel.elementwise import ARRAY
-from autopilot.kernel.vehicle import TABLE7
+from autopilot.kernel.geometry import azimuth_elevation
+from autopilot.kernel.vehicle import TABLE7, coefficients, course_angles_batch, kinematics
 from link.wire import VehicleState, Wrench
-from plant.disturbance import Disturbance, SineProfile, StepProfile
-from plant.dynamics import rk4_step, state_derivative
+from plant.disturbance import Disturbance, NoProfile, SineProfile, StepProfile
+from plant.dynamics import STILL_WATER, rk4_step, state_derivative
 from plant.plant import Plant
 
 CALM = (0.0, 0.0, 0.0, 0.0, 0.0)
-
-
-def calm(t):
-    return CALM
+NO_FORCING = Disturbance(TABLE7, NoProfile()).forcing()
+STILL = (STILL_WATER, STILL_WATER, STILL_WATER)
 
 
 def test_surge_decays_exponentially_with_d11_over_m11():
     s = VehicleState(0, 0, 0, 0, 0, 3.0, 0, 0, 0, 0)
     t = 0.0
     for _ in range(1000):
-        s = rk4_step(s, t, 0.01, Wrench(0, 0, 0), calm, TABLE7)
+        s = rk4_step(s, t, 0.01, Wrench(0, 0, 0), NO_FORCING, coefficients(TABLE7), STILL, False)
         t += 0.01
+    s = VehicleState(*s)
     assert s.u == pytest.approx(3.0 * math.exp(-TABLE7.d11 / TABLE7.m11 * 10.0), rel=1e-9)
     # and the vehicle travelled the integral of u north
     assert s.x == pytest.approx(3.0 * TABLE7.m11 / TABLE7.d11 * (1 - math.exp(-TABLE7.d11 / TABLE7.m11 * 10)),
@@ -58,12 +57,27 @@ def test_disturbances_of_section_4_scale_with_the_masses_and_profile():
     assert sine(math.pi / 0.4) == pytest.approx(1.1)
 
 
-def test_state_derivative_works_element_wise_on_arrays():
-    s = VehicleState(*(np.full(3, v) for v in (1, 2, 3, 0.1, 0.2, 3.0, 0.1, 0.2, 0.01, 0.02)))
-    arr = state_derivative(s, Wrench(10, 1, 1), CALM, TABLE7, xp=ARRAY)
-    one = state_derivative(VehicleState(1, 2, 3, 0.1, 0.2, 3.0, 0.1, 0.2, 0.01, 0.02), Wrench(10, 1, 1), CALM,
-                           TABLE7)
-    assert np.allclose([a[1] for a in arr], one)
+def test_a_control_period_is_rk4_steps_from_the_plants_clock_with_the_disturbance_at_each_stage_time():
+    # the step profile switches off at 0.015 s, inside the second RK4 step of the 0.02 s period
+    start = VehicleState(0, 0, 5, 0.1, 0.2, 1.5, 0.1, 0.0, 0.01, 0.02)
+    dist = Disturbance(TABLE7, StepProfile(0.0, 0.015))
+    plant = Plant(start, profile=dist.profile)
+    s, t = start, 0.0
+    for _ in range(2):
+        s = rk4_step(s, t, 0.01, (80.0, 5.0, 10.0), dist.forcing(), coefficients(TABLE7), STILL, False)
+        t += 0.01
+    assert tuple(plant.advance(Wrench(80.0, 5.0, 10.0), 0.02)) == s
+    assert plant.t == 0.02 and plant.steps == 2
+    calm = rk4_step(start, 0.01, 0.01, (80.0, 5.0, 10.0), NO_FORCING, coefficients(TABLE7), STILL, False)
+    assert rk4_step(start, 0.01, 0.01, (80.0, 5.0, 10.0), dist.forcing(), coefficients(TABLE7), STILL,
+                    False) != calm                         # its first stage, at 0.01 s, is disturbed
+
+
+def test_state_derivative_takes_the_vehicle_as_its_coefficients_or_as_the_table():
+    s = VehicleState(1, 2, 3, 0.1, 0.2, 3.0, 0.1, 0.2, 0.01, 0.02)
+    one = state_derivative(s, Wrench(10, 1, 1), CALM, TABLE7)
+    assert state_derivative(tuple(map(float, s)), (10.0, 1.0, 1.0), CALM, coefficients(TABLE7)) == one
+    assert state_derivative(np.array(s, dtype=float), (10.0, 1.0, 1.0), CALM, TABLE7) == one
 
 
 def test_a_plant_of_n_vehicles_broadcasts_the_initial_state_and_matches_each_vehicle_alone():
@@ -100,6 +114,20 @@ def test_each_vehicle_of_a_batch_plant_is_bit_identical_to_that_vehicle_alone(ve
         singles = [p.advance(Wrench(*w), 0.02) for p, (_, w, _) in zip(alone, vehicles)]
     for i, s in enumerate(singles):
         assert tuple(float(v[i]) for v in b) == tuple(s)
+
+
+def test_a_plant_set_back_to_an_earlier_state_integrates_from_it_again_and_old_states_stay_as_they_were():
+    for vehicles in (None, 3):
+        plant = Plant(VehicleState(0, 0, 5, 0.1, 0.2, 1.5, 0, 0, 0, 0), profile=SineProfile(), vehicles=vehicles)
+        before, t, steps = plant.state, plant.t, plant.steps
+        first = plant.advance(Wrench(80.0, 5.0, 10.0), 0.02)
+        kept = tuple(np.copy(v) for v in first)
+        plant.advance(Wrench(80.0, 5.0, 10.0), 0.02)
+        assert all(np.array_equal(a, b) for a, b in zip(first, kept))      # advancing made a new state
+        plant.state, plant.t, plant.steps = before, t, steps                # what plant/node.py does
+        again = plant.advance(Wrench(80.0, 5.0, 10.0), 0.02)
+        assert all(np.array_equal(a, b) for a, b in zip(again, first))
+        assert vehicles is None or plant.states.shape == (3, 10)
 
 
 def test_plant_rejects_periods_that_are_not_whole_rk4_steps_and_non_finite_states():
@@ -164,7 +192,6 @@ def test_vehicle_placed_exactly_vertical_with_a_yaw_rate_integrates_with_a_bound
 
 
 def test_heading_rate_is_eq1_outside_the_vertical_cone_and_continuous_at_its_edge():
-    from autopilot.kernel.vehicle import kinematics
     r = 0.1
     for theta in (0.0, 0.7, -1.2, math.radians(84.9), math.pi - 0.3, 2.0 * math.pi + 0.2):
         assert kinematics(VehicleState(0, 0, 0, theta, 0, 0, 0, 0, 0, r))[4] == r / math.cos(theta)
@@ -176,13 +203,12 @@ def test_heading_rate_is_eq1_outside_the_vertical_cone_and_continuous_at_its_edg
         -r / math.cos(edge), rel=1e-6)                             # belly-up side: psi' changes sign with cos
 
 
-def test_kinematics_on_arrays_matches_floats_bit_for_bit_without_warnings_at_the_vertical():
-    from autopilot.kernel.vehicle import kinematics
+def test_course_angles_of_a_batch_match_each_vehicles_eq19_bit_for_bit_without_warnings_at_the_vertical():
     thetas = np.array([0.0, 0.4, math.pi / 2, -math.pi / 2, math.radians(87.0), 2.5, math.pi])
-    states = VehicleState(*(np.full(thetas.shape, v) for v in (0, 0, 0, 0, 0.3, 2.0, 0.1, -0.2, 0.05, 0.1)))
-    states = states._replace(theta=thetas)
+    states = np.tile([0.0, 0.0, 0.0, 0.0, 0.3, 2.0, 0.1, -0.2, 0.05, 0.1], (len(thetas), 1))
+    states[:, 3] = thetas
     with np.errstate(all="raise"):
-        arr = kinematics(states, ARRAY)
+        chi, ups = course_angles_batch(states)
     for i, theta in enumerate(thetas):
-        one = kinematics(VehicleState(0, 0, 0, float(theta), 0.3, 2.0, 0.1, -0.2, 0.05, 0.1))
-        assert tuple(float(a[i]) for a in arr) == one
+        one = VehicleState(0.0, 0.0, 0.0, float(theta), 0.3, 2.0, 0.1, -0.2, 0.05, 0.1)
+        assert (float(chi[i]), float(ups[i])) == azimuth_elevation(*kinematics(one)[:3])

@@ -169,7 +169,7 @@ def test_the_current_is_logged_as_the_damping_force_it_adds():
     assert forces == pytest.approx((TABLE7.d11 * 0.5, 0.0, 0.0, 0.0, 0.0), abs=1e-12)
 
 
-def test_a_batch_of_vehicles_in_a_current_matches_each_vehicle_alone():
+def test_a_batch_of_vehicles_in_a_current_is_bit_identical_to_each_vehicle_alone():
     spec = OceanCurrent((0.0, 0.5, 0.0), 0.05, 60.0, 2)
     speeds = np.array([1.0, 2.0, 3.0])
     batch = Plant(START._replace(u=speeds), environment=spec, vehicles=3)
@@ -178,7 +178,8 @@ def test_a_batch_of_vehicles_in_a_current_matches_each_vehicle_alone():
         b = batch.advance(Wrench(80.0, 0.0, 10.0), 0.02)
         singles = [p.advance(Wrench(80.0, 0.0, 10.0), 0.02) for p in alone]
     for i, s in enumerate(singles):
-        assert tuple(float(v[i]) for v in b) == pytest.approx(tuple(s), abs=1e-12)
+        assert tuple(float(v[i]) for v in b) == tuple(s)          # the very same compiled equations
+        assert tuple(float(f[i]) for f in batch.disturbance(4.0)) == alone[i].disturbance(4.0)
 
 
 # ------------------------------------------------------------------ auv-plant's command line

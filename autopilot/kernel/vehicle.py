@@ -4,23 +4,30 @@ The plant integrates the *true* vehicle with one `VehicleParams` instance; the a
 feedback-linearising law (terms under eq 23) uses a *nominal* instance. Both default to
 Table 7 of the paper (Do and Pan 2009), and they can differ to study model mismatch.
 The snapshots that cross the CAN bus, `VehicleState` and `Wrench`, are wire types (`link.wire`).
+
+The equations are compiled (`autopilot.kernel.compiled`): functions of floats and tuples of
+floats. A batch is a compiled loop over the vehicles calling the very same functions
+(`course_angles_batch`).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
-from autopilot.kernel.elementwise import SCALAR, Elementary
-from link.wire import VehicleState
+import numpy as np
+
+from autopilot.kernel.compiled import compiled
 
 
-@dataclass(frozen=True)
-class VehicleParams:
+class VehicleParams(NamedTuple):
     """Table 7: 5-DOF model coefficients of eq (2).
 
     G [N] weight (= buoyancy), h [m] = z_g - z_b metacentric height, m11..m66 [kg, kg m^2]
     inertia including added mass, d11..d66 [kg/s, kg m^2/s] linear damping.
+
+    A NamedTuple, so compiled code takes it as it is; `coefficients` gives the plain tuple of
+    floats a hot call should pass instead (it unboxes in a third of the NamedTuple's time).
     """
 
     G: float = 10681.0
@@ -39,6 +46,14 @@ class VehicleParams:
 
 TABLE7 = VehicleParams()
 
+Coefficients = tuple[float, float, float, float, float, float, float, float, float, float, float, float]
+
+
+def coefficients(p: VehicleParams) -> Coefficients:
+    """The 12 coefficients of `p` in field order as a plain tuple of floats, what the compiled
+    equations unpack (build it once: passing it costs ~0.3 us, the NamedTuple ~1.1 us)."""
+    return tuple(float(v) for v in p)  # type: ignore[return-value]
+
 
 #: cos(85 deg): inside the cone |cos(theta)| < VERTICAL_CONE_COS around the vertical, psi' = r / cos(theta)
 #: of eq (1) gives way to the bounded r cos(theta) / VERTICAL_CONE_COS^2 (see `heading_rate`).
@@ -46,7 +61,8 @@ VERTICAL_CONE_COS = math.cos(math.radians(85.0))
 _CONE_COS2 = VERTICAL_CONE_COS * VERTICAL_CONE_COS
 
 
-def heading_rate(theta_cos, r, xp: type[Elementary] = SCALAR):
+@compiled
+def heading_rate(theta_cos: float, r: float) -> float:
     """psi' of eq (1), psi' = r / cos(theta), outside a 5 deg cone around the vertical; inside it
     (|cos(theta)| < c = cos 85 deg) psi' = r cos(theta) / c^2, equal to eq (1) at the cone's edge.
 
@@ -56,28 +72,54 @@ def heading_rate(theta_cos, r, xp: type[Elementary] = SCALAR):
     while yawing needs a roll rate p = -r tan(theta), without bound at the vertical. No roll stiffness
     supplies that, so inside the cone the constraint gives way: the implied roll rate falls back to
     |p| <= |r| / c and the part of r it cannot turn into heading is lost, instead of psi' going to
-    infinity. Outside the cone the floating-point path is exactly eq (1). Floats, or numpy arrays
-    with `xp=ARRAY` (`autopilot.kernel.elementwise`).
+    infinity. Outside the cone the floating-point path is exactly eq (1).
     """
-    outside = xp.abs(theta_cos) >= VERTICAL_CONE_COS
-    return xp.where(outside, r / xp.where(outside, theta_cos, 1.0), r * theta_cos / _CONE_COS2)
+    if abs(theta_cos) >= VERTICAL_CONE_COS:
+        return r / theta_cos
+    return r * theta_cos / _CONE_COS2
 
 
-def attitude_trig(theta, psi, xp: type[Elementary] = SCALAR) -> tuple:
+@compiled
+def attitude_trig(theta: float, psi: float) -> tuple[float, float, float, float]:
     """(cos(theta), sin(theta), cos(psi), sin(psi)): the terms of eq (1)'s rotation R_z(psi) R_y(theta)."""
-    return xp.cos(theta), xp.sin(theta), xp.cos(psi), xp.sin(psi)
+    return math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
 
 
-def kinematics(s: VehicleState, xp: type[Elementary] = SCALAR,
-               trig: tuple | None = None) -> tuple[float, float, float, float, float]:
-    """Eq (1): (x', y', z', theta', psi') from the body speeds of `s` [m/s, rad/s].
+@compiled
+def ned_rates(trig: tuple[float, float, float, float], u: float, v: float, w: float, q: float,
+              r: float) -> tuple[float, float, float, float, float]:
+    """Eq (1) given `trig` = `attitude_trig(theta, psi)`: (x', y', z', theta', psi') [m/s, rad/s].
 
     x' = c(th)c(psi)u - s(psi)v + s(th)c(psi)w; y' = c(th)s(psi)u + c(psi)v + s(th)s(psi)w;
     z' = -s(th)u + c(th)w; th' = q; psi' = r / c(th) (bounded within 5 deg of the vertical:
-    `heading_rate`). Valid for any theta on the circle. Floats, or numpy arrays with `xp=ARRAY`.
-    `trig`: `attitude_trig` of the state's theta and psi, if the caller has it already.
+    `heading_rate`). Valid for any theta on the circle.
     """
-    _, _, _, theta, psi, u, v, w, q, r = s
-    ct, st, cp, sp = attitude_trig(theta, psi, xp) if trig is None else trig
+    ct, st, cp, sp = trig
     return (ct * cp * u - sp * v + st * cp * w, ct * sp * u + cp * v + st * sp * w, -st * u + ct * w, q,
-            heading_rate(ct, r, xp))
+            heading_rate(ct, r))
+
+
+@compiled
+def kinematics(s) -> tuple[float, float, float, float, float]:
+    """Eq (1) (`ned_rates`) of the state `s` = (x, y, z, theta, psi, u, v, w, q, r): a
+    `VehicleState`, a tuple or an array row of 10 floats."""
+    return ned_rates(attitude_trig(s[3], s[4]), s[5], s[6], s[7], s[8], s[9])
+
+
+@compiled
+def _azimuth_elevation(dx: float, dy: float, dz: float) -> tuple[float, float]:
+    """Eqs (4) and (19) as `autopilot.kernel.geometry.azimuth_elevation` computes them (kept here
+    until that one is compiled, then `course_angles_batch` calls it instead)."""
+    return math.atan2(dy, dx), math.atan2(-dz, math.sqrt(dx * dx + dy * dy))
+
+
+@compiled
+def course_angles_batch(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eq (19) of the vehicles' velocities: for `states` of shape (N, 10), one state a row, the
+    course azimuth chi and elevation ups [rad] of eq (1)'s (x', y', z'), two arrays of shape (N,)."""
+    n = states.shape[0]
+    chi, ups = np.empty(n), np.empty(n)
+    for i in range(n):
+        x_dot, y_dot, z_dot, _, _ = kinematics(states[i])
+        chi[i], ups[i] = _azimuth_elevation(x_dot, y_dot, z_dot)
+    return chi, ups
