@@ -18,7 +18,6 @@ from plant.disturbance import Forcing, disturbance_forces
 from plant.environment import body_current
 
 State = tuple[float, float, float, float, float, float, float, float, float, float]
-Disturbance = tuple[float, float, float, float, float]
 NED = tuple[float, float, float]
 STILL_WATER: NED = (0.0, 0.0, 0.0)
 
