@@ -64,11 +64,12 @@ class Plant:
         self.step_size = step
         self.vehicles = vehicles
         self._forcing = self.forces.forcing() if vehicles is None else None
-        self._amplitudes = None if vehicles is None else _per_vehicle(self.forces.amplitudes, vehicles)
+        self._amplitudes = None if vehicles is None else _rows(self.forces.amplitudes, vehicles)
         self.state = initial
-        self.t0 = t0
-        self.t = t0
+        self.t0 = float(t0)
+        self.t = self.t0
         self.steps = 0
+        self._integrate((0.0, 0.0, 0.0), 0, _NO_CURRENT)  # loads the compiled code now, not in the first period
 
     @property
     def state(self) -> VehicleState:
@@ -81,8 +82,7 @@ class Plant:
             self._s = tuple(float(v) for v in value)
             self._state = VehicleState._make(self._s)
         else:
-            self._x = np.stack([np.broadcast_to(np.asarray(v, dtype=float), (self.vehicles,)) for v in value],
-                               axis=1)
+            self._x = _rows(value, self.vehicles)
             self._state = VehicleState(*self._x.T)
 
     @property
@@ -117,25 +117,27 @@ class Plant:
     def advance(self, wrench: Wrench, period: float) -> VehicleState:
         """Integrate over `period` [s] with `wrench` held; returns the new state."""
         n = self.substeps(period)
+        self.t = self._integrate(wrench, n, self._currents(n))
+        self.steps += n
+        return self._state
+
+    def _integrate(self, wrench: Wrench | tuple, n: int, currents: np.ndarray) -> float:
+        """n RK4 steps from the present state and clock (`plant.dynamics`): sets the state, returns
+        the time after them."""
         h = self.step_size
-        currents = self._currents(n)
         if self.vehicles is None:
             tau = (float(wrench[0]), float(wrench[1]), float(wrench[2]))
             self._s, t = advance_vehicle(self._s, self.t, self.t0, self.steps, h, n, tau, self._forcing, self._p,
                                          currents)
             self._state = VehicleState._make(self._s)
         else:
-            wrenches = np.stack([np.broadcast_to(np.asarray(w, dtype=float), (self.vehicles,)) for w in wrench],
-                                axis=1)
             profile = self.forces.profile
-            self._x, t = advance_batch(self._x, self.t, self.t0, self.steps, h, n, wrenches, profile.kind,
-                                       profile.parameters, self._amplitudes, self._p, currents)
+            self._x, t = advance_batch(self._x, self.t, self.t0, self.steps, h, n, _rows(wrench, self.vehicles),
+                                       profile.kind, profile.parameters, self._amplitudes, self._p, currents)
             self._state = VehicleState(*self._x.T)
-        self.steps += n
-        self.t = t
-        return self._state
+        return t
 
-
-def _per_vehicle(amplitudes: tuple, vehicles: int) -> np.ndarray:
-    """The 5 disturbance amplitudes (floats or arrays of N) as an (N, 5) array, a vehicle a row."""
-    return np.stack([np.broadcast_to(np.asarray(a, dtype=float), (vehicles,)) for a in amplitudes], axis=1)
+def _rows(columns: tuple, vehicles: int) -> np.ndarray:
+    """K values per vehicle (a state, a wrench, the disturbance amplitudes: each a float for all
+    or an array of N) as a new (N, K) array, a vehicle a row."""
+    return np.stack([np.broadcast_to(np.asarray(c, dtype=float), (vehicles,)) for c in columns], axis=1)
