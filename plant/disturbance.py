@@ -5,8 +5,8 @@ tau_Er = -0.2 m66 d(t) [N, N m], with the profile d(t) of eq (39) (a step on [t_
 line case) or d(t) = 1 + 0.1 sin(0.2 t) (the helix case). `scale` multiplies everything.
 
 Compiled code sees a profile as its `kind` and three `parameters` (`profile_value`) and the
-disturbance as a `Forcing` (kind, parameters, the 5 amplitudes), so the RK4 stages of a whole
-control period evaluate it without leaving compiled code.
+disturbance as its 5 `amplitudes`, so a whole control period is integrated without leaving
+compiled code (the profile's values at the stage times are shared by every vehicle of a batch).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ PAPER_COEFFICIENTS = (-0.2, 0.1, -0.1, 0.1, -0.2)
 #: the `kind` of each profile in compiled code
 STEP, SINE, NONE = 0, 1, 2
 
-Forcing = tuple[int, tuple[float, float, float], tuple[float, float, float, float, float]]
+Amplitudes = tuple[float, float, float, float, float]
 
 
 @compiled
@@ -40,10 +40,24 @@ def profile_value(kind: int, parameters: tuple[float, float, float], t: float) -
 
 
 @compiled
-def disturbance_forces(forcing: Forcing, t: float) -> tuple[float, float, float, float, float]:
-    """tau_E(t) = amplitudes * d(t) [N, N m] of a `Forcing` (kind, parameters, amplitudes)."""
-    kind, parameters, a = forcing
-    d = profile_value(kind, parameters, t)
+def profile_stages(kind: int, parameters: tuple[float, float, float], times: np.ndarray, h: float) -> np.ndarray:
+    """d at the three stage times t, t + h/2, t + h of the RK4 steps of h [s] starting at
+    times[:-1] (`plant.dynamics.substep_times`): an (n, 3) array, one step a row."""
+    n = times.shape[0] - 1
+    d = np.empty((n, 3))
+    for i in range(n):
+        t = times[i]
+        d[i, 0] = profile_value(kind, parameters, t)
+        d[i, 1] = profile_value(kind, parameters, t + 0.5 * h)
+        d[i, 2] = profile_value(kind, parameters, t + h)
+    return d
+
+
+@compiled
+def disturbance_forces(amplitudes: Amplitudes, d: float) -> tuple:
+    """tau_E = amplitudes * d [N, N m] for the profile's value d (amplitudes: 5 floats, or 5 arrays
+    of a batch's vehicles, then 5 arrays)."""
+    a = amplitudes
     return (a[0] * d, a[1] * d, a[2] * d, a[3] * d, a[4] * d)
 
 
@@ -118,11 +132,5 @@ class Disturbance:
         """scale * coefficient * mass of each component [N, N m] (floats, or arrays of the scales)."""
         return self._amplitudes  # type: ignore[attr-defined]
 
-    def forcing(self) -> Forcing:
-        """This disturbance as compiled code takes it (one scale for all: floats only)."""
-        return (self.profile.kind, self.profile.parameters, tuple(float(a) for a in self.amplitudes))  # type: ignore
-
     def __call__(self, t: float) -> tuple:
-        d = self.profile(t)
-        a = self.amplitudes
-        return (a[0] * d, a[1] * d, a[2] * d, a[3] * d, a[4] * d)
+        return disturbance_forces(self.amplitudes, self.profile(t))

@@ -4,8 +4,8 @@
 State order: (x, y, z, theta, psi, u, v, w, q, r) as `link.wire.VehicleState`; inside compiled
 code a state is a plain tuple of 10 floats, the vehicle its 12 `coefficients` (a `VehicleParams`
 is accepted too, slower to pass). `advance_vehicle` integrates one vehicle over a control period
-in one call; `advance_batch` is a compiled loop over N vehicles calling the very same function,
-so each vehicle of a batch is bit-identical to that vehicle alone.
+in one call; `advance_batch` is a compiled loop over N vehicles calling the very same function
+(`_integrate`), so each vehicle of a batch is bit-identical to that vehicle alone.
 """
 
 from __future__ import annotations
@@ -14,10 +14,11 @@ import numpy as np
 
 from autopilot.kernel.compiled import compiled
 from autopilot.kernel.vehicle import Coefficients, attitude_trig, ned_rates
-from plant.disturbance import Forcing, disturbance_forces
+from plant.disturbance import Amplitudes, disturbance_forces, profile_stages
 from plant.environment import body_current
 
 State = tuple[float, float, float, float, float, float, float, float, float, float]
+Disturbance = tuple[float, float, float, float, float]
 NED = tuple[float, float, float]
 STILL_WATER: NED = (0.0, 0.0, 0.0)
 
@@ -96,19 +97,17 @@ def shift_body_speeds(s: State, current: NED, sign: float) -> State:
 
 
 @compiled
-def rk4_step(s, t: float, h: float, tau, forcing: Forcing, p,
+def rk4_step(s, h: float, tau, forces: tuple[Disturbance, Disturbance, Disturbance], p,
              currents: tuple[NED, NED, NED], moving: bool) -> State:
     """One classical Runge-Kutta step of length h [s] from time t, with the control held
-    constant (zero-order hold) and the disturbance `forcing` (`plant.disturbance`) evaluated at
-    t, t + h/2 and t + h.
+    constant (zero-order hold); `forces` are the disturbance tau_E (`plant.disturbance`) at the
+    stage times t, t + h/2 and t + h.
 
     `s` and the result hold ground-relative speeds. In `moving` water, `currents` are v_c [m/s, NED]
     at the same three stage times, and the step integrates eq (2) in the water-relative speeds
     nu_r = nu - R^T v_c (converted at t and back at t + h); in still water they are zero."""
     half = 0.5 * h
-    d0 = disturbance_forces(forcing, t)
-    dm = disturbance_forces(forcing, t + half)
-    d1 = disturbance_forces(forcing, t + h)
+    d0, dm, d1 = forces
     c0, cm, c1 = currents
     x = as_state(s)
     if moving:
@@ -140,19 +139,32 @@ def _stage_currents(currents: np.ndarray, i: int) -> tuple[NED, NED, NED]:
 
 
 @compiled
-def advance_vehicle(s, t: float, t0: float, steps: int, h: float, n: int, tau, forcing: Forcing,
-                    p: Coefficients, currents: np.ndarray) -> tuple[State, float]:
-    """n `rk4_step`s of h [s] from time t, the k-th step since t0 (`substep_times`), the control
-    `tau` held; returns the state and the time after them. `currents` (n, 3, 3): v_c at each
-    step's three stage times, or no rows in still water."""
+def _integrate(s, h: float, tau, amplitudes: Amplitudes, profile: np.ndarray, p: Coefficients,
+               currents: np.ndarray) -> State:
+    """One `rk4_step` of h [s] per row of `profile` (n, 3), the disturbance profile d at each step's
+    stage times (`plant.disturbance.profile_stages`), the control `tau` held. `currents` (n, 3, 3):
+    v_c at the same stage times, or no rows in still water."""
     moving = currents.shape[0] > 0
-    times = substep_times(t, t0, steps, h, n)
-    x = as_state(s)
     still = (STILL_WATER, STILL_WATER, STILL_WATER)
-    for i in range(n):
-        stages = _stage_currents(currents, i) if moving else still
-        x = rk4_step(x, times[i], h, tau, forcing, p, stages, moving)
-    return x, times[n]
+    x = as_state(s)
+    for i in range(profile.shape[0]):
+        d = profile[i]
+        forces = (disturbance_forces(amplitudes, d[0]), disturbance_forces(amplitudes, d[1]),
+                  disturbance_forces(amplitudes, d[2]))
+        x = rk4_step(x, h, tau, forces, p, _stage_currents(currents, i) if moving else still, moving)
+    return x
+
+
+@compiled
+def advance_vehicle(s, t: float, t0: float, steps: int, h: float, n: int, tau, kind: int,
+                    parameters: tuple[float, float, float], amplitudes: Amplitudes, p: Coefficients,
+                    currents: np.ndarray) -> tuple[State, float]:
+    """n RK4 steps of h [s] from time t, the k-th step since t0 (`substep_times`), the control
+    `tau` held, the disturbance profile (kind, parameters) and its amplitudes (`plant.disturbance`);
+    returns the state and the time after them. `currents`: as `_integrate` takes them."""
+    times = substep_times(t, t0, steps, h, n)
+    profile = profile_stages(kind, parameters, times, h)
+    return _integrate(s, h, tau, amplitudes, profile, p, currents), times[n]
 
 
 @compiled
@@ -160,14 +172,15 @@ def advance_batch(states: np.ndarray, t: float, t0: float, steps: int, h: float,
                   wrenches: np.ndarray, kind: int, parameters: tuple[float, float, float],
                   amplitudes: np.ndarray, p: Coefficients, currents: np.ndarray) -> tuple[np.ndarray, float]:
     """`advance_vehicle` for each row of `states` (N, 10) with its own row of `wrenches` (N, 3)
-    and of disturbance `amplitudes` (N, 5): a new (N, 10) array and the time after the n steps."""
+    and of disturbance `amplitudes` (N, 5), the clock and the profile's values computed once for
+    all: a new (N, 10) array and the time after the n steps."""
+    times = substep_times(t, t0, steps, h, n)
+    profile = profile_stages(kind, parameters, times, h)
     out = np.empty_like(states)
-    t_end = t
     for i in range(states.shape[0]):
         a = amplitudes[i]
-        forcing = (kind, parameters, (a[0], a[1], a[2], a[3], a[4]))
         tau = (wrenches[i, 0], wrenches[i, 1], wrenches[i, 2])
-        new, t_end = advance_vehicle(states[i], t, t0, steps, h, n, tau, forcing, p, currents)
+        new = _integrate(states[i], h, tau, (a[0], a[1], a[2], a[3], a[4]), profile, p, currents)
         for j in range(10):
             out[i, j] = new[j]
-    return out, t_end
+    return out, times[n]

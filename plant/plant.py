@@ -63,8 +63,10 @@ class Plant:
             self.disturbance = self.forces
         self.step_size = step
         self.vehicles = vehicles
-        self._forcing = self.forces.forcing() if vehicles is None else None
-        self._amplitudes = None if vehicles is None else _rows(self.forces.amplitudes, vehicles)
+        # the disturbance as compiled code takes it: profile kind, parameters, amplitudes (5 floats, or (N, 5))
+        self._kind, self._parameters = self.forces.profile.kind, self.forces.profile.parameters
+        self._amplitudes = (tuple(float(a) for a in self.forces.amplitudes) if vehicles is None
+                            else _rows(self.forces.amplitudes, vehicles))
         self.state = initial
         self.t0 = float(t0)
         self.t = self.t0
@@ -127,13 +129,12 @@ class Plant:
         h = self.step_size
         if self.vehicles is None:
             tau = (float(wrench[0]), float(wrench[1]), float(wrench[2]))
-            self._s, t = advance_vehicle(self._s, self.t, self.t0, self.steps, h, n, tau, self._forcing, self._p,
-                                         currents)
+            self._s, t = advance_vehicle(self._s, self.t, self.t0, self.steps, h, n, tau, self._kind,
+                                         self._parameters, self._amplitudes, self._p, currents)
             self._state = VehicleState._make(self._s)
         else:
-            profile = self.forces.profile
             self._x, t = advance_batch(self._x, self.t, self.t0, self.steps, h, n, _rows(wrench, self.vehicles),
-                                       profile.kind, profile.parameters, self._amplitudes, self._p, currents)
+                                       self._kind, self._parameters, self._amplitudes, self._p, currents)
             self._state = VehicleState(*self._x.T)
         return t
 

@@ -8,20 +8,25 @@ from hypothesis import strategies as st
 from autopilot.kernel.geometry import azimuth_elevation
 from autopilot.kernel.vehicle import TABLE7, coefficients, course_angles_batch, kinematics
 from link.wire import VehicleState, Wrench
-from plant.disturbance import Disturbance, NoProfile, SineProfile, StepProfile
+from plant.disturbance import Disturbance, SineProfile, StepProfile
 from plant.dynamics import STILL_WATER, rk4_step, state_derivative
 from plant.plant import Plant
 
 CALM = (0.0, 0.0, 0.0, 0.0, 0.0)
-NO_FORCING = Disturbance(TABLE7, NoProfile()).forcing()
+NO_FORCES = (CALM, CALM, CALM)
 STILL = (STILL_WATER, STILL_WATER, STILL_WATER)
+
+
+def stage_forces(disturbance, t, h):
+    """tau_E at the stage times of an RK4 step of h from t."""
+    return (disturbance(t), disturbance(t + 0.5 * h), disturbance(t + h))
 
 
 def test_surge_decays_exponentially_with_d11_over_m11():
     s = VehicleState(0, 0, 0, 0, 0, 3.0, 0, 0, 0, 0)
     t = 0.0
     for _ in range(1000):
-        s = rk4_step(s, t, 0.01, Wrench(0, 0, 0), NO_FORCING, coefficients(TABLE7), STILL, False)
+        s = rk4_step(s, 0.01, Wrench(0, 0, 0), NO_FORCES, coefficients(TABLE7), STILL, False)
         t += 0.01
     s = VehicleState(*s)
     assert s.u == pytest.approx(3.0 * math.exp(-TABLE7.d11 / TABLE7.m11 * 10.0), rel=1e-9)
@@ -64,13 +69,11 @@ def test_a_control_period_is_rk4_steps_from_the_plants_clock_with_the_disturbanc
     plant = Plant(start, profile=dist.profile)
     s, t = start, 0.0
     for _ in range(2):
-        s = rk4_step(s, t, 0.01, (80.0, 5.0, 10.0), dist.forcing(), coefficients(TABLE7), STILL, False)
+        s = rk4_step(s, 0.01, (80.0, 5.0, 10.0), stage_forces(dist, t, 0.01), coefficients(TABLE7), STILL, False)
         t += 0.01
     assert tuple(plant.advance(Wrench(80.0, 5.0, 10.0), 0.02)) == s
     assert plant.t == 0.02 and plant.steps == 2
-    calm = rk4_step(start, 0.01, 0.01, (80.0, 5.0, 10.0), NO_FORCING, coefficients(TABLE7), STILL, False)
-    assert rk4_step(start, 0.01, 0.01, (80.0, 5.0, 10.0), dist.forcing(), coefficients(TABLE7), STILL,
-                    False) != calm                         # its first stage, at 0.01 s, is disturbed
+    assert stage_forces(dist, 0.01, 0.01)[2] == CALM != stage_forces(dist, 0.01, 0.01)[1]
 
 
 def test_state_derivative_takes_the_vehicle_as_its_coefficients_or_as_the_table():
