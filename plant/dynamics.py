@@ -10,21 +10,28 @@ in one call; `advance_batch` is a compiled loop over N vehicles calling the very
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from autopilot.kernel.compiled import compiled
-from autopilot.kernel.vehicle import Coefficients, attitude_trig, ned_rates
+from autopilot.kernel.vehicle import Coefficients, VehicleParams, attitude_trig, ned_rates
 from plant.disturbance import Amplitudes, disturbance_forces, profile_stages
 from plant.environment import body_current
 
 State = tuple[float, float, float, float, float, float, float, float, float, float]
 Disturbance = tuple[float, float, float, float, float]
 NED = tuple[float, float, float]
+#: what the compiled functions accept as a state: a VehicleState, a tuple or an array row of 10 floats
+StateLike = Sequence[float] | np.ndarray
+Control = tuple[float, float, float]   # (tau_u, tau_q, tau_r), a Wrench or a plain tuple
+Model = Coefficients | VehicleParams
 STILL_WATER: NED = (0.0, 0.0, 0.0)
 
 
 @compiled
-def state_derivative(s, tau, tau_e, p, current=STILL_WATER) -> State:
+def state_derivative(s: StateLike, tau: Control, tau_e: Disturbance, p: Model,
+                     current: NED = STILL_WATER) -> State:
     """Eqs (1)-(2): d/dt of the state `s` under control `tau` = (tau_u, tau_q, tau_r) [N, N m]
     and environmental disturbance `tau_e` = (tau_Eu, tau_Ev, tau_Ew, tau_Eq, tau_Er); `p` the
     vehicle's coefficients (`autopilot.kernel.vehicle.coefficients`).
@@ -61,7 +68,7 @@ def state_derivative(s, tau, tau_e, p, current=STILL_WATER) -> State:
 
 
 @compiled
-def as_state(s) -> State:
+def as_state(s: StateLike) -> State:
     """The 10 values of `s` (a VehicleState, a tuple or an array row) as a plain tuple of floats."""
     return (float(s[0]), float(s[1]), float(s[2]), float(s[3]), float(s[4]),
             float(s[5]), float(s[6]), float(s[7]), float(s[8]), float(s[9]))
@@ -97,7 +104,7 @@ def shift_body_speeds(s: State, current: NED, sign: float) -> State:
 
 
 @compiled
-def rk4_step(s, h: float, tau, forces: tuple[Disturbance, Disturbance, Disturbance], p,
+def rk4_step(s: StateLike, h: float, tau: Control, forces: tuple[Disturbance, Disturbance, Disturbance], p: Model,
              currents: tuple[NED, NED, NED], moving: bool) -> State:
     """One classical Runge-Kutta step of length h [s] from time t, with the control held
     constant (zero-order hold); `forces` are the disturbance tau_E (`plant.disturbance`) at the
@@ -139,7 +146,7 @@ def _stage_currents(currents: np.ndarray, i: int) -> tuple[NED, NED, NED]:
 
 
 @compiled
-def _integrate(s, h: float, tau, amplitudes: Amplitudes, profile: np.ndarray, p: Coefficients,
+def _integrate(s: StateLike, h: float, tau: Control, amplitudes: Amplitudes, profile: np.ndarray, p: Coefficients,
                currents: np.ndarray) -> State:
     """One `rk4_step` of h [s] per row of `profile` (n, 3), the disturbance profile d at each step's
     stage times (`plant.disturbance.profile_stages`), the control `tau` held. `currents` (n, 3, 3):
@@ -156,7 +163,7 @@ def _integrate(s, h: float, tau, amplitudes: Amplitudes, profile: np.ndarray, p:
 
 
 @compiled
-def advance_vehicle(s, t: float, t0: float, steps: int, h: float, n: int, tau, kind: int,
+def advance_vehicle(s: StateLike, t: float, t0: float, steps: int, h: float, n: int, tau: Control, kind: int,
                     parameters: tuple[float, float, float], amplitudes: Amplitudes, p: Coefficients,
                     currents: np.ndarray) -> tuple[State, float]:
     """n RK4 steps of h [s] from time t, the k-th step since t0 (`substep_times`), the control

@@ -13,6 +13,7 @@ floats. A batch is a compiled loop over the vehicles calling the very same funct
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -100,7 +101,7 @@ def ned_rates(trig: tuple[float, float, float, float], u: float, v: float, w: fl
 
 
 @compiled
-def kinematics(s) -> tuple[float, float, float, float, float]:
+def kinematics(s: Sequence[float] | np.ndarray) -> tuple[float, float, float, float, float]:
     """Eq (1) (`ned_rates`) of the state `s` = (x, y, z, theta, psi, u, v, w, q, r): a
     `VehicleState`, a tuple or an array row of 10 floats."""
     return ned_rates(attitude_trig(s[3], s[4]), s[5], s[6], s[7], s[8], s[9])
