@@ -36,7 +36,7 @@ Python side: the path (the virtual target's position and hand-overs), missed sam
 from __future__ import annotations
 
 import math
-from dataclasses import astuple, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from enum import IntEnum
 from typing import NamedTuple
 
@@ -47,7 +47,7 @@ from autopilot.guidance import Guidance, guidance_values
 from autopilot.kernel.compiled import compiled
 from autopilot.kernel.geometry import wrap_angle
 from autopilot.kernel.limits import saturate_float
-from autopilot.kernel.vehicle import TABLE7, VehicleParams
+from autopilot.kernel.vehicle import TABLE7, VehicleParams, coefficients
 from autopilot.params import Gains
 from autopilot.path import PathSequence, clamp_to_domain_start
 from link.wire import ZERO_WRENCH, VehicleState, Wrench
@@ -60,7 +60,7 @@ _new_tuple = tuple.__new__  # _new_tuple(ControlOutput, fields) is ControlOutput
 #: The order of the gains vector `control_law` unpacks: every field of `Gains`.
 GAIN_ORDER = tuple(f.name for f in fields(Gains))
 #: The order of the model vector: every field of `VehicleParams` (Table 7).
-MODEL_ORDER = tuple(f.name for f in fields(VehicleParams))
+MODEL_ORDER = VehicleParams._fields
 #: Where each gain and model coefficient sits in its vector (`gains[GAIN.k_theta]` in compiled code).
 GAIN = IntEnum("GAIN", {name: i for i, name in enumerate(GAIN_ORDER)})
 MODEL = IntEnum("MODEL", {name: i for i, name in enumerate(MODEL_ORDER)})
@@ -68,7 +68,7 @@ MODEL = IntEnum("MODEL", {name: i for i, name in enumerate(MODEL_ORDER)})
 
 def model_vector(model: VehicleParams) -> np.ndarray:
     """The Table 7 coefficients of `model` as a float vector in MODEL_ORDER."""
-    return np.array(astuple(model), dtype=float)
+    return np.array(coefficients(model))
 
 
 @compiled

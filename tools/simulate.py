@@ -19,9 +19,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from autopilot.control import SINGLE_INPUT, Controller, ControlOutput
-from autopilot.kernel.elementwise import ARRAY
-from autopilot.kernel.geometry import azimuth_elevation, wrap_angle
-from autopilot.kernel.vehicle import TABLE7, VehicleParams, kinematics
+from autopilot.kernel.geometry import wrap_angle
+from autopilot.kernel.vehicle import TABLE7, VehicleParams, course_angles_batch
 from autopilot.params import Gains
 from autopilot.record import COLUMNS, step_row
 from link.wire import VehicleState, Wrench, float32_round
@@ -90,7 +89,7 @@ class _PathSignals:
 
     def add(self, k: int, t: float, sample: VehicleState, out: ControlOutput) -> None:
         g, s = out.guidance, self.signals
-        chi, ups = azimuth_elevation(*kinematics(sample, ARRAY)[:3])             # eq (19)
+        chi, ups = course_angles_batch(np.stack(sample, axis=1))                           # eq (19)
         s["off_track"][k] = np.sqrt(g.x_e * g.x_e + g.y_e * g.y_e + g.z_e * g.z_e)
         s["ups"][k] = ups
         s["ups_p"][k] = g.ups_p

@@ -19,6 +19,7 @@ from typing import NamedTuple
 import numpy as np
 
 from autopilot.kernel.compiled import compiled
+from autopilot.kernel.geometry import azimuth_elevation
 
 
 class VehicleParams(NamedTuple):
@@ -108,13 +109,6 @@ def kinematics(s: Sequence[float] | np.ndarray) -> tuple[float, float, float, fl
 
 
 @compiled
-def _azimuth_elevation(dx: float, dy: float, dz: float) -> tuple[float, float]:
-    """Eqs (4) and (19) as `autopilot.kernel.geometry.azimuth_elevation` computes them (kept here
-    until that one is compiled, then `course_angles_batch` calls it instead)."""
-    return math.atan2(dy, dx), math.atan2(-dz, math.sqrt(dx * dx + dy * dy))
-
-
-@compiled
 def course_angles_batch(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Eq (19) of the vehicles' velocities: for `states` of shape (N, 10), one state a row, the
     course azimuth chi and elevation ups [rad] of eq (1)'s (x', y', z'), two arrays of shape (N,)."""
@@ -122,5 +116,5 @@ def course_angles_batch(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     chi, ups = np.empty(n), np.empty(n)
     for i in range(n):
         x_dot, y_dot, z_dot, _, _ = kinematics(states[i])
-        chi[i], ups[i] = _azimuth_elevation(x_dot, y_dot, z_dot)
+        chi[i], ups[i] = azimuth_elevation(x_dot, y_dot, z_dot)
     return chi, ups
