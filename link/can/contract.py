@@ -34,7 +34,10 @@ signal (ranges, units, BRS) is looked up once per message (:func:`signal_limits`
 encoded by cantools without its own ``strict`` re-check when every signal of the message has a
 DBC range, since this module has then checked every value against it already (finite, inside
 the range, ints as ints); it was half of the encoding time. The FD snapshots' signals all have
-scale 1 and offset 0, so cantools' scaling step (identity for them) is skipped as well.
+scale 1 and offset 0, so cantools' scaling step (identity for them) is skipped as well, and a
+checked snapshot whose message is whole bytes (the FD ones) is packed by one ``struct`` call of the
+layout read from the DBC (:func:`frame_layout`, :mod:`link.can.layout`: the same bytes, a fraction
+of cantools' time), which the decoder unpacks the same way.
 
 Enums: :class:`ActuatorFlags`, :class:`NodeId`, :class:`NodeMode`, :class:`Fault` and
 :class:`LockstepCommand` are built from the VAL_ tables of their signals (a member per label,
@@ -56,6 +59,8 @@ import can
 import cantools
 from cantools.database.can import Database
 from cantools.database.can import Message as DbcMessage
+
+from link.can.layout import StructLayout, struct_layout
 
 CanProfile = Literal["fd", "classic"]
 """A CAN profile of the contract (not a disturbance profile, `plant.disturbance`)."""
@@ -101,6 +106,12 @@ def database() -> Database:
 def dbc_message(name: str) -> DbcMessage:
     """The DBC message called ``name`` (KeyError if there is none)."""
     return database().get_message_by_name(name)
+
+
+@functools.cache
+def frame_layout(name: str) -> StructLayout | None:
+    """The ``struct`` layout of DBC message ``name`` (:mod:`link.can.layout`; None: cantools packs it)."""
+    return struct_layout(dbc_message(name))
 
 
 def frame_id(name: str) -> int:
@@ -303,7 +314,11 @@ def _to_can(message: DbcMessage, signals: Mapping[str, float | int], checked: bo
     own strict check is then skipped for a message whose signals are all bounded)."""
     fast = checked and _fully_bounded(message.name)
     scaling = not (fast and _identity_scaling(message.name))  # ints are ints already (checked)
-    data = message.encode(dict(signals), scaling=scaling, padding=False, strict=not fast)
+    layout = frame_layout(message.name) if fast else None
+    if layout is not None:  # the same bytes as cantools (tests/test_can_layout.py), one struct call
+        data = layout.pack(signals)  # type: ignore[arg-type]
+    else:
+        data = message.encode(dict(signals), scaling=scaling, padding=False, strict=not fast)
     return can.Message(
         arbitration_id=message.frame_id,
         is_extended_id=message.is_extended_frame,

@@ -1,22 +1,28 @@
 """Decode the frames of the CAN contract (``link/can/auv.dbc``, :mod:`link.can.contract`): never raises.
 
 A :class:`Decoder` serves one receiver of one CAN profile. It checks each frame against the DBC (id,
-FD flag, length), decodes it with cantools, rejects non-finite values and values outside the DBC
-ranges, and reassembles the classic profile's parts of one snapshot: only parts with the same counter
-are combined; a part of another counter (or a repeated part) drops the pending snapshot. Every
-rejection is counted by reason (:data:`REJECT_REASONS`).
+FD flag, length), decodes it (one ``struct`` call for a message whose layout the DBC gives as whole
+bytes, :func:`link.can.contract.frame_layout`; cantools for the others), rejects non-finite values
+and values outside the DBC ranges, and reassembles the classic profile's parts of one snapshot: only
+parts with the same counter are combined; a part of another counter (or a repeated part) drops the
+pending snapshot. Every rejection is counted by reason (:data:`REJECT_REASONS`). An FD snapshot
+whose values are all inside their ranges goes from the unpacked values straight to its frame
+(issue 15: the lockstep chain decodes two of them per step).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+import struct
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from operator import itemgetter
 
 import can
 from cantools.database.can import Message as DbcMessage
 
 from link.can.contract import (
+    ACTUATOR_FIELDS,
     ACTUATOR_MESSAGE,
     CLASSIC_COUNTER_LO_BITS,
     DEFAULT_CAN_PROFILE,
@@ -34,6 +40,7 @@ from link.can.contract import (
     classic_parts,
     dbc_message,
     frame_id,
+    frame_layout,
     signal_limits,
 )
 
@@ -87,6 +94,8 @@ class Decoder:
         own = {ACTUATOR_MESSAGE[profile], STATE_MESSAGE[profile], LOCKSTEP_MESSAGE}
         own.update(STATUS_MESSAGE.values())
         self._own = {(m.frame_id, m.is_extended_frame): m for m in map(dbc_message, sorted(own))}
+        self._multiplexed = frozenset(m.name for m in self._own.values() if m.is_multiplexed())
+        self._fast = {m.name: fast for m in self._own.values() if (fast := _fast_snapshot(m.name)) is not None}
         self._foreign = {
             frame_id(ACTUATOR_MESSAGE[other]),
             frame_id(STATE_MESSAGE[other]),
@@ -119,18 +128,23 @@ class Decoder:
 
     def _decode(self, msg: can.Message) -> Frame | None:
         message = self._lookup(msg)
-        signals = self._signals(message, msg)
-        if message.is_multiplexed():
+        fast = self._fast.get(message.name)
+        if fast is not None:
+            values = fast.packer.unpack(msg.data)
+            if all(low <= v <= high for v, low, high in zip(values, fast.lows, fast.highs)):  # NaN: False
+                return fast.build(values)
+        signals = self._signals(message, msg)  # the full checks, and the reason of a rejection
+        if message.name in self._multiplexed:
             return self._add_part(message, signals)
         return _build_frame(message.name, signals)
 
     def _lookup(self, msg: can.Message) -> DbcMessage:
         """The DBC message for ``msg`` after the frame-level checks."""
-        ident = f"id 0x{msg.arbitration_id:X}"
         if msg.is_error_frame or msg.is_remote_frame:
-            raise _Rejected("not_data_frame", f"{ident}: remote or error frame")
+            raise _Rejected("not_data_frame", f"id 0x{msg.arbitration_id:X}: remote or error frame")
         message = self._own.get((msg.arbitration_id, bool(msg.is_extended_id)))
         if message is None:
+            ident = f"id 0x{msg.arbitration_id:X}"
             if msg.arbitration_id in self._foreign and not msg.is_extended_id:
                 raise _Rejected("wrong_profile", f"{ident}: frame of the other profile (not {self.profile})")
             kind = "29-bit" if msg.is_extended_id else "11-bit"
@@ -147,20 +161,25 @@ class Decoder:
 
     @staticmethod
     def _signals(message: DbcMessage, msg: can.Message) -> dict[str, float | int]:
-        """Decoded physical values, checked finite and inside the DBC ranges."""
-        try:
-            decoded = message.decode(bytes(msg.data), decode_choices=False, scaling=True)
-        except Exception as exc:  # cantools raises several types for bad payloads
-            raise _Rejected("decode_error", f"{message.name}: {exc}") from None
-        assert isinstance(decoded, dict)
+        """Decoded physical values, checked finite and inside the DBC ranges. A message whose
+        layout is whole bytes (``frame_layout``: the FD snapshots, the status frames) is
+        unpacked by one ``struct`` call, to the values cantools decodes (tests/test_can_layout.py)."""
+        layout = frame_layout(message.name)
+        if layout is not None:  # the length was checked: every payload of it unpacks
+            decoded = layout.unpack(msg.data)
+        else:
+            try:
+                decoded = message.decode(bytes(msg.data), decode_choices=False, scaling=True).items()  # type: ignore[union-attr]
+            except Exception as exc:  # cantools raises several types for bad payloads
+                raise _Rejected("decode_error", f"{message.name}: {exc}") from None
         signals: dict[str, float | int] = {}
         limits = signal_limits(message.name)
-        for name, value in decoded.items():
+        for name, value in decoded:
             number = float(value)  # type: ignore[arg-type]
-            if not math.isfinite(number):
-                raise _Rejected("non_finite", f"{message.name}.{name} is {number}")
             lim = limits[name]
             low, high = lim.low, lim.high
+            if not math.isfinite(number):
+                raise _Rejected("non_finite", f"{message.name}.{name} is {number}")
             if (low is not None and number < low) or (high is not None and number > high):
                 raise _Rejected(
                     "out_of_range",
@@ -198,6 +217,42 @@ class Decoder:
             merged.update(payload)
         merged["counter"] = (int(merged["counter_hi"]) << CLASSIC_COUNTER_LO_BITS) | low
         return _build_frame(message.name, merged)
+
+
+@dataclass(frozen=True)
+class _FastSnapshot:
+    """An FD snapshot message decoded straight from its ``struct`` layout (``frame_layout``):
+    the unpacked values (ints for the integer signals, floats for the float ones, as cantools
+    decodes them), their DBC ranges in the same order, and ``build``, which makes the frame of
+    values that are all inside them (anything else takes the full checks of ``_signals``)."""
+
+    packer: struct.Struct
+    lows: tuple[float, ...]
+    highs: tuple[float, ...]
+    build: Callable[[tuple], Frame]
+
+
+def _fast_snapshot(name: str) -> _FastSnapshot | None:
+    """The :class:`_FastSnapshot` of snapshot message ``name``; None for other messages and for
+    one with no ``struct`` layout or an unbounded signal."""
+    layout = frame_layout(name)
+    if layout is None or name not in (*ACTUATOR_MESSAGE.values(), *STATE_MESSAGE.values()):
+        return None
+    limits = [signal_limits(name)[n] for n in layout.names]
+    if any(lim.low is None or lim.high is None for lim in limits):
+        return None
+    index = layout.names.index
+    if name in ACTUATOR_MESSAGE.values():
+        fields = itemgetter(*map(index, ("counter", "t", *ACTUATOR_FIELDS, "flags")))
+
+        def build(values: tuple) -> Frame:
+            return ActuatorFrame(*fields(values))
+    else:
+        head, body = itemgetter(index("counter"), index("t")), itemgetter(*map(index, STATE_FIELDS))
+
+        def build(values: tuple) -> Frame:
+            return StateFrame(*head(values), body(values))
+    return _FastSnapshot(layout.packer, tuple(lim.low for lim in limits), tuple(lim.high for lim in limits), build)
 
 
 def _build_frame(name: str, s: Mapping[str, float | int]) -> Frame:
