@@ -8,6 +8,8 @@ import socket
 import threading
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from link.can.bus import open_bus
 from link.can.contract import encode_state
@@ -136,3 +138,39 @@ def test_frames_that_arrived_together_are_read_with_one_socket_read() -> None:
     finally:
         near.close()
         far.close()
+
+
+class _OneMessage:
+    """A websocket that has one message to read (python-can-remote's ``recv`` asks no more)."""
+
+    protocol = "can.binary+json.v1"
+
+    def __init__(self, data: bytearray) -> None:
+        self.data = data
+
+    def wait(self, timeout: float | None = None) -> bool:
+        return True
+
+    def read(self) -> bytearray:
+        return bytearray(self.data)
+
+
+@settings(max_examples=300, deadline=None)
+@given(stamp=st.floats(allow_nan=False), sent=st.floats(allow_nan=False), ident=st.integers(0, 2**32 - 1),
+       dlc=st.integers(0, 255), flags=st.integers(0, 255), data=st.binary(max_size=70))
+def test_the_hub_relays_a_clients_bytes_as_the_frame_of_the_message_python_can_remote_decodes(
+        stamp: float, sent: float, ident: int, dlc: int, flags: int, data: bytes) -> None:
+    """The hub relays what a client sent without decoding it (``relayed_ws_frame``): the bytes are
+    those of the frame it built of python-can-remote's decoded ``can.Message`` (``binary_ws_frame``),
+    and ``message_of`` is that message."""
+    from can_remote.protocol import BINARY_MESSAGE_TYPE, BINARY_MSG_STRUCT, RemoteProtocolBase
+
+    from link.can.websocket import binary_ws_frame, message_of, relayed_ws_frame
+
+    payload = bytearray((BINARY_MESSAGE_TYPE,)) + BINARY_MSG_STRUCT.pack(sent, ident, dlc, flags) + data
+    theirs = RemoteProtocolBase(_OneMessage(payload)).recv()
+    mine = message_of(payload)
+    assert (mine.timestamp, mine.arbitration_id, mine.dlc, bytes(mine.data)) == (
+        theirs.timestamp, theirs.arbitration_id, theirs.dlc, bytes(theirs.data))
+    assert mine.equals(theirs, timestamp_delta=None)
+    assert relayed_ws_frame(bytearray(payload), stamp) == binary_ws_frame(theirs, stamp)

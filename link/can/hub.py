@@ -47,8 +47,11 @@ client that reads slowly or not at all) does the rest go through that client's q
 thread, after which everything for that client does until the queue is empty again (order kept),
 and the 2 s hang-up applies as before. Periodic tasks still run on the client's ``virtual`` bus
 and reach the others through their queues. The server side unmasks a client's frame in one
-integer operation instead of python-can-remote's byte loop (``link.can.websocket.HubWebSocket``); the bytes
-relayed are the same.
+integer operation instead of python-can-remote's byte loop (``link.can.websocket.HubWebSocket``),
+reads it without a ``select`` first, and relays a binary CAN message as the bytes it came in, its
+timestamp restamped (``link.can.websocket.relayed_ws_frame``), instead of decoding it into a
+``can.Message`` and building the frame again (issue 15: the hub relays two frames per lockstep
+step, both on the chain); the bytes relayed are the same.
 
 Stopping: python-can-remote's server has no "close all clients" call. ``Hub.stop`` stops the
 accept loop, closes the listening socket (so the port can be reused at once), sends every
@@ -60,6 +63,7 @@ per-client threads (woken by one frame on the hub's channel), which then shut th
 from __future__ import annotations
 
 import ipaddress
+import json
 import logging
 import queue
 import socket
@@ -73,10 +77,11 @@ from urllib.parse import urlsplit
 
 import can
 from can_remote import RemoteServer
+from can_remote.protocol import BINARY_MESSAGE_TYPE, BINARY_MSG_STRUCT, NoTypeError, RemoteError
 from can_remote.server import ClientRequestHandler, RemoteServerProtocol
 from can_remote.websocket import WebSocket, WebsocketClosed, get_accept_key
 
-from link.can.websocket import binary_ws_frame, hub_websocket
+from link.can.websocket import binary_ws_frame, hub_websocket, message_of, relayed_ws_frame
 
 HUB_HOST = "127.0.0.1"
 """The only address the hub binds."""
@@ -192,7 +197,9 @@ class _HubProtocol(RemoteServerProtocol):
                 break
             if event is None:
                 continue
-            if isinstance(event, can.Message):
+            if isinstance(event, bytearray):
+                self._relay_raw(event)
+            elif isinstance(event, can.Message):  # from a client of the JSON subprotocol
                 self._relay_to_peers(event)
             elif event["type"] == "periodic_start":
                 msg = can.Message(**event["payload"]["msg"])
@@ -203,6 +210,53 @@ class _HubProtocol(RemoteServerProtocol):
                         msg, event["payload"]["period"], event["payload"].get("duration"))
             elif event["type"] == "periodic_stop":
                 self._send_tasks.pop(event["payload"]).stop()
+
+    def recv(self, timeout: float | None = None):
+        """python-can-remote 0.3.0's ``recv`` (an event, a ``can.Message``, None), except that a
+        binary CAN message comes back as the bytes it came in (a bytearray, relayed as it is by
+        :meth:`_relay_raw`), and that without a timeout the socket is read at once, with no
+        ``select`` before it (a read that blocks ends as the select would: data, or the socket
+        closed or shut down)."""
+        try:
+            if timeout is not None and not self._ws.wait(timeout):
+                return None
+            data = self._ws.read()
+            if isinstance(data, bytearray):
+                if data[0] != BINARY_MESSAGE_TYPE:
+                    return None
+                BINARY_MSG_STRUCT.unpack_from(data, 1)  # a short header raises, as python-can-remote's does
+                return data
+            event = json.loads(data)
+            if not isinstance(event, dict):
+                raise TypeError("Message is not a dictionary")
+            if "type" not in event:
+                raise NoTypeError("Message must contain a 'type' key")
+            if event["type"] == "error":
+                raise RemoteError(event["payload"])
+            if event["type"] == "message":
+                return can.Message(**event["payload"])
+        except (NoTypeError, TypeError, KeyError) as exc:
+            _log.warning("An error occurred: %s", exc)
+            self.send_error(exc)
+            return None
+        return event
+
+    def _relay_raw(self, payload: bytearray) -> None:
+        """A client's binary CAN message to every other client: the frame that
+        :meth:`_relay_to_peers` builds of its ``can.Message``, made from its bytes
+        (``link.can.websocket.relayed_ws_frame``), the message decoded only for a client of the
+        JSON subprotocol."""
+        timestamp = time.time()  # as the virtual bus stamps what it carries
+        frame: bytes | None = None
+        for peer in list(self.peers):
+            if peer is self or not peer.running:
+                continue
+            if peer._use_binary:
+                frame = frame or relayed_ws_frame(payload, timestamp)
+                peer.relay(frame)
+            else:
+                frame = frame or relayed_ws_frame(payload, timestamp)  # stamps the payload
+                peer.bus.queue.put(message_of(payload))
 
     def _relay_to_peers(self, msg: can.Message) -> None:
         timestamp = time.time()  # as the virtual bus stamps what it carries

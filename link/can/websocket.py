@@ -8,7 +8,8 @@ made cheaper than python-can-remote 0.3.0's (issue 15, docs/benchmarks.md "CAN l
 - :class:`MaskingWebSocket` (the client's end, :func:`client_websocket`): masks what it sends
   (RFC 6455) in one integer operation per frame: the same frames, a quarter of the cost.
 - :func:`binary_ws_frame`: a CAN frame as the server-to-client websocket frame, built once for
-  every client it is relayed to (``link.can.hub``).
+  every client it is relayed to (``link.can.hub``); :func:`relayed_ws_frame` the same frame made
+  from the bytes a client sent, without decoding them into a ``can.Message`` first.
 
 The bytes on the wire are the ones python-can-remote writes and reads.
 """
@@ -93,6 +94,15 @@ def hub_websocket(sock: socket.socket, subprotocol: str = "can.binary+json.v1") 
     return HubWebSocket(None, subprotocol, sock=sock)
 
 
+def _server_header(length: int) -> bytes:
+    """The header of an unmasked (server-to-client) binary websocket frame of ``length`` bytes."""
+    if length <= 125:
+        return bytes((0x80 | BINARY, length))
+    if length <= 65535:
+        return bytes((0x80 | BINARY, 126)) + struct.pack(">H", length)
+    return bytes((0x80 | BINARY, 127)) + struct.pack(">Q", length)
+
+
 def binary_ws_frame(msg: can.Message, timestamp: float) -> bytes:
     """``msg`` as the server-to-client websocket frame of the ``can.binary+json.v1`` subprotocol
     (unmasked, as a server sends it): what python-can-remote's ``send_msg`` writes, built once."""
@@ -101,14 +111,37 @@ def binary_ws_frame(msg: can.Message, timestamp: float) -> bytes:
              | (IS_BRS if msg.bitrate_switch else 0) | (IS_ESI if msg.error_state_indicator else 0))
     payload = bytes((BINARY_MESSAGE_TYPE,)) + BINARY_MSG_STRUCT.pack(timestamp, msg.arbitration_id, msg.dlc,
                                                                      flags) + bytes(msg.data)
-    length = len(payload)
-    if length <= 125:
-        header = bytes((0x80 | BINARY, length))
-    elif length <= 65535:
-        header = bytes((0x80 | BINARY, 126)) + struct.pack(">H", length)
-    else:
-        header = bytes((0x80 | BINARY, 127)) + struct.pack(">Q", length)
-    return header + payload
+    return _server_header(len(payload)) + payload
+
+
+#: bytes before the data of a binary CAN message: its type byte and ``BINARY_MSG_STRUCT``
+BINARY_HEADER = 1 + BINARY_MSG_STRUCT.size
+_KNOWN_FLAGS = IS_EXTENDED_ID | IS_REMOTE_FRAME | IS_ERROR_FRAME | IS_FD | IS_BRS | IS_ESI
+_TIMESTAMP = struct.Struct(">d")  # the first field of BINARY_MSG_STRUCT
+
+
+def relayed_ws_frame(payload: bytearray, timestamp: float) -> bytes:
+    """A client's binary CAN message ``payload`` (type byte, header, data; at least
+    BINARY_HEADER bytes) as the server-to-client websocket frame that :func:`binary_ws_frame`
+    builds of the ``can.Message`` python-can-remote decodes it to, stamped ``timestamp``: the
+    header's timestamp replaced and the flag bits python-can-remote does not know cleared (it
+    reads only those), the id, DLC and data relayed as they came (a remote frame's data dropped,
+    as ``can.Message`` drops it). ``payload`` is changed in place."""
+    _TIMESTAMP.pack_into(payload, 1, timestamp)
+    payload[BINARY_HEADER - 1] &= _KNOWN_FLAGS
+    if payload[BINARY_HEADER - 1] & IS_REMOTE_FRAME:
+        del payload[BINARY_HEADER:]
+    return _server_header(len(payload)) + payload
+
+
+def message_of(payload: bytearray) -> can.Message:
+    """The ``can.Message`` python-can-remote's ``recv`` decodes a binary CAN message to."""
+    timestamp, arb_id, dlc, flags = BINARY_MSG_STRUCT.unpack_from(payload, 1)
+    return can.Message(timestamp=timestamp, arbitration_id=arb_id, dlc=dlc,
+                       is_extended_id=bool(flags & IS_EXTENDED_ID), is_remote_frame=bool(flags & IS_REMOTE_FRAME),
+                       is_error_frame=bool(flags & IS_ERROR_FRAME), is_fd=bool(flags & IS_FD),
+                       bitrate_switch=bool(flags & IS_BRS), error_state_indicator=bool(flags & IS_ESI),
+                       data=payload[BINARY_HEADER:])
 
 
 class MaskingWebSocket(BufferedReading, WebSocket):
