@@ -71,6 +71,9 @@ EMERGENCY = mavlink.MAV_SEVERITY_EMERGENCY
 PLANT_CRITICAL_FAULTS = Fault.NON_FINITE | Fault.RX_TIMEOUT | Fault.SECOND_SENDER  # of the plant's status frame
 FOREIGN_HOLD = 5.0  # s without a foreign actuator command before the "bus" condition clears
 ERROR_HOLD = 1.0  # s without an error before "control" / "software" clear; also the log interval
+# the bits every step tests, as plain ints: an operation with an enum flag costs a microsecond
+_LOCKSTEP, _ARMED, _FAILSAFE = int(ActuatorFlags.LOCKSTEP), int(ActuatorFlags.ARMED), int(ActuatorFlags.FAILSAFE)
+_SECOND_SENDER = int(Fault.SECOND_SENDER)
 
 
 class LoopReport(Protocol):
@@ -156,11 +159,11 @@ class AutopilotNode(NodeLoop):
 
     # ---------------------------------------------------------------- wire
     def _send_actuator(self, counter: int, t: float, wrench: Wrench) -> None:
-        flags = ActuatorFlags.LOCKSTEP if self.lockstep else 0
+        flags = _LOCKSTEP if self.lockstep else 0
         if self.brain.armed:
-            flags |= ActuatorFlags.ARMED
+            flags |= _ARMED
         if self.lost:
-            flags |= ActuatorFlags.FAILSAFE
+            flags |= _FAILSAFE
         forces, changed = clamp_actuator(self.profile, *wrench)
         if changed:
             self.clamped_commands += 1
@@ -168,7 +171,7 @@ class AutopilotNode(NodeLoop):
                 log.warning("t=%.2f s: actuator command %s clamped to the CAN contract's range (%s -> %s); "
                             "%d commands clamped so far", t, ", ".join(changed), tuple(wrench), forces,
                             self.clamped_commands)
-        self._last_frames = encode_actuator(self.profile, counter, t, *forces, flags=int(flags))
+        self._last_frames = encode_actuator(self.profile, counter, t, *forces, flags=flags)
         self._send(self._last_frames)
 
     # --------------------------------------------------------------- health
@@ -330,7 +333,7 @@ class AutopilotNode(NodeLoop):
                                          f"({self.foreign_commands} frames so far)")
 
     def _watch_foreign(self, now: float) -> None:
-        if self.faults & Fault.SECOND_SENDER and now - self._foreign_at > FOREIGN_HOLD:
+        if self.faults & _SECOND_SENDER and now - self._foreign_at > FOREIGN_HOLD:
             self.faults &= ~Fault.SECOND_SENDER
             self._condition("bus", None, f"no other actuator commands for {FOREIGN_HOLD:g} s")
 

@@ -57,6 +57,8 @@ log = logging.getLogger("plant")
 
 SECOND_SENDER_HOLD = 5.0  # s without conflicting commands before SECOND_SENDER clears
 SECOND_SENDER_CONFLICTS = 3  # conflicts within SECOND_SENDER_HOLD that make a second sender
+# the bits every step tests, as plain ints: an operation with an enum flag costs a microsecond
+_FAILSAFE, _SECOND_SENDER = int(ActuatorFlags.FAILSAFE), int(Fault.SECOND_SENDER)
 
 #: Columns of the plant's CSV (plant.csv): time, the true state, the applied wrench and the
 #: counter of the command applied (-1: none, zero forces).
@@ -84,7 +86,7 @@ def wire_ranges() -> tuple[tuple[str, float, float], ...]:
 def invalid_state(state: VehicleState) -> str | None:
     """Why `state` cannot be put on the wire (a non-finite value, a published value outside its
     CAN contract range), or None. Every attitude is valid: the model covers the whole circle."""
-    if not all(math.isfinite(v) for v in state):
+    if not all(map(math.isfinite, state)):
         return "non-finite state"
     for (name, low, high), value in zip(wire_ranges(), published_values(state)):
         if not low <= value <= high:
@@ -141,7 +143,7 @@ class PlantNode(NodeLoop):
         self._send(encode_state(self.profile, self.k, self.plant.t, published_values(self.plant.state)))
 
     def _status(self, now: float, mode: NodeMode) -> None:
-        if self.faults & Fault.SECOND_SENDER and now - self._conflict_at > SECOND_SENDER_HOLD:
+        if self.faults & _SECOND_SENDER and now - self._conflict_at > SECOND_SENDER_HOLD:
             self.faults &= ~Fault.SECOND_SENDER
         self._send_status(now, mode)
 
@@ -158,7 +160,7 @@ class PlantNode(NodeLoop):
         as SECOND_SENDER in the status frame once SECOND_SENDER_CONFLICTS of them came within
         SECOND_SENDER_HOLD seconds (a restarted autopilot re-answering one step is not a second
         sender), until none for SECOND_SENDER_HOLD seconds."""
-        if frame.flags & ActuatorFlags.FAILSAFE:
+        if frame.flags & _FAILSAFE:
             return  # the autopilot zeroing its last command while it has no state: its own
         wrench = (frame.tau_u, frame.tau_q, frame.tau_r)
         seen = self._commands_seen.get(frame.counter)

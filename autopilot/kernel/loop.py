@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import logging
 import math
@@ -314,6 +315,16 @@ class CsvLog:
 _NUMBERS = frozenset((int, float))  # what the `%r` template writes as csv.writer does (not bool)
 
 
+@functools.cache
+def _bus_seconds(length: int, fd: bool, brs: bool, extended: bool) -> float:
+    """Seconds at 1 Mbit/s (both phases) of a frame of that shape (`link.can.busload.frame_bits`:
+    worst-case stuffing, the same for any data), computed once per shape: every frame sent is
+    counted (issue 15)."""
+    from link.can.busload import frame_bits
+
+    return frame_bits(length, fd=fd, brs=fd and brs, extended=extended).seconds(1e6, 1e6)
+
+
 class CanEndpoint:
     """One node's side of the CAN bus: sends frame lists and decodes what arrives, counting
     frames, bus time at 1 Mbit/s, send failures and rejected frames into `stats`; `faults`
@@ -336,18 +347,18 @@ class CanEndpoint:
         self._unlogged = 0  # rejected since the last log line
 
     def send(self, messages) -> bool:
-        from link.can.busload import message_bits
-        from link.can.contract import Fault
-
         ok = True
         for msg in messages:
             if self.bus.send(msg) is False:
+                from link.can.contract import Fault
+
                 self.stats.send_failures += 1
                 self.faults |= Fault.TX_FAILED
                 ok = False
             else:
                 self.stats.frames_sent += 1
-                self.stats.bus_time_1mbit_s += message_bits(msg).seconds(1e6, 1e6)
+                self.stats.bus_time_1mbit_s += _bus_seconds(len(msg.data), bool(msg.is_fd), bool(msg.bitrate_switch),
+                                                            bool(msg.is_extended_id))
         return ok
 
     def receive(self, timeout: float):
@@ -372,13 +383,13 @@ class CanEndpoint:
 
     def decode(self, msg):
         """Decode one received message (None in, None out), counting and reporting rejections."""
-        from link.can.contract import Fault
-
         if msg is None:
             return None
         self.stats.frames_received += 1
         frame = self.decoder.feed(msg)
         if self.decoder.rejected_total != self.stats.frames_rejected:
+            from link.can.contract import Fault
+
             self._unlogged += self.decoder.rejected_total - self.stats.frames_rejected
             self.stats.frames_rejected = self.decoder.rejected_total
             self.faults |= Fault.RX_REJECTED

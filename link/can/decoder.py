@@ -87,6 +87,7 @@ class Decoder:
     def __init__(self, profile: CanProfile = DEFAULT_CAN_PROFILE) -> None:
         self.profile: CanProfile = check_profile(profile)
         self.rejected: dict[str, int] = dict.fromkeys(REJECT_REASONS, 0)
+        self._rejected_total = 0
         self.last_rejection: str | None = None
         self.last_rejection_detail: str | None = None
         self.accepted = 0
@@ -104,8 +105,9 @@ class Decoder:
 
     @property
     def rejected_total(self) -> int:
-        """Sum of all rejections (what NodeStatus.rejected reports)."""
-        return sum(self.rejected.values())
+        """Sum of all rejections (what NodeStatus.rejected reports; kept as they are counted,
+        the receivers compare it after every frame)."""
+        return self._rejected_total
 
     def feed(self, msg: can.Message | None) -> Frame | None:
         """Decode ``msg``; a complete frame, or None (incomplete snapshot, rejected, or
@@ -123,6 +125,7 @@ class Decoder:
 
     def _reject(self, reason: str, detail: str) -> None:
         self.rejected[reason] += 1
+        self._rejected_total += 1
         self.last_rejection = reason
         self.last_rejection_detail = detail
 
