@@ -362,6 +362,10 @@ class _HubHandler(ClientRequestHandler):
         seconds = int(CLIENT_SEND_TIMEOUT_S)
         micros = int((CLIENT_SEND_TIMEOUT_S - seconds) * 1e6)
         self.request.setsockopt(socket.SOL_SOCKET, socket.SO_SNDTIMEO, struct.pack("ll", seconds, micros))
+        # one websocket message per CAN frame, as the clients send theirs (link.can.reconnecting):
+        # with Nagle, a frame relayed right after another (a status frame, then the state) waited
+        # for the client to acknowledge the first, up to its delayed-ACK timeout (tens of ms)
+        self.request.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         client = _HubProtocol(self.server.config, hub_websocket(self.request, subprotocol),
                               peers=self.server.clients)  # lists itself in server.clients
         try:
