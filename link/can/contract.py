@@ -148,6 +148,14 @@ def _fully_bounded(name: str) -> bool:
 
 
 @functools.cache
+def _bounds(name: str) -> Mapping[str, tuple[float, float]] | None:
+    """``{signal: (low, high)}`` of DBC message ``name`` when every signal has both (else None)."""
+    if not _fully_bounded(name):
+        return None
+    return MappingProxyType({k: (lim.low, lim.high) for k, lim in signal_limits(name).items()})  # type: ignore[misc]
+
+
+@functools.cache
 def _identity_scaling(name: str) -> bool:
     """Whether every signal of DBC message ``name`` has scale 1 and offset 0: its physical values
     are its raw values, and cantools' scaling step changes nothing (a value table would matter
@@ -319,13 +327,16 @@ def _to_can(message: DbcMessage, signals: Mapping[str, float | int], checked: bo
         data = layout.pack(signals)  # type: ignore[arg-type]
     else:
         data = message.encode(dict(signals), scaling=scaling, padding=False, strict=not fast)
-    return can.Message(
-        arbitration_id=message.frame_id,
-        is_extended_id=message.is_extended_frame,
-        is_fd=message.is_fd,
-        bitrate_switch=_bitrate_switch(message),
-        data=data,
-    )
+    ident, extended, fd, brs = _frame_fields(message.name)
+    return can.Message(arbitration_id=ident, is_extended_id=extended, is_fd=fd, bitrate_switch=brs, data=data)
+
+
+@functools.cache
+def _frame_fields(name: str) -> tuple[int, bool, bool, bool]:
+    """The python-can fields of every frame of DBC message ``name`` (id, extended id, FD, BRS),
+    read from the DBC once."""
+    message = dbc_message(name)
+    return message.frame_id, message.is_extended_frame, message.is_fd, _bitrate_switch(message)
 
 
 def _encode_snapshot(
@@ -333,21 +344,22 @@ def _encode_snapshot(
 ) -> list[can.Message]:
     """Validate and encode one snapshot as one FD frame or as classic parts."""
     message = dbc_message(name)
-    counter_signal = "counter" if not message.is_multiplexed() else "counter_lo"
     if isinstance(counter, bool) or not isinstance(counter, int) or not 0 <= counter <= COUNTER_MAX:
         raise ValueError(f"{name}: counter must be an int in [0, 2**32 - 1], got {counter!r}")
-    values: dict[str, float | int] = {}
-    if _fully_bounded(name):  # the common case, checked inline: a value outside (or NaN) gets the full check
-        limits = signal_limits(name)
+    multiplexed = message.is_multiplexed()
+    values: dict[str, float | int] = {} if multiplexed else {"counter": counter}
+    bounds = _bounds(name)
+    if bounds is not None:  # the common case, checked inline: a value outside (or NaN) gets the full check
         for key, value in floats.items():
             number = float(value)
-            lim = limits[key]
-            values[key] = number if lim.low <= number <= lim.high else _check_value(message, key, number)  # type: ignore[operator]
+            low, high = bounds[key]
+            values[key] = number if low <= number <= high else _check_value(message, key, number)
     else:
         values.update({k: _check_value(message, k, v) for k, v in floats.items()})
-    values.update({k: _check_int(message, k, v) for k, v in ints.items()})
-    if counter_signal == "counter":
-        return [_to_can(message, {"counter": counter, **values}, checked=True)]
+    for key, value in ints.items():
+        values[key] = _check_int(message, key, value)
+    if not multiplexed:
+        return [_to_can(message, values, checked=True)]
     values["counter_hi"] = counter >> CLASSIC_COUNTER_LO_BITS
     low = counter & _COUNTER_LO_MASK
     return [
