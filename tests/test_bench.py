@@ -126,12 +126,12 @@ def test_the_page_splits_the_lockstep_step_into_transport_node_work_the_rest_and
                fig("CAN path: lockstep wall time per step, no Rerun", 600.0),
                fig("CAN path: transport round trip", 200.0), fig("CAN path: hub CPU per round trip", 40.0),
                fig("CAN path: each client's CPU per round trip", 25.0),
-               fig("CAN path: plant: decode ActuatorCommand (cantools)", 10.0),
+               fig("CAN path: plant: decode ActuatorCommand", 10.0),
                fig("CAN path: plant: RK4 over 20 ms + state checks", 50.0),
-               fig("CAN path: plant: encode NavigationState (cantools)", 20.0),
-               fig("CAN path: autopilot: decode NavigationState (cantools)", 10.0),
+               fig("CAN path: plant: encode NavigationState", 20.0),
+               fig("CAN path: autopilot: decode NavigationState", 10.0),
                fig("CAN path: autopilot: control step", 20.0),
-               fig("CAN path: autopilot: clamp + encode ActuatorCommand (cantools)", 10.0)]
+               fig("CAN path: autopilot: clamp + encode ActuatorCommand", 10.0)]
     report = {"machine": {}, "figures": figures, "skipped": [], "failed": [],
               "calibration": {"workload": "sum(range(1000))", "unit_us": 20.0, "samples_us": [20.0]}}
     page = markdown(report)

@@ -140,7 +140,8 @@ def _transport_probe(round_trips: int) -> dict[str, float]:
 
 def _node_costs(calls: int = 2000) -> dict[str, float]:
     """In-process seconds of what the nodes do on the lockstep path per step, each timed alone
-    (best of 5 loops): the CAN contract's cantools encoding and decoding of each frame, the
+    (best of 5 loops): the CAN contract's encoding and decoding of each frame (one struct call of
+    the layout the DBC gives the FD frames, `link.can.layout`; the value checks), the
     python-can-remote client's websocket send of each frame (masking included) and read of it,
     the plant's step (RK4 over one control period + the checks before publishing) and the
     autopilot's control step."""
@@ -207,10 +208,10 @@ def bench_can_path(repeats: int, round_trips: int = 2000, duration: float = 20.0
                 "python-can remote client: 1 frame sent, 1 received, no work"),
     ]
     labels = {
-        "encode_state": "plant: encode NavigationState (cantools)",
-        "decode_state": "autopilot: decode NavigationState (cantools)",
-        "encode_command": "autopilot: clamp + encode ActuatorCommand (cantools)",
-        "decode_command": "plant: decode ActuatorCommand (cantools)",
+        "encode_state": "plant: encode NavigationState",
+        "decode_state": "autopilot: decode NavigationState",
+        "encode_command": "autopilot: clamp + encode ActuatorCommand",
+        "decode_command": "plant: decode ActuatorCommand",
         "ws_client_frame": "websocket client -> hub: send 64 B (masked) + read",
         "ws_hub_frame": "websocket hub -> client: send 64 B + read",
         "plant_step": "plant: RK4 over 20 ms + state checks",
@@ -305,10 +306,10 @@ def _breakdown_rows(by_name: dict[str, Any], unit_us: float) -> list[tuple[str, 
     quiet = value("CAN path: lockstep wall time per step, no Rerun")
     transport = value("CAN path: transport round trip")
     clients = value("CAN path: each client's CPU per round trip")
-    plant = total("plant: decode ActuatorCommand (cantools)", "plant: RK4 over 20 ms + state checks",
-                  "plant: encode NavigationState (cantools)")
-    autopilot = total("autopilot: decode NavigationState (cantools)", "autopilot: control step",
-                      "autopilot: clamp + encode ActuatorCommand (cantools)")
+    plant = total("plant: decode ActuatorCommand", "plant: RK4 over 20 ms + state checks",
+                  "plant: encode NavigationState")
+    autopilot = total("autopilot: decode NavigationState", "autopilot: control step",
+                      "autopilot: clamp + encode ActuatorCommand")
     rows = [
         ("transport: 4 websocket hops through the hub, 4 wake-ups (probe round trip)", transport),
         ("... of which the hub's CPU", value("CAN path: hub CPU per round trip")),
