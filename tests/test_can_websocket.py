@@ -7,6 +7,7 @@ import os
 import socket
 import threading
 
+import can
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -174,3 +175,41 @@ def test_the_hub_relays_a_clients_bytes_as_the_frame_of_the_message_python_can_r
         theirs.timestamp, theirs.arbitration_id, theirs.dlc, bytes(theirs.data))
     assert mine.equals(theirs, timestamp_delta=None)
     assert relayed_ws_frame(bytearray(payload), stamp) == binary_ws_frame(theirs, stamp)
+
+
+class _Captured:
+    """A websocket that keeps the frames it is asked to send (python-can-remote's ``send``)."""
+
+    protocol = "can.binary+json.v1"
+
+    def __init__(self) -> None:
+        self.frames: list[tuple[int, bytes]] = []
+
+    def send(self, obj) -> None:
+        from can_remote.websocket import WebSocket
+
+        WebSocket.send(self, obj)  # type: ignore[arg-type]
+
+    def send_frame(self, opcode: int, data: bytes | bytearray = b"") -> None:
+        self.frames.append((opcode, bytes(data)))
+
+
+@settings(max_examples=200, deadline=None)
+@given(stamp=st.floats(allow_nan=False), ident=st.integers(0, 2**29 - 1), extended=st.booleans(),
+       remote=st.booleans(), error=st.booleans(), fd=st.booleans(), brs=st.booleans(), esi=st.booleans(),
+       data=st.binary(max_size=64))
+def test_the_client_protocol_sends_the_frames_python_can_remote_sends(
+        stamp: float, ident: int, extended: bool, remote: bool, error: bool, fd: bool, brs: bool, esi: bool,
+        data: bytes) -> None:
+    from can_remote.protocol import RemoteProtocolBase
+
+    from link.can.websocket import ClientProtocol
+
+    msg = can.Message(timestamp=stamp, arbitration_id=ident, is_extended_id=extended, is_remote_frame=remote,
+                      is_error_frame=error, is_fd=fd, bitrate_switch=brs, error_state_indicator=esi, data=data)
+    theirs, mine = _Captured(), _Captured()
+    RemoteProtocolBase(theirs).send_msg(msg)
+    protocol = object.__new__(ClientProtocol)  # without its bus request
+    RemoteProtocolBase.__init__(protocol, mine)
+    protocol.send_msg(msg)
+    assert mine.frames == theirs.frames and len(mine.frames) == 1

@@ -4,7 +4,7 @@
 bus is gone, a background thread reconnects with bounded exponential backoff, and traffic resumes
 when it is back. The control loops never see an exception from a dead hub. On the embedded hub's
 ``remote`` interface the connection's websocket is made the cheaper :class:`MaskingWebSocket`
-(``link.can.websocket``) and Nagle is turned off.
+and its protocol the cheaper :class:`ClientProtocol` (``link.can.websocket``), and Nagle is turned off.
 """
 
 from __future__ import annotations
@@ -20,10 +20,11 @@ from typing import Any
 import can
 from can.bus import CanProtocol
 from can_remote import RemoteBus
+from can_remote.client import RemoteClientProtocol
 from can_remote.websocket import WebSocket, WebsocketClosed
 
 from link.can.contract import CanProfile
-from link.can.websocket import MaskingWebSocket
+from link.can.websocket import ClientProtocol, MaskingWebSocket
 
 DEFAULT_FD = True
 """CAN FD (the ``"fd"`` profile) unless a setting says otherwise."""
@@ -172,6 +173,8 @@ class ReconnectingBus(can.BusABC):
             websocket = bus.remote_protocol._ws
             if type(websocket) is WebSocket and websocket.mask:
                 websocket.__class__ = MaskingWebSocket  # the same connection, cheaper masking
+            if type(bus.remote_protocol) is RemoteClientProtocol:
+                bus.remote_protocol.__class__ = ClientProtocol  # the same protocol, cheaper sends
         with self._lock:
             self._inner = bus
             self.stats.connects += 1

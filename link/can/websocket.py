@@ -7,6 +7,8 @@ made cheaper than python-can-remote 0.3.0's (issue 15, docs/benchmarks.md "CAN l
   integer operation instead of a loop over every byte.
 - :class:`MaskingWebSocket` (the client's end, :func:`client_websocket`): masks what it sends
   (RFC 6455) in one integer operation per frame: the same frames, a quarter of the cost.
+- :class:`ClientProtocol`: python-can-remote's client protocol, sending a CAN frame's binary
+  message built in one ``struct`` call (:func:`binary_payload`).
 - :func:`binary_ws_frame`: a CAN frame as the server-to-client websocket frame, built once for
   every client it is relayed to (``link.can.hub``); :func:`relayed_ws_frame` the same frame made
   from the bytes a client sent, without decoding them into a ``can.Message`` first.
@@ -21,6 +23,7 @@ import socket
 import struct
 
 import can
+from can_remote.client import RemoteClientProtocol
 from can_remote.protocol import (
     BINARY_MESSAGE_TYPE,
     BINARY_MSG_STRUCT,
@@ -103,15 +106,37 @@ def _server_header(length: int) -> bytes:
     return bytes((0x80 | BINARY, 127)) + struct.pack(">Q", length)
 
 
-def binary_ws_frame(msg: can.Message, timestamp: float) -> bytes:
-    """``msg`` as the server-to-client websocket frame of the ``can.binary+json.v1`` subprotocol
-    (unmasked, as a server sends it): what python-can-remote's ``send_msg`` writes, built once."""
+_MESSAGE_HEAD = struct.Struct(">B" + BINARY_MSG_STRUCT.format.lstrip(">"))  # type byte + BINARY_MSG_STRUCT
+
+
+def binary_payload(msg: can.Message, timestamp: float) -> bytes:
+    """``msg`` stamped ``timestamp`` as the binary message of the ``can.binary+json.v1``
+    subprotocol (type byte, ``BINARY_MSG_STRUCT`` header, data): what python-can-remote's
+    ``send_msg`` builds, in one ``struct`` call."""
     flags = ((IS_EXTENDED_ID if msg.is_extended_id else 0) | (IS_REMOTE_FRAME if msg.is_remote_frame else 0)
              | (IS_ERROR_FRAME if msg.is_error_frame else 0) | (IS_FD if msg.is_fd else 0)
              | (IS_BRS if msg.bitrate_switch else 0) | (IS_ESI if msg.error_state_indicator else 0))
-    payload = bytes((BINARY_MESSAGE_TYPE,)) + BINARY_MSG_STRUCT.pack(timestamp, msg.arbitration_id, msg.dlc,
-                                                                     flags) + bytes(msg.data)
+    return _MESSAGE_HEAD.pack(BINARY_MESSAGE_TYPE, timestamp, msg.arbitration_id, msg.dlc, flags) + bytes(msg.data)
+
+
+def binary_ws_frame(msg: can.Message, timestamp: float) -> bytes:
+    """``msg`` as the server-to-client websocket frame of the ``can.binary+json.v1`` subprotocol
+    (unmasked, as a server sends it): what python-can-remote's ``send_msg`` writes, built once."""
+    payload = binary_payload(msg, timestamp)
     return _server_header(len(payload)) + payload
+
+
+class ClientProtocol(RemoteClientProtocol):
+    """python-can-remote's client protocol whose ``send_msg`` builds a binary message in one
+    ``struct`` call (:func:`binary_payload`, the same bytes; issue 15: every node sends a frame
+    per lockstep step) and hands it to the websocket's ``send_frame``; the JSON subprotocol and
+    everything else are python-can-remote's."""
+
+    def send_msg(self, msg: can.Message) -> None:
+        if not self._use_binary:
+            super().send_msg(msg)
+            return
+        self._ws.send_frame(BINARY, binary_payload(msg, msg.timestamp))
 
 
 #: bytes before the data of a binary CAN message: its type byte and ``BINARY_MSG_STRUCT``
