@@ -271,6 +271,26 @@ loops (about 180 us each, twice what their parts cost timed alone in a hot loop:
 starts on cold caches) and the hub; "the rest" below is mostly the four wake-ups on a shared
 machine, which the unpinned figures show.
 
+Third round (2026-12-16, py-spy on the three processes of a lockstep flight, and flights of the
+code before and after it alternated, load average 2-6): the lockstep bench flies the path follower
+(`--follow-scenario`, no MAVLink vehicle: no telemetry is built), with Rerun and both CSVs on. On
+the chain, cantools took ~30 us per step for its four frames (encode and decode of each snapshot),
+the hub decoded every frame into a `can.Message` and built the frame again, and enum flag
+operations, bus-time arithmetic and the decoder's rejection total cost a few microseconds per frame.
+Changed: the FD snapshots and the status frames are packed and unpacked by one `struct` call of the
+layout read from the DBC (`link/can/layout.py`; the bytes and values are cantools', a hypothesis test
+holds them), an FD snapshot inside its ranges goes from the unpacked values straight to its frame;
+the hub relays a client's bytes restamped, reads without a `select` first and sends without Nagle;
+the clients build a frame's binary message in one `struct` call; a frame shape's bus time is
+computed once. Per piece: encode NavigationState 9-14 -> 6-8 us, decode it 8-13 -> 3 us, clamp and
+encode ActuatorCommand 8-9 -> 6-8 us, decode it 6-8 -> 2.5 us; the hub 35-55 -> 30-35 us of CPU
+per round trip. Per step (medians of 4 alternated 60 s flights) 487 -> 366 us of wall time,
+autopilot 224 -> 167 and plant 208 -> 140 us of CPU; with the three processes on one CPU the step
+is what it is unpinned (~300 us at load 2): the step is their CPU time added up. What is left per
+step, autopilot: the CSV row (~15 us, `repr` of 50 floats), the Rerun sender (~14 us), the control
+step, ~10 us of loop and frame handling, and the send and receive system calls with the wake-ups
+they cause; plant: RK4, the encoding, the Rerun sender (~8 us), the CSV (~4 us), the same calls.
+
 The calibration measures how fast this machine computes, not how soon it wakes a process that
 a frame has arrived for: on a shared 2-core machine "the rest" grows with the other load (four
 wake-ups per step), and so do the lockstep figures in cal. The CPU figures (hub, clients,
