@@ -190,3 +190,33 @@ def test_bus_opened_before_the_hub_exists_connects_when_it_appears() -> None:
 
 def test_in_process_hub_binds_127_0_0_1(hub: Hub) -> None:
     assert listening_addresses(hub.port) == {"127.0.0.1"}
+
+
+def test_the_hub_relays_between_a_binary_client_and_a_json_client_both_ways(hub: Hub) -> None:
+    """The hub relays a binary client's bytes without decoding them, except for a client of the
+    JSON subprotocol, which gets the decoded message through its sender thread; and what that
+    client sends reaches the binary one as the same frame."""
+    from can_remote.client import RemoteClientProtocol
+    from can_remote.websocket import WebSocket
+
+    binary = open_bus("remote", hub.url, fd=True)
+    json_client = RemoteClientProtocol({}, WebSocket(hub.url, ["can.json.v1"]))
+    try:
+        assert binary.wait_connected(5.0) and not json_client._use_binary
+        (state,) = encode_state("fd", 7, 0.14, STATE)
+        binary.send(state)
+        got = None
+        deadline = time.monotonic() + 2.0
+        while not isinstance(got, can.Message) and time.monotonic() < deadline:
+            got = json_client.recv(0.5)
+        assert isinstance(got, can.Message)
+        assert (got.arbitration_id, bytes(got.data), got.is_fd, got.bitrate_switch, got.dlc) == (
+            state.arbitration_id, bytes(state.data), True, True, 64)
+        (command,) = encode_actuator("fd", 7, 0.14, 1.0, -2.0, 3.0, flags=5)
+        json_client.send_msg(command)
+        (back,) = recv_all(binary, 1)
+        assert (back.arbitration_id, bytes(back.data), back.is_fd, back.bitrate_switch) == (
+            command.arbitration_id, bytes(command.data), True, True)
+    finally:
+        json_client.close()
+        binary.shutdown()
