@@ -7,7 +7,10 @@ import os
 import socket
 import threading
 
+import can
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from link.can.bus import open_bus
 from link.can.contract import encode_state
@@ -136,3 +139,77 @@ def test_frames_that_arrived_together_are_read_with_one_socket_read() -> None:
     finally:
         near.close()
         far.close()
+
+
+class _OneMessage:
+    """A websocket that has one message to read (python-can-remote's ``recv`` asks no more)."""
+
+    protocol = "can.binary+json.v1"
+
+    def __init__(self, data: bytearray) -> None:
+        self.data = data
+
+    def wait(self, timeout: float | None = None) -> bool:
+        return True
+
+    def read(self) -> bytearray:
+        return bytearray(self.data)
+
+
+@settings(max_examples=300, deadline=None)
+@given(stamp=st.floats(allow_nan=False), sent=st.floats(allow_nan=False), ident=st.integers(0, 2**32 - 1),
+       dlc=st.integers(0, 255), flags=st.integers(0, 255), data=st.binary(max_size=70))
+def test_the_hub_relays_a_clients_bytes_as_the_frame_of_the_message_python_can_remote_decodes(
+        stamp: float, sent: float, ident: int, dlc: int, flags: int, data: bytes) -> None:
+    """The hub relays what a client sent without decoding it (``relayed_ws_frame``): the bytes are
+    those of the frame it built of python-can-remote's decoded ``can.Message`` (``binary_ws_frame``),
+    and ``message_of`` is that message."""
+    from can_remote.protocol import BINARY_MESSAGE_TYPE, BINARY_MSG_STRUCT, RemoteProtocolBase
+
+    from link.can.websocket import binary_ws_frame, message_of, relayed_ws_frame
+
+    payload = bytearray((BINARY_MESSAGE_TYPE,)) + BINARY_MSG_STRUCT.pack(sent, ident, dlc, flags) + data
+    theirs = RemoteProtocolBase(_OneMessage(payload)).recv()
+    mine = message_of(payload)
+    assert (mine.timestamp, mine.arbitration_id, mine.dlc, bytes(mine.data)) == (
+        theirs.timestamp, theirs.arbitration_id, theirs.dlc, bytes(theirs.data))
+    assert mine.equals(theirs, timestamp_delta=None)
+    assert relayed_ws_frame(bytearray(payload), stamp) == binary_ws_frame(theirs, stamp)
+
+
+class _Captured:
+    """A websocket that keeps the frames it is asked to send (python-can-remote's ``send``)."""
+
+    protocol = "can.binary+json.v1"
+
+    def __init__(self) -> None:
+        self.frames: list[tuple[int, bytes]] = []
+
+    def send(self, obj) -> None:
+        from can_remote.websocket import WebSocket
+
+        WebSocket.send(self, obj)  # type: ignore[arg-type]
+
+    def send_frame(self, opcode: int, data: bytes | bytearray = b"") -> None:
+        self.frames.append((opcode, bytes(data)))
+
+
+@settings(max_examples=200, deadline=None)
+@given(stamp=st.floats(allow_nan=False), ident=st.integers(0, 2**29 - 1), extended=st.booleans(),
+       remote=st.booleans(), error=st.booleans(), fd=st.booleans(), brs=st.booleans(), esi=st.booleans(),
+       data=st.binary(max_size=64))
+def test_the_client_protocol_sends_the_frames_python_can_remote_sends(
+        stamp: float, ident: int, extended: bool, remote: bool, error: bool, fd: bool, brs: bool, esi: bool,
+        data: bytes) -> None:
+    from can_remote.protocol import RemoteProtocolBase
+
+    from link.can.websocket import ClientProtocol
+
+    msg = can.Message(timestamp=stamp, arbitration_id=ident, is_extended_id=extended, is_remote_frame=remote,
+                      is_error_frame=error, is_fd=fd, bitrate_switch=brs, error_state_indicator=esi, data=data)
+    theirs, mine = _Captured(), _Captured()
+    RemoteProtocolBase(theirs).send_msg(msg)
+    protocol = object.__new__(ClientProtocol)  # without its bus request
+    RemoteProtocolBase.__init__(protocol, mine)
+    protocol.send_msg(msg)
+    assert mine.frames == theirs.frames and len(mine.frames) == 1

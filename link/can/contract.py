@@ -34,7 +34,10 @@ signal (ranges, units, BRS) is looked up once per message (:func:`signal_limits`
 encoded by cantools without its own ``strict`` re-check when every signal of the message has a
 DBC range, since this module has then checked every value against it already (finite, inside
 the range, ints as ints); it was half of the encoding time. The FD snapshots' signals all have
-scale 1 and offset 0, so cantools' scaling step (identity for them) is skipped as well.
+scale 1 and offset 0, so cantools' scaling step (identity for them) is skipped as well, and a
+checked snapshot whose message is whole bytes (the FD ones) is packed by one ``struct`` call of the
+layout read from the DBC (:func:`frame_layout`, :mod:`link.can.layout`: the same bytes, a fraction
+of cantools' time), which the decoder unpacks the same way.
 
 Enums: :class:`ActuatorFlags`, :class:`NodeId`, :class:`NodeMode`, :class:`Fault` and
 :class:`LockstepCommand` are built from the VAL_ tables of their signals (a member per label,
@@ -56,6 +59,8 @@ import can
 import cantools
 from cantools.database.can import Database
 from cantools.database.can import Message as DbcMessage
+
+from link.can.layout import StructLayout, struct_layout
 
 CanProfile = Literal["fd", "classic"]
 """A CAN profile of the contract (not a disturbance profile, `plant.disturbance`)."""
@@ -103,6 +108,12 @@ def dbc_message(name: str) -> DbcMessage:
     return database().get_message_by_name(name)
 
 
+@functools.cache
+def frame_layout(name: str) -> StructLayout | None:
+    """The ``struct`` layout of DBC message ``name`` (:mod:`link.can.layout`; None: cantools packs it)."""
+    return struct_layout(dbc_message(name))
+
+
 def frame_id(name: str) -> int:
     """CAN id of the DBC message ``name``."""
     return dbc_message(name).frame_id
@@ -134,6 +145,14 @@ def _fully_bounded(name: str) -> bool:
     """Whether every signal of DBC message ``name`` has a DBC minimum and maximum: the checks of
     this module then cover what cantools' ``strict`` encoding would check again."""
     return all(lim.low is not None and lim.high is not None for lim in signal_limits(name).values())
+
+
+@functools.cache
+def _bounds(name: str) -> Mapping[str, tuple[float, float]] | None:
+    """``{signal: (low, high)}`` of DBC message ``name`` when every signal has both (else None)."""
+    if not _fully_bounded(name):
+        return None
+    return MappingProxyType({k: (lim.low, lim.high) for k, lim in signal_limits(name).items()})  # type: ignore[misc]
 
 
 @functools.cache
@@ -303,14 +322,21 @@ def _to_can(message: DbcMessage, signals: Mapping[str, float | int], checked: bo
     own strict check is then skipped for a message whose signals are all bounded)."""
     fast = checked and _fully_bounded(message.name)
     scaling = not (fast and _identity_scaling(message.name))  # ints are ints already (checked)
-    data = message.encode(dict(signals), scaling=scaling, padding=False, strict=not fast)
-    return can.Message(
-        arbitration_id=message.frame_id,
-        is_extended_id=message.is_extended_frame,
-        is_fd=message.is_fd,
-        bitrate_switch=_bitrate_switch(message),
-        data=data,
-    )
+    layout = frame_layout(message.name) if fast else None
+    if layout is not None:  # the same bytes as cantools (tests/test_can_layout.py), one struct call
+        data = layout.pack(signals)  # type: ignore[arg-type]
+    else:
+        data = message.encode(dict(signals), scaling=scaling, padding=False, strict=not fast)
+    ident, extended, fd, brs = _frame_fields(message.name)
+    return can.Message(arbitration_id=ident, is_extended_id=extended, is_fd=fd, bitrate_switch=brs, data=data)
+
+
+@functools.cache
+def _frame_fields(name: str) -> tuple[int, bool, bool, bool]:
+    """The python-can fields of every frame of DBC message ``name`` (id, extended id, FD, BRS),
+    read from the DBC once."""
+    message = dbc_message(name)
+    return message.frame_id, message.is_extended_frame, message.is_fd, _bitrate_switch(message)
 
 
 def _encode_snapshot(
@@ -318,21 +344,22 @@ def _encode_snapshot(
 ) -> list[can.Message]:
     """Validate and encode one snapshot as one FD frame or as classic parts."""
     message = dbc_message(name)
-    counter_signal = "counter" if not message.is_multiplexed() else "counter_lo"
     if isinstance(counter, bool) or not isinstance(counter, int) or not 0 <= counter <= COUNTER_MAX:
         raise ValueError(f"{name}: counter must be an int in [0, 2**32 - 1], got {counter!r}")
-    values: dict[str, float | int] = {}
-    if _fully_bounded(name):  # the common case, checked inline: a value outside (or NaN) gets the full check
-        limits = signal_limits(name)
+    multiplexed = message.is_multiplexed()
+    values: dict[str, float | int] = {} if multiplexed else {"counter": counter}
+    bounds = _bounds(name)
+    if bounds is not None:  # the common case, checked inline: a value outside (or NaN) gets the full check
         for key, value in floats.items():
             number = float(value)
-            lim = limits[key]
-            values[key] = number if lim.low <= number <= lim.high else _check_value(message, key, number)  # type: ignore[operator]
+            low, high = bounds[key]
+            values[key] = number if low <= number <= high else _check_value(message, key, number)
     else:
         values.update({k: _check_value(message, k, v) for k, v in floats.items()})
-    values.update({k: _check_int(message, k, v) for k, v in ints.items()})
-    if counter_signal == "counter":
-        return [_to_can(message, {"counter": counter, **values}, checked=True)]
+    for key, value in ints.items():
+        values[key] = _check_int(message, key, value)
+    if not multiplexed:
+        return [_to_can(message, values, checked=True)]
     values["counter_hi"] = counter >> CLASSIC_COUNTER_LO_BITS
     low = counter & _COUNTER_LO_MASK
     return [

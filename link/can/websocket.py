@@ -7,8 +7,11 @@ made cheaper than python-can-remote 0.3.0's (issue 15, docs/benchmarks.md "CAN l
   integer operation instead of a loop over every byte.
 - :class:`MaskingWebSocket` (the client's end, :func:`client_websocket`): masks what it sends
   (RFC 6455) in one integer operation per frame: the same frames, a quarter of the cost.
+- :class:`ClientProtocol`: python-can-remote's client protocol, sending a CAN frame's binary
+  message built in one ``struct`` call (:func:`binary_payload`).
 - :func:`binary_ws_frame`: a CAN frame as the server-to-client websocket frame, built once for
-  every client it is relayed to (``link.can.hub``).
+  every client it is relayed to (``link.can.hub``); :func:`relayed_ws_frame` the same frame made
+  from the bytes a client sent, without decoding them into a ``can.Message`` first.
 
 The bytes on the wire are the ones python-can-remote writes and reads.
 """
@@ -20,6 +23,7 @@ import socket
 import struct
 
 import can
+from can_remote.client import RemoteClientProtocol
 from can_remote.protocol import (
     BINARY_MESSAGE_TYPE,
     BINARY_MSG_STRUCT,
@@ -93,22 +97,76 @@ def hub_websocket(sock: socket.socket, subprotocol: str = "can.binary+json.v1") 
     return HubWebSocket(None, subprotocol, sock=sock)
 
 
-def binary_ws_frame(msg: can.Message, timestamp: float) -> bytes:
-    """``msg`` as the server-to-client websocket frame of the ``can.binary+json.v1`` subprotocol
-    (unmasked, as a server sends it): what python-can-remote's ``send_msg`` writes, built once."""
+def _server_header(length: int) -> bytes:
+    """The header of an unmasked (server-to-client) binary websocket frame of ``length`` bytes."""
+    if length <= 125:
+        return bytes((0x80 | BINARY, length))
+    if length <= 65535:
+        return bytes((0x80 | BINARY, 126)) + struct.pack(">H", length)
+    return bytes((0x80 | BINARY, 127)) + struct.pack(">Q", length)
+
+
+_MESSAGE_HEAD = struct.Struct(">B" + BINARY_MSG_STRUCT.format.lstrip(">"))  # type byte + BINARY_MSG_STRUCT
+
+
+def binary_payload(msg: can.Message, timestamp: float) -> bytes:
+    """``msg`` stamped ``timestamp`` as the binary message of the ``can.binary+json.v1``
+    subprotocol (type byte, ``BINARY_MSG_STRUCT`` header, data): what python-can-remote's
+    ``send_msg`` builds, in one ``struct`` call."""
     flags = ((IS_EXTENDED_ID if msg.is_extended_id else 0) | (IS_REMOTE_FRAME if msg.is_remote_frame else 0)
              | (IS_ERROR_FRAME if msg.is_error_frame else 0) | (IS_FD if msg.is_fd else 0)
              | (IS_BRS if msg.bitrate_switch else 0) | (IS_ESI if msg.error_state_indicator else 0))
-    payload = bytes((BINARY_MESSAGE_TYPE,)) + BINARY_MSG_STRUCT.pack(timestamp, msg.arbitration_id, msg.dlc,
-                                                                     flags) + bytes(msg.data)
-    length = len(payload)
-    if length <= 125:
-        header = bytes((0x80 | BINARY, length))
-    elif length <= 65535:
-        header = bytes((0x80 | BINARY, 126)) + struct.pack(">H", length)
-    else:
-        header = bytes((0x80 | BINARY, 127)) + struct.pack(">Q", length)
-    return header + payload
+    return _MESSAGE_HEAD.pack(BINARY_MESSAGE_TYPE, timestamp, msg.arbitration_id, msg.dlc, flags) + bytes(msg.data)
+
+
+def binary_ws_frame(msg: can.Message, timestamp: float) -> bytes:
+    """``msg`` as the server-to-client websocket frame of the ``can.binary+json.v1`` subprotocol
+    (unmasked, as a server sends it): what python-can-remote's ``send_msg`` writes, built once."""
+    payload = binary_payload(msg, timestamp)
+    return _server_header(len(payload)) + payload
+
+
+class ClientProtocol(RemoteClientProtocol):
+    """python-can-remote's client protocol whose ``send_msg`` builds a binary message in one
+    ``struct`` call (:func:`binary_payload`, the same bytes; issue 15: every node sends a frame
+    per lockstep step) and hands it to the websocket's ``send_frame``; the JSON subprotocol and
+    everything else are python-can-remote's."""
+
+    def send_msg(self, msg: can.Message) -> None:
+        if not self._use_binary:
+            super().send_msg(msg)
+            return
+        self._ws.send_frame(BINARY, binary_payload(msg, msg.timestamp))
+
+
+#: bytes before the data of a binary CAN message: its type byte and ``BINARY_MSG_STRUCT``
+BINARY_HEADER = 1 + BINARY_MSG_STRUCT.size
+_KNOWN_FLAGS = IS_EXTENDED_ID | IS_REMOTE_FRAME | IS_ERROR_FRAME | IS_FD | IS_BRS | IS_ESI
+_TIMESTAMP = struct.Struct(">d")  # the first field of BINARY_MSG_STRUCT
+
+
+def relayed_ws_frame(payload: bytearray, timestamp: float) -> bytes:
+    """A client's binary CAN message ``payload`` (type byte, header, data; at least
+    BINARY_HEADER bytes) as the server-to-client websocket frame that :func:`binary_ws_frame`
+    builds of the ``can.Message`` python-can-remote decodes it to, stamped ``timestamp``: the
+    header's timestamp replaced and the flag bits python-can-remote does not know cleared (it
+    reads only those), the id, DLC and data relayed as they came (a remote frame's data dropped,
+    as ``can.Message`` drops it). ``payload`` is changed in place."""
+    _TIMESTAMP.pack_into(payload, 1, timestamp)
+    payload[BINARY_HEADER - 1] &= _KNOWN_FLAGS
+    if payload[BINARY_HEADER - 1] & IS_REMOTE_FRAME:
+        del payload[BINARY_HEADER:]
+    return _server_header(len(payload)) + payload
+
+
+def message_of(payload: bytearray) -> can.Message:
+    """The ``can.Message`` python-can-remote's ``recv`` decodes a binary CAN message to."""
+    timestamp, arb_id, dlc, flags = BINARY_MSG_STRUCT.unpack_from(payload, 1)
+    return can.Message(timestamp=timestamp, arbitration_id=arb_id, dlc=dlc,
+                       is_extended_id=bool(flags & IS_EXTENDED_ID), is_remote_frame=bool(flags & IS_REMOTE_FRAME),
+                       is_error_frame=bool(flags & IS_ERROR_FRAME), is_fd=bool(flags & IS_FD),
+                       bitrate_switch=bool(flags & IS_BRS), error_state_indicator=bool(flags & IS_ESI),
+                       data=payload[BINARY_HEADER:])
 
 
 class MaskingWebSocket(BufferedReading, WebSocket):
