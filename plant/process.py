@@ -56,12 +56,12 @@ def environment_from_args(args: argparse.Namespace) -> Environment | None:
     return environment_from_options(*values)
 
 
-def warm_up(setup: PlantSetup, period: float) -> None:
+def warm_up() -> None:
     """Load the compiled maths (`autopilot.kernel.compiled`) before the loop's first period needs
     it (0.1-0.5 s, seconds on a machine's first run, a stall the autopilot would see as lost
-    navigation): one period of a throw-away plant of the same set-up, and the actuators' limits."""
+    navigation). The plant's integration is loaded by its constructor (`plant.plant.Plant`); what
+    is left is the actuators' saturation."""
     t0 = time.perf_counter()
-    setup.build().advance(ZERO_WRENCH, period)
     VEHICLE_ACTUATORS.apply(ZERO_WRENCH)
     log.info("compiled maths ready in %.2f s", time.perf_counter() - t0)
 
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, KeyError, TypeError, OSError) as exc:
         print(f"auv-plant: {exc}", file=sys.stderr)
         return 2
-    warm_up(setup, period)
+    warm_up()
     node = PlantNode(bus, plant, period, bus.profile, args.lockstep, args.speedup, args.command_timeout,
                      args.announce_interval, duration,
                      args.run_dir / "plant.csv", telemetry=telemetry)

@@ -5,9 +5,9 @@ with. The controller samples the plant state every control period, the wrench is
 plant integrates with RK4 in between.
 
 One vehicle (`vehicles=None`) runs on floats and records every column of `COLUMNS`. With
-`vehicles=N` the same loop flies N vehicles at once through the very same equations on numpy
-arrays (`Controller(batch=N)`, `Plant(vehicles=N)`, the `ARRAY` set of
-`autopilot.kernel.elementwise`): each state element, each gain that varies (`batch_gains`) and
+`vehicles=N` the same loop flies N vehicles at once through the very same compiled equations
+(`Controller(batch=N)`, `Plant(vehicles=N)`: compiled loops over the vehicles,
+`autopilot.kernel.compiled`): each state element, each gain that varies (`batch_gains`) and
 the disturbance scale are then arrays of shape (N,), and per step it records, for each vehicle,
 the signals the figures of `tools.metrics` need (`PATH_SIGNALS`).
 """
