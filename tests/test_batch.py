@@ -21,7 +21,7 @@ def test_batch_of_vehicles_matches_single_runs_for_the_same_inputs():
         assert single.vehicles is None
         np.testing.assert_array_equal(batch["t"], single["t"])
         for name in ("off_track", "azimuth_error", "elevation_error", "ups", "ups_p", "speed"):
-            np.testing.assert_allclose(batch.vehicle(i)[name], single[name], rtol=0, atol=1e-9)
+            np.testing.assert_array_equal(batch.vehicle(i)[name], single[name])  # the same compiled code
 
 
 def test_batch_varies_initial_conditions_per_vehicle():

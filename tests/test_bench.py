@@ -78,11 +78,12 @@ def test_a_failing_benchmark_is_reported_and_the_command_exits_1(tmp_path, monke
     assert [f["name"] for f in report["figures"]] == ["plant RK4 step"]
 
 
-def test_batch_throughput_grows_with_the_number_of_vehicles():
-    one = bench_batch_helix(3, vehicles=1, duration=2.0)[0]
-    many = bench_batch_helix(3, vehicles=200, duration=2.0)[0]
-    assert (one.unit, many.name) == ("veh-s/s", "batch helix, 200 vehicles")
-    assert many.median > 20 * one.median  # numpy over 200 vehicles costs far less than 200 loops
+def test_batch_benchmark_reports_the_batch_the_single_vehicle_and_their_ratio_from_the_same_rounds():
+    batch, single, ratio = bench_batch_helix(3, vehicles=20, duration=2.0)  # one round
+    assert (batch.name, batch.unit, batch.repeats) == ("batch helix, 20 vehicles", "veh-s/s", 1)
+    assert (single.name, ratio.unit) == ("in-process helix, 1 vehicle", "x")
+    assert batch.median > 0 and single.median > 0
+    assert ratio.median == pytest.approx(batch.median / single.median)
 
 
 def test_sweep_benchmark_reports_runs_per_second_for_each_worker_count_and_the_scaling():

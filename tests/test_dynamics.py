@@ -5,8 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.kernel.geometry import azimuth_elevation
-from autopilot.kernel.vehicle import TABLE7, coefficients, course_angles_batch, kinematics
+from autopilot.kernel.vehicle import TABLE7, coefficients, kinematics
 from link.wire import VehicleState, Wrench
 from plant.disturbance import Disturbance, SineProfile, StepProfile
 from plant.dynamics import STILL_WATER, rk4_step, state_derivative
@@ -206,12 +205,3 @@ def test_heading_rate_is_eq1_outside_the_vertical_cone_and_continuous_at_its_edg
         -r / math.cos(edge), rel=1e-6)                             # belly-up side: psi' changes sign with cos
 
 
-def test_course_angles_of_a_batch_match_each_vehicles_eq19_bit_for_bit_without_warnings_at_the_vertical():
-    thetas = np.array([0.0, 0.4, math.pi / 2, -math.pi / 2, math.radians(87.0), 2.5, math.pi])
-    states = np.tile([0.0, 0.0, 0.0, 0.0, 0.3, 2.0, 0.1, -0.2, 0.05, 0.1], (len(thetas), 1))
-    states[:, 3] = thetas
-    with np.errstate(all="raise"):
-        chi, ups = course_angles_batch(states)
-    for i, theta in enumerate(thetas):
-        one = VehicleState(0.0, 0.0, 0.0, float(theta), 0.3, 2.0, 0.1, -0.2, 0.05, 0.1)
-        assert (float(chi[i]), float(ups[i])) == azimuth_elevation(*kinematics(one)[:3])

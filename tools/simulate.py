@@ -19,10 +19,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from autopilot.control import SINGLE_INPUT, Controller, ControlOutput
-from autopilot.kernel.geometry import wrap_angle
-from autopilot.kernel.vehicle import TABLE7, VehicleParams, course_angles_batch
+from autopilot.kernel.vehicle import TABLE7, VehicleParams
 from autopilot.params import Gains
-from autopilot.record import COLUMNS, step_row
+from autopilot.record import COLUMNS, DERIVED_SIGNALS, path_signals_batch, step_row
 from link.wire import VehicleState, Wrench, float32_round
 from plant.node import published_values
 from plant.plant import Plant
@@ -89,12 +88,13 @@ class _PathSignals:
 
     def add(self, k: int, t: float, sample: VehicleState, out: ControlOutput) -> None:
         g, s = out.guidance, self.signals
-        chi, ups = course_angles_batch(np.stack(sample, axis=1))                           # eq (19)
-        s["off_track"][k] = np.sqrt(g.x_e * g.x_e + g.y_e * g.y_e + g.z_e * g.z_e)
-        s["ups"][k] = ups
+        derived = np.empty((len(DERIVED_SIGNALS), len(g.x_e)))
+        path_signals_batch(sample.theta, sample.psi, sample.u, sample.v, sample.w, g.x_e, g.y_e, g.z_e, g.chi_p,
+                           g.ups_p, derived)                                          # as one vehicle's record
+        for name, values in zip(DERIVED_SIGNALS, derived):
+            if name in s:
+                s[name][k] = values
         s["ups_p"][k] = g.ups_p
-        s["elevation_error"][k] = g.ups_p - ups
-        s["azimuth_error"][k] = wrap_angle(g.chi_p - chi)
         s["speed"][k] = g.speed
 
     def data(self, t: np.ndarray) -> dict[str, np.ndarray]:

@@ -6,8 +6,7 @@ Table 7 of the paper (Do and Pan 2009), and they can differ to study model misma
 The snapshots that cross the CAN bus, `VehicleState` and `Wrench`, are wire types (`link.wire`).
 
 The equations are compiled (`autopilot.kernel.compiled`): functions of floats and tuples of
-floats. A batch is a compiled loop over the vehicles calling the very same functions
-(`course_angles_batch`).
+floats; a batch is a compiled loop over the vehicles calling the very same functions.
 """
 
 from __future__ import annotations
@@ -19,7 +18,6 @@ from typing import NamedTuple
 import numpy as np
 
 from autopilot.kernel.compiled import compiled
-from autopilot.kernel.geometry import azimuth_elevation
 
 
 class VehicleParams(NamedTuple):
@@ -106,15 +104,3 @@ def kinematics(s: Sequence[float] | np.ndarray) -> tuple[float, float, float, fl
     """Eq (1) (`ned_rates`) of the state `s` = (x, y, z, theta, psi, u, v, w, q, r): a
     `VehicleState`, a tuple or an array row of 10 floats."""
     return ned_rates(attitude_trig(s[3], s[4]), s[5], s[6], s[7], s[8], s[9])
-
-
-@compiled
-def course_angles_batch(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Eq (19) of the vehicles' velocities: for `states` of shape (N, 10), one state a row, the
-    course azimuth chi and elevation ups [rad] of eq (1)'s (x', y', z'), two arrays of shape (N,)."""
-    n = states.shape[0]
-    chi, ups = np.empty(n), np.empty(n)
-    for i in range(n):
-        x_dot, y_dot, z_dot, _, _ = kinematics(states[i])
-        chi[i], ups[i] = azimuth_elevation(x_dot, y_dot, z_dot)
-    return chi, ups
