@@ -16,7 +16,8 @@ very same function), so a batch vehicle is bit-identical to that vehicle flown a
   step stale. The cache therefore lives in a folder named by a digest of every source file that
   holds a compiled function (`KERNEL_PACKAGES`): `.numba-cache/<digest>/` at the top of the
   checkout, or under $AUV_KERNEL_CACHE when that is set (numba's own $NUMBA_CACHE_DIR is set
-  to that folder, for this process and the ones it starts). Any edit starts a fresh folder.
+  to that folder, for this process and the ones it starts). Any edit starts a fresh folder; the
+  folders of older sources are removed once a day has passed since their last use (`prune`).
 - `nogil=True`: a compiled call releases the GIL, so the Rerun sender thread runs meanwhile.
 - The error model is Python's: a float division by zero raises ZeroDivisionError, as the
   interpreted source would.
@@ -31,6 +32,8 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -56,7 +59,18 @@ def cache_dir(root: Path = ROOT) -> Path:
     return Path(base) / kernel_digest(root)
 
 
+def prune(current: Path, max_age_s: float = 86400.0) -> None:
+    """Remove the cache folders beside `current` unused for `max_age_s` (older sources' code)."""
+    if not current.parent.is_dir():
+        return
+    for folder in current.parent.iterdir():
+        if folder != current and folder.is_dir() and time.time() - folder.stat().st_mtime > max_age_s:
+            shutil.rmtree(folder, ignore_errors=True)
+
+
 CACHE_DIR = cache_dir()
+if not CACHE_DIR.exists():
+    prune(CACHE_DIR)
 os.environ["NUMBA_CACHE_DIR"] = str(CACHE_DIR)  # read by numba when it is first imported, below
 
 from numba import config, njit  # noqa: E402
