@@ -8,6 +8,8 @@ import subprocess
 import sys
 import time
 
+import numpy as np
+
 from autopilot.kernel import compiled
 
 
@@ -46,3 +48,29 @@ def test_the_cache_folder_is_under_auv_kernel_cache_and_numba_is_told_so(tmp_pat
     run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     folder = str(tmp_path / compiled.kernel_digest())
     assert run.stdout.split() == [folder, folder]
+
+
+RUN = """
+import sys
+import numpy as np
+from tools.cases import helix_case
+from tools.simulate import batch_gains, simulate
+one = simulate(helix_case(), duration=4.0)
+batch = simulate(helix_case(), batch_gains(2, sigma=np.array([0.0, 0.1])), duration=4.0, vehicles=2)
+arrays = {f"{kind}:{k}": v for kind, run in (("one", one), ("batch", batch)) for k, v in run.data.items()}
+np.savez(sys.argv[1], **arrays)
+"""
+
+
+def test_the_machine_code_computes_exactly_what_the_source_does_interpreted(tmp_path):
+    """NUMBA_DISABLE_JIT=1 runs the same functions as plain Python (the math module, numpy
+    indexing): one vehicle and a batch of the helix agree bit for bit with the compiled run."""
+    results = {}
+    for jit in ("0", "1"):
+        path = tmp_path / f"jit{jit}.npz"
+        env = {**os.environ, "NUMBA_DISABLE_JIT": jit}
+        subprocess.run([sys.executable, "-c", RUN, str(path)], env=env, check=True, capture_output=True)
+        results[jit] = dict(np.load(path))
+    assert results["0"].keys() == results["1"].keys()
+    for name, compiled_values in results["0"].items():
+        np.testing.assert_array_equal(compiled_values, results["1"][name], err_msg=name)

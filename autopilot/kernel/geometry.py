@@ -2,7 +2,7 @@
 
 R_z(a) = [[c,-s,0],[s,c,0],[0,0,1]], R_y(a) = [[c,0,s],[0,1,0],[-s,0,c]] in NED.
 `wrap_angle`, `azimuth_elevation` and `rotate_zy_transposed` are compiled (`autopilot.kernel.compiled`):
-the control step calls them; the first two also take numpy arrays (a batch, element-wise). `rotate_zy` draws paths and
+the control step calls them; `wrap_angle` also takes a numpy array (element-wise). `rotate_zy` draws paths and
 vehicles for telemetry: floats, or numpy arrays with `xp=numpy`.
 """
 
@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import math
 from types import ModuleType
-
-import numpy as np
 
 from autopilot.kernel.compiled import compiled
 
@@ -29,9 +27,9 @@ def azimuth_elevation(dx: float, dy: float, dz: float) -> tuple[float, float]:
     """Eqs (4) and (19): azimuth chi = atan2(dy, dx), elevation ups = atan(-dz / sqrt(dx^2+dy^2)).
 
     (dx, dy, dz) is a NED velocity or path tangent; ups > 0 climbs (depth decreasing).
-    Returns radians. Floats, or numpy arrays of a batch (element-wise).
+    Returns radians.
     """
-    return np.arctan2(dy, dx), np.arctan2(-dz, np.sqrt(dx * dx + dy * dy))
+    return math.atan2(dy, dx), math.atan2(-dz, math.sqrt(dx * dx + dy * dy))
 
 
 def rotate_zy(chi: float, ups: float, vec: tuple[float, float, float], xp: ModuleType = math
