@@ -33,6 +33,30 @@ CALIBRATION_TEXT = (
     "machines in cal, within one run in either.")
 
 
+COMPILED_TEXT = """\
+## The compiled maths
+
+Issue 15 (2026-12-16, 1 cal = 10.5-11 us, load average 1-2): every equation of the control step
+and the plant step is one plain function of floats compiled by numba (`autopilot/kernel/compiled.py`);
+a batch is a compiled loop calling the very same function per vehicle. Interpreted, the control step
+cost 9.9 us (0.90 cal), one RK4 step 11.1 us (1.01 cal), the batch of 1000 vehicles 13.3k vehicle-seconds
+per second and one vehicle in-process 417; compiled, in the runs of this page's date, about 4.1 us
+(0.39 cal), 2.2 us (0.21 cal), 20k and 1700, and the sweep does 189 line runs a second on one worker
+instead of 57. What is left of a control step is Python around one compiled call: unpacking the state
+and the virtual target into it (~1.5 us), the path's position and hand-over, and the `ControlOutput`.
+
+The batch-to-single ratio fell (32x -> 12x) because the single vehicle gained most: its whole
+step is now ~12 us, nearly all of it Python (the control step's call ~4 us, the plant's ~3 us, the
+record of 50 columns, the loop) around ~1 us of compiled maths, while a batch vehicle costs the
+compiled maths alone, ~1 us (~0.5 us for the control step's ~30 transcendental functions and its
+arithmetic, ~0.25 us for two RK4 steps, the rest the path signals and the loop). 50x would need a
+batch vehicle at ~0.23 us, a quarter of what its ~60 scalar libm calls per step take; vector math
+(SVML) would round differently from the scalar code one vehicle runs, and a batch vehicle must stay
+bit-identical to that vehicle flown alone. Absolute batch throughput per core is 1.5x what it was,
+48x the single vehicle as issue 15 measured it (416 vehicle-seconds per second).
+"""
+
+
 def markdown(report: dict[str, Any]) -> str:
     """The report as a Markdown page: machine, calibration, figures with spread (absolute and in
     calibration units) and targets, skipped/failed, and the notes on what the figures measure."""
@@ -66,6 +90,7 @@ def markdown(report: dict[str, Any]) -> str:
                  _cal(f.get("cal_median")), f"{f['cal_low']:.4g}..{f['cal_high']:.4g}" if has_cal else "",
                  f.get("cal_unit", ""), _cal(f.get("cal_us")), str(f["repeats"]), f["target"], shown)
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    lines += ["", COMPILED_TEXT.rstrip()]
     lines += can_path_breakdown(report)
     for title, key, field in (("Skipped", "skipped", "reason"), ("Failed", "failed", "error")):
         if report.get(key):
