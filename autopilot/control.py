@@ -214,9 +214,8 @@ def _fuzzy_channels(e_u: float, e_q: float, e_r: float, e_u_dot: float, e_q_dot:
 def _law(body: tuple, fuzzy: tuple, u_d_dot: float, q_d_dot: float, r_d_dot: float, dt: float, periods: int,
          gains: np.ndarray, model: np.ndarray, memory: np.ndarray, row: int) -> tuple[float, float, float]:
     """Eq (26) for vehicle `row` at pitch and body speeds `body` = (theta, u, v, w, q, r):
-    integrate the fuzzy outputs (trapezoidal rule), add the feedforward
-    terms and the desired rates' derivatives, and hold the law's predicted mean over the next
-    period, saturated."""
+    integrate the fuzzy outputs (trapezoidal rule), add the feedforward terms and the desired
+    rates' derivatives, and hold the law's predicted mean over the next period, saturated."""
     k_f_u, k_f_q, k_f_r = gains[row, GAIN.k_f_u], gains[row, GAIN.k_f_q], gains[row, GAIN.k_f_r]
     started = memory[row, STARTED] != 0.0
     f_u, f_q, f_r = fuzzy
@@ -309,8 +308,10 @@ def control_law(x: float, y: float, z: float, theta: float, psi: float, u: float
     return g, (e_theta, e_psi, q_d, r_d, e_u, e_q, e_r, d_u, d_q, d_r, f_u, f_q, f_r), wrench
 
 
-#: Columns of a batch step's output row: Guidance, LAW_SIGNALS, the wrench.
-BATCH_COLUMNS = len(Guidance._fields) + len(LAW_SIGNALS) + 3
+#: Rows of a batch step's output, one column per vehicle: Guidance, LAW_SIGNALS, the wrench.
+GUIDANCE_ROWS = len(Guidance._fields)
+WRENCH_ROW = GUIDANCE_ROWS + len(LAW_SIGNALS)
+BATCH_ROWS = WRENCH_ROW + 3
 
 
 @compiled
@@ -320,19 +321,19 @@ def control_law_batch(states: np.ndarray, targets: np.ndarray, tangents: np.ndar
                       surface_gamma: np.ndarray, memory: np.ndarray, out: np.ndarray) -> None:
     """`control_law` (single-input) for each vehicle i of a batch: its state states[:, i] (one row
     per state element), target targets[:, i], tangent tangents[:, i], speed, filter coefficients and
-    row i of the gains, surface and memory; its output (BATCH_COLUMNS) goes to out[:, i]."""
+    row i of the gains, surface and memory; its output (BATCH_ROWS) goes to out[:, i]."""
     for i in range(states.shape[1]):
         g, signals, wrench = control_law(states[0, i], states[1, i], states[2, i], states[3, i], states[4, i],
                                          states[5, i], states[6, i], states[7, i], states[8, i], states[9, i],
                                          targets[0, i], targets[1, i], targets[2, i], tangents[0, i], tangents[1, i],
                                          tangents[2, i], speeds[i], keeps[i], filter_gains[i], dt, periods, False,
                                          gains, model, surface_x, surface_kappa, surface_gamma, memory, i)
-        for k in range(16):
+        for k in range(GUIDANCE_ROWS):
             out[k, i] = g[k]
-        for k in range(13):
-            out[16 + k, i] = signals[k]
+        for k in range(WRENCH_ROW - GUIDANCE_ROWS):
+            out[GUIDANCE_ROWS + k, i] = signals[k]
         for k in range(3):
-            out[29 + k, i] = wrench[k]
+            out[WRENCH_ROW + k, i] = wrench[k]
 
 
 @dataclass(slots=True)
@@ -349,10 +350,6 @@ class ControllerState:
     def _column(self, index: int) -> float | np.ndarray:
         column = self.memory[:, index]
         return float(column[0]) if self.vehicles is None else column
-
-    @property
-    def started(self) -> bool:
-        return bool(np.all(self.memory[:, STARTED] != 0.0))
 
     def restart_filters(self) -> None:
         """The next sample starts the derivative filters and the held-law prediction afresh."""
@@ -494,15 +491,15 @@ class Controller:
         keep, gain = (self._keep, self._gain) if periods == 1 else self._filter_vectors(periods)
         dt = self.dt * periods
         w = cs.w
-        out = np.empty((BATCH_COLUMNS, n))
+        out = np.empty((BATCH_ROWS, n))
         control_law_batch(np.stack(np.broadcast_arrays(*state)), np.stack(segment.position(w, np)),
                           np.stack(np.broadcast_arrays(*segment.derivative(w, np))),
                           np.broadcast_to(np.asarray(speed_d, dtype=float), (n,)), keep, gain, dt, periods,
                           self._gains, self._model, *self._surface, cs.memory, out)
-        columns = out
-        guidance = Guidance(*columns[:16])
+        guidance = Guidance(*out[:GUIDANCE_ROWS])
         cs.w = clamp_to_domain_start(w + guidance.w_dot * dt, np.maximum)                   # eq (10)
-        return ControlOutput(guidance, 0, w, *columns[16:29], Wrench(*columns[29:32]), speed_d, self.path, item)
+        return ControlOutput(guidance, 0, w, *out[GUIDANCE_ROWS:WRENCH_ROW], Wrench(*out[WRENCH_ROW:]), speed_d,
+                             self.path, item)
 
     def held_output(self, wrench: Wrench, speed_d: float, item: int = -1) -> ControlOutput:
         """The output of a step this controller did not compute (a non-finite sample, another
