@@ -138,7 +138,6 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     runtime.setup_logging("autopilot", args.log_level)
     stop = runtime.StopFlag()
-    warm_up(args.controller)  # before any port opens: a ground station never meets a silent vehicle
     brain: MissionBrain | PathFollower | None = None
     try:
         from tools.scenarios import built_in_scenarios  # the paper's cases by name: the commands' edge
@@ -157,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(brain, MissionBrain):
             close_vehicle(brain.vehicle)
         return 2
+    warm_up(args.controller)  # after every option is checked: a bad one is still a one-line error
     vehicle = brain.vehicle  # None when following a scenario
     node = AutopilotNode(bus, brain, period, bus.profile, args.lockstep, args.speedup, args.stale_periods,
                          log_path=args.run_dir / "autopilot.csv", telemetry=telemetry)
