@@ -241,6 +241,10 @@ class _HubProtocol(RemoteServerProtocol):
             return None
         return event
 
+    def _other_peers(self) -> list:
+        """The running clients other than this one."""
+        return [peer for peer in list(self.peers) if peer is not self and peer.running]
+
     def _relay_raw(self, payload: bytearray) -> None:
         """A client's binary CAN message to every other client: the frame that
         :meth:`_relay_to_peers` builds of its ``can.Message``, made from its bytes
@@ -248,23 +252,18 @@ class _HubProtocol(RemoteServerProtocol):
         JSON subprotocol."""
         timestamp = time.time()  # as the virtual bus stamps what it carries
         frame: bytes | None = None
-        for peer in list(self.peers):
-            if peer is self or not peer.running:
-                continue
+        for peer in self._other_peers():
+            frame = frame or relayed_ws_frame(payload, timestamp)  # also stamps the payload
             if peer._use_binary:
-                frame = frame or relayed_ws_frame(payload, timestamp)
                 peer.relay(frame)
             else:
-                frame = frame or relayed_ws_frame(payload, timestamp)  # stamps the payload
                 peer.bus.queue.put(message_of(payload))
 
     def _relay_to_peers(self, msg: can.Message) -> None:
         timestamp = time.time()  # as the virtual bus stamps what it carries
         msg.timestamp = timestamp
         frame: bytes | None = None
-        for peer in list(self.peers):
-            if peer is self or not peer.running:
-                continue
+        for peer in self._other_peers():
             if peer._use_binary:
                 frame = frame or binary_ws_frame(msg, timestamp)
                 peer.relay(frame)
