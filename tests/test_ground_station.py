@@ -118,3 +118,16 @@ def test_any_valid_mission_uploaded_comes_back_item_for_item(served: ServedVehic
     back = served.gcs.download()
     assert [item_fingerprint(item) for item in back] == [item_fingerprint(item) for item in items]
     assert all(same_item(a, b) for a, b in zip(items, back, strict=True))
+
+
+def test_a_listening_station_keeps_a_bounded_window_of_each_record_and_its_newest_entries():
+    from tools.ground_station import StationLog
+
+    log = StationLog(window=10)
+    for n in range(1000):
+        message = mavlink.MAVLink_nav_controller_output_message(0, 0, 0, 0, 0, float(n), 0.0, 0.5)
+        log.record(float(n), message, vehicle_component=1)
+    assert log.messages == 1000
+    assert 10 <= len(log.nav) < 20                              # bounded, however long the watch
+    assert log.nav[-1] == (999.0, 0.5, 999.0)                   # (t, xtrack_error, alt_error)
+    assert [t for t, _, _ in log.nav] == [float(n) for n in range(1000 - len(log.nav), 1000)]  # the newest, in order

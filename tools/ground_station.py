@@ -55,7 +55,10 @@ def _text(msg: Any) -> str:
 
 @dataclass
 class StationLog:
-    """What a listening ground station saw from its vehicle, each with its wall time (time.monotonic)."""
+    """What a listening ground station saw from its vehicle, each with its wall time (time.monotonic).
+
+    Each record keeps its newest `window` entries (a flight of minutes keeps them all; a day-long
+    `auv-gcs watch` stays within a few MB instead of growing by some MB an hour)."""
 
     heartbeats: list[tuple[float, int, int]] = field(default_factory=list)  # (t, base_mode, custom_mode)
     mission_current: list[tuple[float, int, int]] = field(default_factory=list)  # (t, seq, mission_state)
@@ -65,6 +68,7 @@ class StationLog:
     statustexts: list[tuple[float, str]] = field(default_factory=list)  # chunks joined (R1.7)
     reached: list[int] = field(default_factory=list)
     messages: int = 0
+    window: int = 50_000
     _chunks: dict[int, dict[int, str]] = field(default_factory=dict, repr=False)
 
     def record(self, now: float, msg: Any, vehicle_component: int) -> str | None:
@@ -72,20 +76,27 @@ class StationLog:
         self.messages += 1
         kind = msg.get_type()
         if kind == "HEARTBEAT" and msg.get_srcComponent() == vehicle_component:
-            self.heartbeats.append((now, msg.base_mode, msg.custom_mode))
+            self._add(self.heartbeats, (now, msg.base_mode, msg.custom_mode))
         elif kind == "MISSION_CURRENT":
-            self.mission_current.append((now, msg.seq, getattr(msg, "mission_state", 0)))
+            self._add(self.mission_current, (now, msg.seq, getattr(msg, "mission_state", 0)))
         elif kind == "NAV_CONTROLLER_OUTPUT":
-            self.nav.append((now, msg.xtrack_error, msg.alt_error))
+            self._add(self.nav, (now, msg.xtrack_error, msg.alt_error))
         elif kind == "LOCAL_POSITION_NED":
-            self.positions.append((now, msg.x, msg.y, msg.z))
+            self._add(self.positions, (now, msg.x, msg.y, msg.z))
         elif kind == "SYS_STATUS":
-            self.errors_comm.append((now, msg.errors_comm))
+            self._add(self.errors_comm, (now, msg.errors_comm))
         elif kind == "MISSION_ITEM_REACHED":
-            self.reached.append(msg.seq)
+            self._add(self.reached, msg.seq)
         elif kind == "STATUSTEXT":
             return self._statustext(now, msg)
         return None
+
+    def _add(self, entries: list, entry: Any) -> None:
+        """Append, dropping the oldest entries once there are twice `window` (amortised: one
+        deletion per `window` appends)."""
+        entries.append(entry)
+        if len(entries) >= 2 * self.window:
+            del entries[:-self.window]
 
     def _statustext(self, now: float, msg: Any) -> str | None:
         """A whole text, or a chunk (id != 0) that ends one: the last chunk is shorter than 50."""
@@ -97,7 +108,7 @@ class StationLog:
                 return None
             text = "".join(parts[k] for k in sorted(parts))
             del self._chunks[chunk_id]
-        self.statustexts.append((now, text))
+        self._add(self.statustexts, (now, text))
         return text
 
     def texts(self) -> list[str]:
