@@ -6,7 +6,9 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -48,6 +50,15 @@ def test_the_cache_folder_is_under_auv_kernel_cache_and_numba_is_told_so(tmp_pat
     run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     folder = str(tmp_path / compiled.kernel_digest())
     assert run.stdout.split() == [folder, folder]
+
+
+def test_a_cache_folder_that_cannot_be_made_gives_way_to_the_temporary_folder(tmp_path, monkeypatch):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("AUV_KERNEL_CACHE", str(blocker / "cache"))
+    folder = compiled.cache_dir()
+    assert folder.is_dir() and os.access(folder, os.W_OK)
+    assert folder.parent.parent == Path(tempfile.gettempdir()) and folder.name == compiled.kernel_digest()
 
 
 RUN = """

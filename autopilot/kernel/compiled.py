@@ -15,8 +15,9 @@ very same function), so a batch vehicle is bit-identical to that vehicle flown a
   functions it calls in other files, so an edit of `guidance.py` would leave `control.py`'s cached
   step stale. The cache therefore lives in a folder named by a digest of every source file that
   holds a compiled function (`KERNEL_PACKAGES`): `.numba-cache/<digest>/` at the top of the
-  checkout, or under $AUV_KERNEL_CACHE when that is set (numba's own $NUMBA_CACHE_DIR is set
-  to that folder, for this process and the ones it starts). Any edit starts a fresh folder; the
+  checkout, or under $AUV_KERNEL_CACHE when that is set, or in the temporary folder when neither
+  can be written (numba's own $NUMBA_CACHE_DIR is set to that folder, for this process and the
+  ones it starts). Any edit starts a fresh folder; the
   folders of older sources are removed once a day has passed since their last use (`prune`).
 - `nogil=True`: a compiled call releases the GIL, so the Rerun sender thread runs meanwhile.
 - The error model is Python's: a float division by zero raises ZeroDivisionError, as the
@@ -33,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import tempfile
 import time
 from pathlib import Path
 
@@ -54,9 +56,21 @@ def kernel_digest(root: Path = ROOT) -> str:
 
 
 def cache_dir(root: Path = ROOT) -> Path:
-    """Where the machine code of this source is kept (see the module docstring)."""
-    base = os.environ.get("AUV_KERNEL_CACHE") or root / ".numba-cache"
-    return Path(base) / kernel_digest(root)
+    """Where the machine code of this source is kept (see the module docstring): the first of
+    $AUV_KERNEL_CACHE, `.numba-cache` at the top of the checkout (or beside the installed packages)
+    and the system's temporary folder that can be written (an installation may be read-only)."""
+    digest = kernel_digest(root)
+    bases = [os.environ.get("AUV_KERNEL_CACHE") or root / ".numba-cache",
+             Path(tempfile.gettempdir()) / f"auv-autopilot-numba-{os.getuid() if hasattr(os, 'getuid') else 0}"]
+    for base in bases:
+        folder = Path(base) / digest
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(folder, os.W_OK):
+            return folder
+    return Path(bases[-1]) / digest  # numba then says it cannot cache, and compiles in each process
 
 
 def prune(current: Path, max_age_s: float = 86400.0) -> None:
@@ -69,7 +83,7 @@ def prune(current: Path, max_age_s: float = 86400.0) -> None:
 
 
 CACHE_DIR = cache_dir()
-if not CACHE_DIR.exists():
+if CACHE_DIR.is_dir() and not any(CACHE_DIR.iterdir()):  # a new source: older ones' folders may go
     prune(CACHE_DIR)
 os.environ["NUMBA_CACHE_DIR"] = str(CACHE_DIR)  # read by numba when it is first imported, below
 
