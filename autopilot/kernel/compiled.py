@@ -17,8 +17,8 @@ very same function), so a batch vehicle is bit-identical to that vehicle flown a
   holds a compiled function (`KERNEL_PACKAGES`): `.numba-cache/<digest>/` at the top of the
   checkout, or under $AUV_KERNEL_CACHE when that is set, or in the temporary folder when neither
   can be written (numba's own $NUMBA_CACHE_DIR is set to that folder, for this process and the
-  ones it starts). Any edit starts a fresh folder; the
-  folders of older sources are removed once a day has passed since their last use (`prune`).
+  ones it starts). Any edit starts a fresh folder; when one starts, the folders of older sources
+  not written for a day are removed (`prune`).
 - `nogil=True`: a compiled call releases the GIL, so the Rerun sender thread runs meanwhile.
 - The error model is Python's: a float division by zero raises ZeroDivisionError, as the
   interpreted source would.
@@ -74,7 +74,7 @@ def cache_dir(root: Path = ROOT) -> Path:
 
 
 def prune(current: Path, max_age_s: float = 86400.0) -> None:
-    """Remove the cache folders beside `current` unused for `max_age_s` (older sources' code)."""
+    """Remove the cache folders beside `current` not written for `max_age_s` (older sources' code)."""
     if not current.parent.is_dir():
         return
     for folder in current.parent.iterdir():
