@@ -1,53 +1,37 @@
-"""Dynamics-layer law, eqs (20)-(26): desired rates, speed errors, feedback-linearising terms
-and the integrated fuzzy output per channel (surge, pitch, yaw), plus the discrete controller
-that runs guidance and the law at a fixed control period on sampled state.
+"""The discrete controller: guidance, the three fuzzy channels and the law of eqs (20)-(26) at a
+fixed control period on sampled state, for one vehicle or a batch.
 
-The law per channel is tau = tau_0 + m (x_d_dot + integral k_f f(d) dt) (eq 26, docs/paper-notes.md), with
-the time derivatives of the desired signals and of the speed errors taken through the filter
-s / (T s + 1). The controller only sees samples every control period dt, and the wrench it
-computes is held for the next period; it is discretised so as to follow that continuous law to
-second order in dt (docs/sensitivity.md, "Fidelity to the continuous law"):
-
-- between two samples each input is taken as the straight line joining them (first-order
-  hold), and each filter and integral is solved exactly over it: the filtered derivative
-  D_k = e^(-dt/T) D_k-1 + (1 - e^(-dt/T)) (x_k - x_k-1) / dt (a pure difference for T = 0), the
-  integral by the trapezoidal rule I_k = I_k-1 + k_f (f_k + f_k-1) dt / 2;
-- the wrench is held over [t_k, t_k + dt] while the law it stands for changes, so the value
-  held is the law's mean over that period, predicted from its last three values by the
-  Adams-Bashforth weights (the mean of the parabola through them over the next period):
-  (23 tau_k - 16 tau_k-1 + 5 tau_k-2) / 12, or tau_k + (tau_k - tau_k-1) / 2 while only two
-  are known (after a restart, or when samples were missed), then saturated.
-
-The backward-Euler filter, forward-Euler integral and plain held value this replaces lagged
-the law by about a control period, which at 50 Hz made the line case's elevation drop 10-17 %
-larger than the continuous law's; now every drop of Tables 8 and 9 is within 3.5 % of it.
-
-Angle differences are wrapped so psi_d crossing +-pi does not kick the derivative.
-
-The whole step from the sampled state and the virtual target to the wrench is one compiled
-function of floats and float arrays (`control_law`, `autopilot.kernel.compiled`): the gains, the
-nominal model and the fuzzy surface as constant vectors built once per `set_gains`, the memories
-(filters, integrals, the law's last values) as one float vector it updates in place. A batch of
-vehicles is a compiled loop calling it once per vehicle (`control_law_batch`). `Controller` is the
-Python side: the path (the virtual target's position and hand-overs), missed samples, and the
-`ControlOutput` the rest of the autopilot reads.
+The maths of a step is one compiled function (`autopilot.law.control_law`; a batch is a compiled
+loop calling it per vehicle, `control_law_batch`). `Controller` is the Python side around it: the
+gains as rows of constants (rebuilt by `set_gains`), the memories, the path (the virtual target's
+position and hand-overs), missed samples, and the `ControlOutput` the rest of the autopilot reads.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
-from enum import IntEnum
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 
-from autopilot.fuzzy import FuzzySurface, double_input_output, fuzzy_surface, signed_distance, surface_value
-from autopilot.guidance import Guidance, guidance_values
-from autopilot.kernel.compiled import compiled
-from autopilot.kernel.geometry import wrap_angle
-from autopilot.kernel.limits import saturate_float
-from autopilot.kernel.vehicle import TABLE7, VehicleParams, coefficients
+from autopilot.fuzzy import FuzzySurface, fuzzy_surface
+from autopilot.guidance import Guidance
+from autopilot.kernel.vehicle import TABLE7, VehicleParams
+from autopilot.law import (
+    BATCH_ROWS,
+    GAIN_ORDER,
+    GUIDANCE_ROWS,
+    INTEGRALS,
+    MEMORY_SIZE,
+    RATES,
+    STARTED,
+    WRENCH_ROW,
+    control_law,
+    control_law_batch,
+    filter_coefficients,
+    model_vector,
+)
 from autopilot.params import Gains
 from autopilot.path import PathSequence, clamp_to_domain_start
 from link.wire import ZERO_WRENCH, VehicleState, Wrench
@@ -56,45 +40,6 @@ SINGLE_INPUT = "single"
 DOUBLE_INPUT = "double"
 
 _new_tuple = tuple.__new__  # _new_tuple(ControlOutput, fields) is ControlOutput(*fields) without a Python call
-
-#: The order of the gains vector `control_law` unpacks: every field of `Gains`.
-GAIN_ORDER = tuple(f.name for f in fields(Gains))
-#: The order of the model vector: every field of `VehicleParams` (Table 7).
-MODEL_ORDER = VehicleParams._fields
-#: Where each gain and model coefficient sits in its vector (`gains[GAIN.k_theta]` in compiled code).
-GAIN = IntEnum("GAIN", {name: i for i, name in enumerate(GAIN_ORDER)})
-MODEL = IntEnum("MODEL", {name: i for i, name in enumerate(MODEL_ORDER)})
-
-
-def model_vector(model: VehicleParams) -> np.ndarray:
-    """The Table 7 coefficients of `model` as a float vector in MODEL_ORDER."""
-    return np.array(coefficients(model))
-
-
-@compiled
-def feedforward_terms(model: np.ndarray, theta: float, u: float, v: float, w: float,
-                      q: float, r: float) -> tuple[float, float, float]:
-    """Feedback-linearising terms under eq (23) [N, N m, N m] of the nominal model (a
-    `model_vector`): tau_u0 = -m22 v r + m33 w q + d11 u; tau_q0 = (m11 - m33) u w + d55 q + G h sin(theta);
-    tau_r0 = (m22 - m11) u v + d66 r."""
-    m11, m22, m33 = model[MODEL.m11], model[MODEL.m22], model[MODEL.m33]
-    d11, d55, d66 = model[MODEL.d11], model[MODEL.d55], model[MODEL.d66]
-    G, h = model[MODEL.G], model[MODEL.h]
-    return (
-        -m22 * v * r + m33 * w * q + d11 * u,
-        (m11 - m33) * u * w + d55 * q + G * h * math.sin(theta),
-        (m22 - m11) * u * v + d66 * r,
-    )
-
-
-@compiled
-def desired_rates(theta_d_dot: float, psi_d_dot: float, e_theta: float, e_psi: float,
-                  theta: float, r: float, k_theta: float, k_psi: float) -> tuple[float, float]:
-    """Eq (21): q_d = theta_d_dot + k_theta e_theta;
-    r_d = psi_d_dot + k_psi e_psi + (1 - 1/cos(theta)) r, with the measured r [rad/s]."""
-    return (theta_d_dot + k_theta * e_theta,
-            psi_d_dot + k_psi * e_psi + (1.0 - 1.0 / math.cos(theta)) * r)
-
 
 NAN_GUIDANCE = Guidance(*(math.nan,) * len(Guidance._fields))
 
@@ -126,214 +71,6 @@ class ControlOutput(NamedTuple):
     speed_d: float = math.nan
     path: PathSequence | None = None
     item: int = -1
-
-
-#: The law's signals of ControlOutput (e_theta .. f_r), in the order `control_law` returns them.
-LAW_SIGNALS = ControlOutput._fields[3:16]
-
-
-@compiled
-def filtered_rate(rate: float, change: float, keep: float, gain: float) -> float:
-    """The filtered derivative of a sampled signal (see module docstring):
-    D_k = keep D_k-1 + gain (x_k - x_k-1), with `change` = x_k - x_k-1 (wrapped for an angle)
-    and keep, gain = filter_coefficients(T, dt)."""
-    return keep * rate + gain * change
-
-
-def filter_coefficients(tau: float | np.ndarray, span: float) -> tuple:
-    """(keep, gain) of the filtered derivative D_k = keep D_k-1 + gain (x_k - x_k-1) over a
-    sampling interval `span` [s]: the exact solution of T D' + D = x' for x linear between the
-    samples, keep = e^(-span/T), gain = (1 - keep) / span (T = 0: keep 0, the pure difference).
-    `tau` may be an array (one per vehicle of a batch)."""
-    keep = np.exp(-span / np.maximum(tau, 1e-300))  # T = 0: e^-inf = 0
-    if np.ndim(keep) == 0:
-        keep = float(keep)
-    return keep, (1.0 - keep) / span
-
-
-@compiled
-def law_mean_over_hold(law: tuple[float, float, float], previous: tuple[float, float, float],
-                       before: tuple[float, float, float], count: int, periods: int = 1) -> tuple[float, float, float]:
-    """The law's mean over the control period its value is held for, predicted from `law`
-    (now) and the first `count` of `previous`, `before` (its values one and two periods before;
-    fewer are known after a restart): the Adams-Bashforth weights (23, -16, 5) / 12 with two,
-    (3, -1) / 2 with one (a previous value `periods` periods old: a slope over that span), none: `law`."""
-    u, q, r = law
-    if count == 0:
-        return law
-    u1, q1, r1 = previous
-    if count == 1 or periods != 1:
-        lead = 0.5 / periods
-        return (u + lead * (u - u1), q + lead * (q - q1), r + lead * (r - r1))
-    u2, q2, r2 = before
-    return ((23.0 * u - 16.0 * u1 + 5.0 * u2) / 12.0, (23.0 * q - 16.0 * q1 + 5.0 * q2) / 12.0,
-            (23.0 * r - 16.0 * r1 + 5.0 * r2) / 12.0)
-
-
-#: Filtered signals, in the order the controller differentiates them.
-FILTERED = ("theta_d", "psi_d", "e_u", "e_q", "e_r", "u_d", "q_d", "r_d")
-
-# The memory vector of one vehicle's controller (`control_law` updates it in place): a flag, the
-# last samples and filtered derivatives of the FILTERED signals, the integrals of eq (26) and
-# the fuzzy outputs they last added, the unsaturated law of up to the last two steps one period
-# apart (newest first) and how many of those are known.
-STARTED = 0
-SAMPLES = 1
-RATES = SAMPLES + len(FILTERED)
-INTEGRALS = RATES + len(FILTERED)
-FUZZY_PREVIOUS = INTEGRALS + 3
-LAW_PREVIOUS = FUZZY_PREVIOUS + 3
-LAW_COUNT = LAW_PREVIOUS + 6
-MEMORY_SIZE = LAW_COUNT + 1
-
-
-@compiled
-def _fuzzy_channels(e_u: float, e_q: float, e_r: float, e_u_dot: float, e_q_dot: float, e_r_dot: float,
-                    gains: np.ndarray, double_input: bool, surface_x: np.ndarray, surface_kappa: np.ndarray,
-                    surface_gamma: np.ndarray, row: int) -> tuple:
-    """The three channels' fuzzy inputs and outputs (d_u, d_q, d_r, f_u, f_q, f_r): the signed
-    distances of eq (25) and the surface of eq (32), or for the double-input controller the
-    scaled errors and Fig. 3's output (gains and surface of vehicle `row`)."""
-    k_e_u, k_e_q, k_e_r = gains[row, GAIN.k_e_u], gains[row, GAIN.k_e_q], gains[row, GAIN.k_e_r]
-    k_edot_u, k_edot_q, k_edot_r = gains[row, GAIN.k_edot_u], gains[row, GAIN.k_edot_q], gains[row, GAIN.k_edot_r]
-    a, lam = gains[row, GAIN.a], gains[row, GAIN.lam]
-    if double_input:                                                                # Fig. 3
-        return (k_e_u * e_u, k_e_q * e_q, k_e_r * e_r,
-                double_input_output(k_e_u * e_u, k_edot_u * e_u_dot, a, lam),
-                double_input_output(k_e_q * e_q, k_edot_q * e_q_dot, a, lam),
-                double_input_output(k_e_r * e_r, k_edot_r * e_r_dot, a, lam))
-    d_u = signed_distance(k_e_u * e_u, k_edot_u * e_u_dot, lam)                      # eq (25)
-    d_q = signed_distance(k_e_q * e_q, k_edot_q * e_q_dot, lam)
-    d_r = signed_distance(k_e_r * e_r, k_edot_r * e_r_dot, lam)
-    return (d_u, d_q, d_r, surface_value(surface_x, surface_kappa, surface_gamma, row, d_u),  # eq (32)
-            surface_value(surface_x, surface_kappa, surface_gamma, row, d_q),
-            surface_value(surface_x, surface_kappa, surface_gamma, row, d_r))
-
-
-@compiled
-def _law(body: tuple, fuzzy: tuple, u_d_dot: float, q_d_dot: float, r_d_dot: float, dt: float, periods: int,
-         gains: np.ndarray, model: np.ndarray, memory: np.ndarray, row: int) -> tuple[float, float, float]:
-    """Eq (26) for vehicle `row` at pitch and body speeds `body` = (theta, u, v, w, q, r):
-    integrate the fuzzy outputs (trapezoidal rule), add the feedforward terms and the desired
-    rates' derivatives, and hold the law's predicted mean over the next period, saturated."""
-    k_f_u, k_f_q, k_f_r = gains[row, GAIN.k_f_u], gains[row, GAIN.k_f_q], gains[row, GAIN.k_f_r]
-    started = memory[row, STARTED] != 0.0
-    f_u, f_q, f_r = fuzzy
-    f_u0, f_q0, f_r0 = (memory[row, FUZZY_PREVIOUS], memory[row, FUZZY_PREVIOUS + 1],
-                        memory[row, FUZZY_PREVIOUS + 2]) if started else fuzzy
-    memory[row, FUZZY_PREVIOUS], memory[row, FUZZY_PREVIOUS + 1], memory[row, FUZZY_PREVIOUS + 2] = fuzzy
-    integral_u = memory[row, INTEGRALS] + k_f_u * (f_u + f_u0) * (0.5 * dt)           # eq (26)
-    integral_q = memory[row, INTEGRALS + 1] + k_f_q * (f_q + f_q0) * (0.5 * dt)
-    integral_r = memory[row, INTEGRALS + 2] + k_f_r * (f_r + f_r0) * (0.5 * dt)
-    memory[row, INTEGRALS], memory[row, INTEGRALS + 1], memory[row, INTEGRALS + 2] = integral_u, integral_q, integral_r
-    tau_u0, tau_q0, tau_r0 = feedforward_terms(model, *body)
-    law = (tau_u0 + model[MODEL.m11] * (u_d_dot + integral_u),                       # eq (26)
-           tau_q0 + model[MODEL.m55] * (q_d_dot + integral_q),
-           tau_r0 + model[MODEL.m66] * (r_d_dot + integral_r))
-    count = int(memory[row, LAW_COUNT]) if started else 0
-    previous = (memory[row, LAW_PREVIOUS], memory[row, LAW_PREVIOUS + 1], memory[row, LAW_PREVIOUS + 2])
-    before = (memory[row, LAW_PREVIOUS + 3], memory[row, LAW_PREVIOUS + 4], memory[row, LAW_PREVIOUS + 5])
-    held = law_mean_over_hold(law, previous, before, count, periods)
-    keep_previous = count > 0 and periods == 1
-    if keep_previous:
-        memory[row, LAW_PREVIOUS + 3], memory[row, LAW_PREVIOUS + 4], memory[row, LAW_PREVIOUS + 5] = previous
-    memory[row, LAW_COUNT] = 2.0 if keep_previous else 1.0
-    memory[row, LAW_PREVIOUS], memory[row, LAW_PREVIOUS + 1], memory[row, LAW_PREVIOUS + 2] = law
-    return (saturate_float(held[0], gains[row, GAIN.tau_u_max]), saturate_float(held[1], gains[row, GAIN.tau_q_max]),
-            saturate_float(held[2], gains[row, GAIN.tau_r_max]))
-
-
-@compiled
-def _filtered_signals(new: tuple, theta_d_dot: float, psi_d_dot: float, started: bool, keep: float, gain: float,
-                      memory: np.ndarray, row: int) -> tuple[float, float, float, float, float, float]:
-    """Store the new samples of the FILTERED signals of vehicle `row` and their filtered
-    derivatives (the first two, angles, given wrapped; 0 on a first sample); returns the
-    derivatives of e_u, e_q, e_r, u_d, q_d, r_d."""
-    for k in range(len(FILTERED)):
-        rate = 0.0
-        if started:
-            rate = theta_d_dot if k == 0 else (psi_d_dot if k == 1 else
-                                               filtered_rate(memory[row, RATES + k], new[k] - memory[row, SAMPLES + k],
-                                                             keep, gain))
-        memory[row, RATES + k] = rate
-        memory[row, SAMPLES + k] = new[k]
-    return (memory[row, RATES + 2], memory[row, RATES + 3], memory[row, RATES + 4], memory[row, RATES + 5],
-            memory[row, RATES + 6], memory[row, RATES + 7])
-
-
-@compiled
-def control_law(x: float, y: float, z: float, theta: float, psi: float, u: float, v: float, w: float, q: float,
-                r: float, x_p: float, y_p: float, z_p: float, tx: float, ty: float, tz: float, speed_d: float,
-                keep: float, gain: float, dt: float, periods: int, double_input: bool, gains: np.ndarray,
-                model: np.ndarray, surface_x: np.ndarray, surface_kappa: np.ndarray, surface_gamma: np.ndarray,
-                memory: np.ndarray, row: int) -> tuple:
-    """One control period of vehicle `row`: guidance (eqs 4-18) on the sampled state (x, y, z,
-    theta, psi, u, v, w, q, r, as `VehicleState`) and the virtual target p_P(w) = (x_p, y_p, z_p)
-    with tangent p_P'(w) = (tx, ty, tz), the attitude errors (20), desired rates (21), speed
-    errors (22), the fuzzy channels (25, 32 or Fig. 3) and the law (26), over `dt` = `periods`
-    control periods with the filter coefficients `keep`, `gain` of that span.
-
-    Row `row` of `gains` (GAIN_ORDER), of the surface arrays (`surface_arrays`) and of `memory`
-    (MEMORY_SIZE, updated) is the vehicle's; `model` is in MODEL_ORDER. Returns (the 16 values of
-    `Guidance`, the 13 LAW_SIGNALS, the saturated wrench). The first sample after a (re)start
-    (memory STARTED = 0) has no previous one: derivatives 0, integrals advance by k_f f dt, the
-    wrench is not extrapolated. The state and target come as separate floats: a call from Python
-    unpacks them faster than tuples."""
-    g = guidance_values(x, y, z, u, v, w, x_p, y_p, z_p, tx, ty, tz, speed_d,
-                        gains[row, GAIN.k_chi], gains[row, GAIN.k_y], gains[row, GAIN.delta_y],
-                        gains[row, GAIN.k_ups], gains[row, GAIN.k_z], gains[row, GAIN.delta_z], gains[row, GAIN.k_x],
-                        gains[row, GAIN.flow_max], gains[row, GAIN.pitch_max])
-    u_d, theta_d, psi_d = g[13], g[14], g[15]
-    e_theta = wrap_angle(theta_d - theta)                                            # eq (20)
-    e_psi = wrap_angle(psi_d - psi)
-    started = memory[row, STARTED] != 0.0
-    theta_d_dot = psi_d_dot = 0.0
-    if started:
-        theta_d_dot = filtered_rate(memory[row, RATES], wrap_angle(theta_d - memory[row, SAMPLES]), keep, gain)
-        psi_d_dot = filtered_rate(memory[row, RATES + 1], wrap_angle(psi_d - memory[row, SAMPLES + 1]), keep, gain)
-    q_d, r_d = desired_rates(theta_d_dot, psi_d_dot, e_theta, e_psi, theta, r,       # eq (21)
-                             gains[row, GAIN.k_theta], gains[row, GAIN.k_psi])
-    # not in the paper: a turn-back (e_psi near pi) asks for a yaw rate the vehicle cannot
-    # follow without sliding sideways into the flow limits; the paper's cases stay inside
-    rate_max = gains[row, GAIN.rate_max]
-    q_d, r_d = saturate_float(q_d, rate_max), saturate_float(r_d, rate_max)
-    e_u, e_q, e_r = u_d - u, q_d - q, r_d - r                                        # eq (22)
-    e_u_dot, e_q_dot, e_r_dot, u_d_dot, q_d_dot, r_d_dot = _filtered_signals(
-        (theta_d, psi_d, e_u, e_q, e_r, u_d, q_d, r_d), theta_d_dot, psi_d_dot, started, keep, gain, memory, row)
-    d_u, d_q, d_r, f_u, f_q, f_r = _fuzzy_channels(e_u, e_q, e_r, e_u_dot, e_q_dot, e_r_dot, gains, double_input,
-                                                   surface_x, surface_kappa, surface_gamma, row)
-    wrench = _law((theta, u, v, w, q, r), (f_u, f_q, f_r), u_d_dot, q_d_dot, r_d_dot, dt, periods, gains, model,
-                  memory, row)
-    memory[row, STARTED] = 1.0
-    return g, (e_theta, e_psi, q_d, r_d, e_u, e_q, e_r, d_u, d_q, d_r, f_u, f_q, f_r), wrench
-
-
-#: Rows of a batch step's output, one column per vehicle: Guidance, LAW_SIGNALS, the wrench.
-GUIDANCE_ROWS = len(Guidance._fields)
-WRENCH_ROW = GUIDANCE_ROWS + len(LAW_SIGNALS)
-BATCH_ROWS = WRENCH_ROW + 3
-
-
-@compiled
-def control_law_batch(states: np.ndarray, targets: np.ndarray, tangents: np.ndarray, speeds: np.ndarray,
-                      keeps: np.ndarray, filter_gains: np.ndarray, dt: float, periods: int,
-                      gains: np.ndarray, model: np.ndarray, surface_x: np.ndarray, surface_kappa: np.ndarray,
-                      surface_gamma: np.ndarray, memory: np.ndarray, out: np.ndarray) -> None:
-    """`control_law` (single-input) for each vehicle i of a batch: its state states[:, i] (one row
-    per state element), target targets[:, i], tangent tangents[:, i], speed, filter coefficients and
-    row i of the gains, surface and memory; its output (BATCH_ROWS) goes to out[:, i]."""
-    for i in range(states.shape[1]):
-        g, signals, wrench = control_law(states[0, i], states[1, i], states[2, i], states[3, i], states[4, i],
-                                         states[5, i], states[6, i], states[7, i], states[8, i], states[9, i],
-                                         targets[0, i], targets[1, i], targets[2, i], tangents[0, i], tangents[1, i],
-                                         tangents[2, i], speeds[i], keeps[i], filter_gains[i], dt, periods, False,
-                                         gains, model, surface_x, surface_kappa, surface_gamma, memory, i)
-        for k in range(GUIDANCE_ROWS):
-            out[k, i] = g[k]
-        for k in range(WRENCH_ROW - GUIDANCE_ROWS):
-            out[GUIDANCE_ROWS + k, i] = signals[k]
-        for k in range(3):
-            out[WRENCH_ROW + k, i] = wrench[k]
 
 
 @dataclass(slots=True)

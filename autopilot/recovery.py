@@ -31,10 +31,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from autopilot.control import feedforward_terms, model_vector
 from autopilot.kernel.geometry import wrap_angle
 from autopilot.kernel.limits import saturate_float
 from autopilot.kernel.vehicle import VehicleParams
+from autopilot.law import feedforward_terms, model_vector
 from autopilot.params import Gains
 from link.wire import VehicleState, Wrench
 

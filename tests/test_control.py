@@ -4,8 +4,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.control import (
-    Controller,
+from autopilot.control import Controller, ControlOutput
+from autopilot.kernel.limits import saturate_float
+from autopilot.kernel.vehicle import TABLE7
+from autopilot.law import (
+    LAW_SIGNALS,
     desired_rates,
     feedforward_terms,
     filter_coefficients,
@@ -13,14 +16,17 @@ from autopilot.control import (
     law_mean_over_hold,
     model_vector,
 )
-from autopilot.kernel.limits import saturate_float
-from autopilot.kernel.vehicle import TABLE7
 from autopilot.params import Gains
 from autopilot.path import Line, PathSequence
 from link.wire import VehicleState, Wrench
 from plant.dynamics import state_derivative
 
 CALM = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_the_law_returns_its_signals_in_the_order_of_the_control_output():
+    assert ControlOutput._fields[3:3 + len(LAW_SIGNALS)] == LAW_SIGNALS
+    assert ControlOutput._fields[3 + len(LAW_SIGNALS)] == "wrench"
 
 
 def test_feedforward_terms_cancel_the_model_so_each_channel_follows_its_input():

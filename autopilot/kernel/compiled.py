@@ -12,7 +12,7 @@ very same function), so a batch vehicle is bit-identical to that vehicle flown a
   machine compiles (some seconds), later ones load it (0.1-0.5 s; the processes do that before
   their loop starts, `warm_up` in autopilot/process.py and plant/process.py).
 - numba checks a cached function against its own source file only, not against the compiled
-  functions it calls in other files, so an edit of `guidance.py` would leave `control.py`'s cached
+  functions it calls in other files, so an edit of `guidance.py` would leave `law.py`'s cached
   step stale. The cache therefore lives in a folder named by a digest of every source file that
   holds a compiled function (`KERNEL_PACKAGES`): `.numba-cache/<digest>/` at the top of the
   checkout, or under $AUV_KERNEL_CACHE when that is set, or in the temporary folder when neither
