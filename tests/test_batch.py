@@ -1,9 +1,12 @@
+import os
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from autopilot.params import Gains
+from autopilot.params import Gains, sigma_limit
 from tools.cases import helix_case, line_case
 from tools.criteria import batch_steady
 from tools.metrics import steady_figures
@@ -53,3 +56,30 @@ def test_batch_rejects_settings_it_cannot_run():
         batch_gains(2, sigma=np.array([0.0, 0.5]))
     with pytest.raises(ValueError, match="wire_float32"):
         simulate(line_case(), duration=1.0, vehicles=2, wire_float32=True)
+
+
+BATCH_EXAMPLES = int(os.environ.get("AUV_BATCH_EXAMPLES", "6"))
+
+
+@settings(max_examples=BATCH_EXAMPLES, deadline=None, derandomize=BATCH_EXAMPLES <= 50)
+@given(vehicles=st.lists(st.tuples(st.floats(-0.15, 0.15), st.floats(0.3, 2.0), st.floats(0.0, 1.5),
+                                   st.floats(-0.6, 0.6), st.floats(-0.5, 0.5)), min_size=1, max_size=4))
+def test_every_vehicle_of_a_closed_loop_batch_is_exactly_that_vehicle_flown_alone(vehicles):
+    """Controller and plant of a batch are compiled loops over the very code one vehicle runs:
+    whatever the gains (sigma, lambda), disturbance scale and start (offset, heading) of each,
+    every recorded signal of each vehicle of the batch is bit for bit its own single run
+    (the line case: its virtual target is arithmetic, the same in numpy and in floats).
+    `AUV_BATCH_EXAMPLES=200 python3 dev.py test tests/test_batch.py` runs many more."""
+    sigma, lam, scale, dy, psi = (np.array(column) for column in zip(*vehicles))
+    case = line_case()
+    # lambda limits sigma (sigma_limit): keep each vehicle's sigma inside its own band
+    sigma = np.clip(sigma, -0.9 * sigma_limit(lam), 0.9 * sigma_limit(lam))
+    initial = case.initial._replace(y=case.initial.y + dy, psi=psi)
+    batch = simulate(case, batch_gains(len(vehicles), sigma=sigma, lam=lam), duration=6.0, disturbance_scale=scale,
+                     vehicles=len(vehicles), initial=initial)
+    for i in range(len(vehicles)):
+        alone = simulate(replace(case, initial=case.initial._replace(y=float(initial.y[i]), psi=float(psi[i]))),
+                         Gains(sigma=float(sigma[i]), lam=float(lam[i])), duration=6.0,
+                         disturbance_scale=float(scale[i]))
+        for name in ("off_track", "azimuth_error", "elevation_error", "ups", "ups_p", "speed"):
+            np.testing.assert_array_equal(batch.vehicle(i)[name], alone[name], err_msg=f"vehicle {i}: {name}")
