@@ -212,9 +212,9 @@ class Controller:
         segment = self.path.segments[index]
         keep, gain = (self._keep, self._gain) if periods == 1 else self._filter_vectors(periods)
         dt = self.dt * periods
-        g, signals, wrench = control_law(*state, *segment.position(w), *segment.derivative(w), float(speed_d),
-                                         keep, gain, dt, periods, self._double_input, self._gains, self._model,
-                                         *self._surface, cs.memory, 0)
+        g, signals, wrench = control_law(*state, *segment.point_and_tangent(w), float(speed_d), keep, gain, dt,
+                                         periods, self._double_input, self._gains, self._model, *self._surface,
+                                         cs.memory, 0)
         cs.path_index, cs.w = self.path.advance(index, w + g[9] * dt)                # eq (10): w_dot
         return _new_tuple(ControlOutput, (_new_tuple(Guidance, g), index, w, *signals,  # = ControlOutput(...)
                                           _new_tuple(Wrench, wrench), speed_d, self.path, item))
@@ -229,8 +229,8 @@ class Controller:
         dt = self.dt * periods
         w = cs.w
         out = np.empty((BATCH_ROWS, n))
-        control_law_batch(np.stack(np.broadcast_arrays(*state)), np.stack(segment.position(w, np)),
-                          np.stack(np.broadcast_arrays(*segment.derivative(w, np))),
+        targets = segment.points(w)  # p_P(w) and p_P'(w) of each vehicle
+        control_law_batch(np.stack(np.broadcast_arrays(*state)), targets[:3], targets[3:],
                           np.broadcast_to(np.asarray(speed_d, dtype=float), (n,)), keep, gain, dt, periods,
                           self._gains, self._model, *self._surface, cs.memory, out)
         guidance = Guidance(*out[:GUIDANCE_ROWS])

@@ -3,7 +3,11 @@
 Guidance (eqs 4-10) needs only these two functions of w; the parameterisation is free because
 eq (10) divides by |p_P'(w)|. Lines are parameterised by arc length, helices by the angle
 travelled around the centre (rad). All positions are NED metres, z = depth (positive down).
-Functions accept floats, or numpy arrays of w (pass `xp=numpy`).
+
+Both are one compiled function of the segment's kind, its coefficients and w (`segment_point`,
+`autopilot.kernel.compiled`): a segment's `position`, `derivative` and `point_and_tangent` call it
+for one w, `segment_points` in a compiled loop for an array of w (a batch of vehicles, the
+telemetry's drawing), so each value is the same bits either way.
 
 Guard not in the paper: the path parameter never goes below its segment's domain start
 (`clamp_to_domain_start`, applied by `PathSequence.advance`). Eq (10)'s rate
@@ -20,16 +24,42 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from types import ModuleType
 from typing import Protocol
 
+import numpy as np
+
+from autopilot.kernel.compiled import compiled
 from autopilot.kernel.geometry import azimuth_elevation
 
 Vec3 = tuple[float, float, float]
+#: A segment's coefficients: a line's (start, direction, 0), a helix's (centre_x, centre_y,
+#: radius, +1 clockwise / -1, start_angle, start_z, dz_per_rad).
+Coefficients = tuple[float, float, float, float, float, float, float]
+LINE, HELIX = 0, 1
 
 
-#: The module a segment is evaluated with: `math` for floats, `numpy` for arrays of w.
-Xp = ModuleType
+@compiled
+def segment_point(kind: int, c: Coefficients, w: float) -> tuple[float, float, float, float, float, float]:
+    """p_P(w) and p_P'(w) of a line (kind LINE: p = start + w direction) or a helix (kind HELIX:
+    phi = start_angle + s w, p = (cx + R cos phi, cy + R sin phi, start_z + dz_per_rad w),
+    p' = (-s R sin phi, s R cos phi, dz_per_rad)), as (x, y, z, x', y', z')."""
+    if kind == LINE:
+        one = w * 0.0 + 1.0
+        return (c[0] + w * c[3], c[1] + w * c[4], c[2] + w * c[5], c[3] * one, c[4] * one, c[5] * one)
+    cx, cy, radius, sign, start_angle, start_z, dz_per_rad = c
+    phi = start_angle + sign * w
+    s = sign * radius
+    return (cx + radius * math.cos(phi), cy + radius * math.sin(phi), start_z + dz_per_rad * w,
+            -s * math.sin(phi), s * math.cos(phi), dz_per_rad + w * 0.0)
+
+
+@compiled
+def segment_points(kind: int, c: Coefficients, w: np.ndarray, out: np.ndarray) -> None:
+    """`segment_point` at each w[i], into out[:, i] (six rows: the position, then the tangent)."""
+    for i in range(w.shape[0]):
+        values = segment_point(kind, c, w[i])
+        for k in range(6):
+            out[k, i] = values[k]
 
 
 def clamp_to_domain_start(w: float, maximum: Callable = max) -> float:
@@ -41,16 +71,45 @@ def clamp_to_domain_start(w: float, maximum: Callable = max) -> float:
 class Segment(Protocol):
     """A path primitive with parameter domain [0, w_end] (w_end may be math.inf)."""
 
+    kind: int
+    coefficients: Coefficients
+
     @property
     def w_end(self) -> float: ...
 
-    def position(self, w: float, xp: Xp = math) -> Vec3: ...
+    def position(self, w: float) -> Vec3: ...
 
-    def derivative(self, w: float, xp: Xp = math) -> Vec3: ...
+    def derivative(self, w: float) -> Vec3: ...
+
+    def point_and_tangent(self, w: float) -> tuple[float, float, float, float, float, float]: ...
+
+
+class _Evaluated:
+    """The evaluation every segment shares: its `kind` and `coefficients` through `segment_point`."""
+
+    kind: int
+    coefficients: Coefficients
+
+    def point_and_tangent(self, w: float) -> tuple[float, float, float, float, float, float]:
+        """(x, y, z) of p_P(w) and (x', y', z') of p_P'(w)."""
+        return segment_point(self.kind, self.coefficients, float(w))
+
+    def position(self, w: float) -> Vec3:
+        return self.point_and_tangent(w)[:3]
+
+    def derivative(self, w: float) -> Vec3:
+        return self.point_and_tangent(w)[3:]
+
+    def points(self, w: np.ndarray) -> np.ndarray:
+        """p_P and p_P' at each element of the array `w`: rows x, y, z, x', y', z'."""
+        w = np.ascontiguousarray(w, dtype=float)
+        out = np.empty((6, w.shape[0]))
+        segment_points(self.kind, self.coefficients, w, out)
+        return out
 
 
 @dataclass(frozen=True)
-class Line:
+class Line(_Evaluated):
     """Straight segment from `start` to `end` (NED m); w is arc length from `start` [m].
 
     With `extend=True` the line continues past `end` (w_end = inf), as the paper's line case.
@@ -65,6 +124,9 @@ class Line:
             raise ValueError(f"line endpoints must be finite: {self.start} -> {self.end}")
         if self.length < 1e-9:
             raise ValueError(f"line from {self.start} to {self.end} has zero length")
+        object.__setattr__(self, "coefficients", (*map(float, self.start), *self.direction, 0.0))
+
+    kind = LINE
 
     @property
     def length(self) -> float:
@@ -83,22 +145,14 @@ class Line:
             (self.end[2] - self.start[2]) / n,
         )
 
-    def position(self, w: float, xp: Xp = math) -> Vec3:
-        dx, dy, dz = self.direction
-        return (self.start[0] + w * dx, self.start[1] + w * dy, self.start[2] + w * dz)
-
     def distance_left(self, w: float) -> float:
         """Length of the line from parameter `w` to its end [m] (inf if it extends)."""
         return max(0.0, self.w_end - w)
 
-    def derivative(self, w: float, xp: Xp = math) -> Vec3:
-        dx, dy, dz = self.direction
-        one = w * 0.0 + 1.0  # same shape as w
-        return (dx * one, dy * one, dz * one)
 
 
 @dataclass(frozen=True)
-class Helix:
+class Helix(_Evaluated):
     """Constant-pitch helix around a vertical axis through (centre_x, centre_y).
 
     Angle phi(w) = start_angle + s w, with s = +1 clockwise seen from above (north towards
@@ -126,6 +180,11 @@ class Helix:
             raise ValueError(f"helix radius must be > 0 m, got {self.radius}")
         if not self.turns > 0.0:
             raise ValueError(f"helix turns must be > 0, got {self.turns}")
+        object.__setattr__(self, "coefficients", (
+            float(self.centre_x), float(self.centre_y), float(self.radius), 1.0 if self.clockwise else -1.0,
+            float(self.start_angle), float(self.start_z), float(self.dz_per_rad)))
+
+    kind = HELIX
 
     @property
     def w_end(self) -> float:
@@ -139,22 +198,6 @@ class Helix:
         """Length of the helix from parameter `w` [rad] to its end [m]: |p_P'| is constant,
         sqrt(R^2 + dz_per_rad^2) per radian (inf if endless)."""
         return max(0.0, self.w_end - w) * math.hypot(self.radius, self.dz_per_rad)
-
-    def _angle(self, w: float) -> float:
-        return self.start_angle + (w if self.clockwise else -w)
-
-    def position(self, w: float, xp: Xp = math) -> Vec3:
-        phi = self._angle(w)
-        return (
-            self.centre_x + self.radius * xp.cos(phi),
-            self.centre_y + self.radius * xp.sin(phi),
-            self.start_z + self.dz_per_rad * w,
-        )
-
-    def derivative(self, w: float, xp: Xp = math) -> Vec3:
-        phi = self._angle(w)
-        s = self.radius if self.clockwise else -self.radius
-        return (-s * xp.sin(phi), s * xp.cos(phi), self.dz_per_rad + w * 0.0)
 
 
 @dataclass(frozen=True)

@@ -112,8 +112,7 @@ def path_strips(path: PathSequence, samples_per_segment: int = 500,
             speed = math.sqrt(sum(c * c for c in segment.derivative(0.0)))  # |p_P'(w)|, constant
             w_end = extent / speed
         w = np.linspace(0.0, w_end, samples_per_segment)
-        strips.append(np.stack([np.broadcast_to(c, w.shape) for c in segment.position(w, xp=np)],
-                               axis=-1))
+        strips.append(segment.points(w)[:3].T)
     return strips
 
 

@@ -15,7 +15,9 @@ from typing import Any
 import pytest
 
 os.environ["MAVLINK20"] = "1"
-from pymavlink import mavwp  # noqa: E402
+from pymavlink import mavutil, mavwp  # noqa: E402
+
+mavutil.set_dialect("ardupilotmega")  # MAVLink 2 items from mavwp even if mavutil was imported before
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from autopilot.mavlink.statustext import TEXT_BURST  # noqa: E402

@@ -4,10 +4,11 @@ NAV_LOITER_TURNS, per-segment speeds, frames, and the paper's two cases as missi
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import pytest
-from pymavlink import mavwp
+from pymavlink import mavutil, mavwp
 
 from autopilot.mission import Home, Mission, MissionItem, geodetic_to_ned, item_position, ned_to_geodetic
 from autopilot.mission_checks import check_item
@@ -31,6 +32,11 @@ def home_item() -> MissionItem:
 
 
 def load_wpl(name: str) -> Mission:
+    # mavwp builds each item with mavutil's dialect module and picks MAVLink 1 or 2 from $MAVLINK20
+    # at the time of the call; other test files of the same worker set that variable after mavutil
+    # was imported, so make the two agree whatever ran before (as tests/vehicle_session.py does)
+    os.environ["MAVLINK20"] = "1"
+    mavutil.set_dialect("ardupilotmega")
     loader = mavwp.MAVWPLoader()
     loader.load(str(EXAMPLES / name))
     return Mission(tuple(MissionItem.from_mavlink(loader.wp(i)) for i in range(loader.count())))
