@@ -62,16 +62,17 @@ BATCH_EXAMPLES = int(os.environ.get("AUV_BATCH_EXAMPLES", "6"))
 
 
 @settings(max_examples=BATCH_EXAMPLES, deadline=None, derandomize=BATCH_EXAMPLES <= 50)
-@given(vehicles=st.lists(st.tuples(st.floats(-0.15, 0.15), st.floats(0.3, 2.0), st.floats(0.0, 1.5),
+@given(make_case=st.sampled_from([line_case, helix_case]),
+       vehicles=st.lists(st.tuples(st.floats(-0.15, 0.15), st.floats(0.3, 2.0), st.floats(0.0, 1.5),
                                    st.floats(-0.6, 0.6), st.floats(-0.5, 0.5)), min_size=1, max_size=4))
-def test_every_vehicle_of_a_closed_loop_batch_is_exactly_that_vehicle_flown_alone(vehicles):
+def test_every_vehicle_of_a_closed_loop_batch_is_exactly_that_vehicle_flown_alone(make_case, vehicles):
     """Controller and plant of a batch are compiled loops over the very code one vehicle runs:
     whatever the gains (sigma, lambda), disturbance scale and start (offset, heading) of each,
-    every recorded signal of each vehicle of the batch is bit for bit its own single run
-    (the line case: its virtual target is arithmetic, the same in numpy and in floats).
+    every recorded signal of each vehicle of the batch, on the line or the helix, is bit for bit its
+    own single run (the virtual targets too come from one compiled function).
     `AUV_BATCH_EXAMPLES=200 python3 dev.py test tests/test_batch.py` runs many more."""
     sigma, lam, scale, dy, psi = (np.array(column) for column in zip(*vehicles))
-    case = line_case()
+    case = make_case()
     # lambda limits sigma (sigma_limit): keep each vehicle's sigma inside its own band
     sigma = np.clip(sigma, -0.9 * sigma_limit(lam), 0.9 * sigma_limit(lam))
     initial = case.initial._replace(y=case.initial.y + dy, psi=psi)
