@@ -40,10 +40,12 @@ Issue 15 (2026-12-16, 1 cal = 10.5-11 us, load average 1-2): every equation of t
 and the plant step is one plain function of floats compiled by numba (`autopilot/kernel/compiled.py`);
 a batch is a compiled loop calling the very same function per vehicle. Interpreted, the control step
 cost 9.9 us (0.90 cal), one RK4 step 11.1 us (1.01 cal), the batch of 1000 vehicles 13.3k vehicle-seconds
-per second and one vehicle in-process 417; compiled, in the runs of this page's date, about 4.1 us
-(0.39 cal), 2.2 us (0.21 cal), 20k and 1700, and the sweep does 189 line runs a second on one worker
-instead of 57. What is left of a control step is Python around one compiled call: unpacking the state
-and the virtual target into it (~1.5 us), the path's position and hand-over, and the `ControlOutput`.
+per second and one vehicle in-process 417; compiled, in the full runs of this page's date, about
+4.1 us (0.34-0.39 cal), 2.2 us (0.21 cal), 20k and 1500-1700, and the sweep does about 190 line runs a
+second on one worker instead of 57. The lockstep flight over CAN went from 41x to 49-63x real time
+(the medians of three full runs an hour apart: it moves with the machine's other load). What is left
+of a control step is Python around one compiled call: unpacking the state and the virtual target
+into it (~1.5 us), the path's position and hand-over, and the `ControlOutput`.
 
 The batch-to-single ratio fell (32x -> 12x) because the single vehicle gained most: its whole
 step is now ~12 us, nearly all of it Python (the control step's call ~4 us, the plant's ~3 us, the
