@@ -14,8 +14,7 @@ from pathlib import Path
 from autopilot.brain import MissionBrain
 from autopilot.control import DOUBLE_INPUT, SINGLE_INPUT, Controller
 from autopilot.kernel import runtime
-from autopilot.kernel.geometry import azimuth_elevation
-from autopilot.kernel.vehicle import TABLE7
+from autopilot.kernel.vehicle import TABLE7, kinematics
 from autopilot.mavlink.vehicle import DEFAULT_CONNECTIONS, MavlinkVehicle
 from autopilot.modes import Identity
 from autopilot.node import AutopilotNode
@@ -23,6 +22,7 @@ from autopilot.param_store import parse_param_assignments
 from autopilot.params import Gains
 from autopilot.path import Line, PathSequence
 from autopilot.path_follower import PathFollower
+from autopilot.record import step_row
 from autopilot.recovery import recovery_wrench
 from autopilot.scenario import path_from_dicts
 from autopilot.telemetry import AutopilotTelemetry
@@ -118,14 +118,15 @@ def warm_up(controller: str) -> None:
     it: the first call of each compiled function loads its machine code, 0.1-0.5 s, or compiles it
     on a machine's first run, seconds; inside the loop that stall would starve the plant of commands.
     Runs what the loop runs, with the types it uses: two control steps of a throw-away controller of
-    the same kind, the attitude recovery law and the angles the step record logs."""
+    the same kind, the step's record (`step_row`: the path signals, the target's position), the
+    attitude recovery law and the NED velocity the MAVLink telemetry sends (`kinematics`)."""
     t0 = time.perf_counter()
     state = VehicleState(0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
     ctl = Controller(PathSequence((Line((0.0, 0.0, 1.0), (1.0, 0.0, 1.0), extend=True),)), controller=controller)
     ctl.step(state)
-    ctl.step(state)
+    step_row(0.0, state, ctl.step(state))
     recovery_wrench(state, TABLE7, Gains(), 1.0)
-    azimuth_elevation(1.0, 0.0, 0.0)
+    kinematics(state)
     log.info("compiled maths ready in %.2f s", time.perf_counter() - t0)
 
 
