@@ -230,7 +230,7 @@ class Controller:
         w = cs.w
         out = np.empty((BATCH_ROWS, n))
         targets = segment.points(w)  # p_P(w) and p_P'(w) of each vehicle
-        control_law_batch(np.stack(np.broadcast_arrays(*state)), targets[:3], targets[3:],
+        control_law_batch(*np.broadcast_arrays(*state), targets[:3], targets[3:],
                           np.broadcast_to(np.asarray(speed_d, dtype=float), (n,)), keep, gain, dt, periods,
                           self._gains, self._model, *self._surface, cs.memory, out)
         guidance = Guidance(*out[:GUIDANCE_ROWS])

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.kernel.compiled import compiled
+from autopilot.kernel.compiled import compiled, compiled_inline
 from autopilot.params import sigma_limit
 
 RULE_INTERCEPTS: tuple[float, ...] = (-1.0, -2.0 / 3.0, -1.0 / 3.0, 0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0)
@@ -76,7 +76,7 @@ def fuzzy_surface(sigma: float, lam: float, a: float = 0.2) -> FuzzySurface:
     return FuzzySurface(sigma, lam, a, x, tuple(kappa), tuple(gamma))
 
 
-@compiled
+@compiled_inline
 def surface_value(x: np.ndarray, kappa: np.ndarray, gamma: np.ndarray, row: int, d: float) -> float:
     """Eq (32): f(d) = kappa_k d + gamma_k on the interval k that contains d, k = the number of
     breakpoints x below d, for the surface in row `row` of the arrays (one row per vehicle, as

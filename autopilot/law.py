@@ -42,7 +42,7 @@ import numpy as np
 
 from autopilot.fuzzy import double_input_output, signed_distance, surface_value
 from autopilot.guidance import Guidance, guidance_values
-from autopilot.kernel.compiled import compiled
+from autopilot.kernel.compiled import compiled, compiled_inline
 from autopilot.kernel.geometry import wrap_angle
 from autopilot.kernel.limits import saturate_float
 from autopilot.kernel.vehicle import VehicleParams, coefficients
@@ -65,7 +65,7 @@ def model_vector(model: VehicleParams) -> np.ndarray:
     return np.array(coefficients(model))
 
 
-@compiled
+@compiled_inline
 def feedforward_terms(model: np.ndarray, theta: float, u: float, v: float, w: float,
                       q: float, r: float) -> tuple[float, float, float]:
     """Feedback-linearising terms under eq (23) [N, N m, N m] of the nominal model (a
@@ -147,7 +147,7 @@ LAW_COUNT = LAW_PREVIOUS + 6
 MEMORY_SIZE = LAW_COUNT + 1
 
 
-@compiled
+@compiled_inline
 def _fuzzy_channels(e_u: float, e_q: float, e_r: float, e_u_dot: float, e_q_dot: float, e_r_dot: float,
                     gains: np.ndarray, double_input: bool, surface_x: np.ndarray, surface_kappa: np.ndarray,
                     surface_gamma: np.ndarray, row: int) -> tuple:
@@ -170,7 +170,7 @@ def _fuzzy_channels(e_u: float, e_q: float, e_r: float, e_u_dot: float, e_q_dot:
             surface_value(surface_x, surface_kappa, surface_gamma, row, d_r))
 
 
-@compiled
+@compiled_inline
 def _law(body: tuple, fuzzy: tuple, u_d_dot: float, q_d_dot: float, r_d_dot: float, dt: float, periods: int,
          gains: np.ndarray, model: np.ndarray, memory: np.ndarray, row: int) -> tuple[float, float, float]:
     """Eq (26) for vehicle `row` at pitch and body speeds `body` = (theta, u, v, w, q, r):
@@ -186,7 +186,8 @@ def _law(body: tuple, fuzzy: tuple, u_d_dot: float, q_d_dot: float, r_d_dot: flo
     integral_q = memory[row, INTEGRALS + 1] + k_f_q * (f_q + f_q0) * (0.5 * dt)
     integral_r = memory[row, INTEGRALS + 2] + k_f_r * (f_r + f_r0) * (0.5 * dt)
     memory[row, INTEGRALS], memory[row, INTEGRALS + 1], memory[row, INTEGRALS + 2] = integral_u, integral_q, integral_r
-    tau_u0, tau_q0, tau_r0 = feedforward_terms(model, *body)
+    theta, u, v, w, q, r = body
+    tau_u0, tau_q0, tau_r0 = feedforward_terms(model, theta, u, v, w, q, r)
     law = (tau_u0 + model[MODEL.m11] * (u_d_dot + integral_u),                       # eq (26)
            tau_q0 + model[MODEL.m55] * (q_d_dot + integral_q),
            tau_r0 + model[MODEL.m66] * (r_d_dot + integral_r))
@@ -203,7 +204,7 @@ def _law(body: tuple, fuzzy: tuple, u_d_dot: float, q_d_dot: float, r_d_dot: flo
             saturate_float(held[2], gains[row, GAIN.tau_r_max]))
 
 
-@compiled
+@compiled_inline
 def _filtered_signals(new: tuple, theta_d_dot: float, psi_d_dot: float, started: bool, keep: float, gain: float,
                       memory: np.ndarray, row: int) -> tuple[float, float, float, float, float, float]:
     """Store the new samples of the FILTERED signals of vehicle `row` and their filtered
@@ -221,7 +222,7 @@ def _filtered_signals(new: tuple, theta_d_dot: float, psi_d_dot: float, started:
             memory[row, RATES + 6], memory[row, RATES + 7])
 
 
-@compiled
+@compiled_inline
 def control_law(x: float, y: float, z: float, theta: float, psi: float, u: float, v: float, w: float, q: float,
                 r: float, x_p: float, y_p: float, z_p: float, tx: float, ty: float, tz: float, speed_d: float,
                 keep: float, gain: float, dt: float, periods: int, double_input: bool, gains: np.ndarray,
@@ -275,16 +276,18 @@ BATCH_ROWS = WRENCH_ROW + 3
 
 
 @compiled
-def control_law_batch(states: np.ndarray, targets: np.ndarray, tangents: np.ndarray, speeds: np.ndarray,
+def control_law_batch(x: np.ndarray, y: np.ndarray, z: np.ndarray, theta: np.ndarray, psi: np.ndarray,
+                      u: np.ndarray, v: np.ndarray, w: np.ndarray, q: np.ndarray, r: np.ndarray,
+                      targets: np.ndarray, tangents: np.ndarray, speeds: np.ndarray,
                       keeps: np.ndarray, filter_gains: np.ndarray, dt: float, periods: int,
                       gains: np.ndarray, model: np.ndarray, surface_x: np.ndarray, surface_kappa: np.ndarray,
                       surface_gamma: np.ndarray, memory: np.ndarray, out: np.ndarray) -> None:
-    """`control_law` (single-input) for each vehicle i of a batch: its state states[:, i] (one row
-    per state element), target targets[:, i], tangent tangents[:, i], speed, filter coefficients and
-    row i of the gains, surface and memory; its output (BATCH_ROWS) goes to out[:, i]."""
-    for i in range(states.shape[1]):
-        g, signals, wrench = control_law(states[0, i], states[1, i], states[2, i], states[3, i], states[4, i],
-                                         states[5, i], states[6, i], states[7, i], states[8, i], states[9, i],
+    """`control_law` (single-input) for each vehicle i of a batch: its state x[i] .. r[i] (arrays
+    of N, strided or not: the columns of the plant's (N, 10) states are read where they are),
+    target targets[:, i], tangent tangents[:, i], speed, filter coefficients and row i of the
+    gains, surface and memory; its output (BATCH_ROWS) goes to out[:, i]."""
+    for i in range(x.shape[0]):
+        g, signals, wrench = control_law(x[i], y[i], z[i], theta[i], psi[i], u[i], v[i], w[i], q[i], r[i],
                                          targets[0, i], targets[1, i], targets[2, i], tangents[0, i], tangents[1, i],
                                          tangents[2, i], speeds[i], keeps[i], filter_gains[i], dt, periods, False,
                                          gains, model, surface_x, surface_kappa, surface_gamma, memory, i)

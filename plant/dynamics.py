@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from autopilot.kernel.compiled import compiled
+from autopilot.kernel.compiled import compiled, compiled_inline
 from autopilot.kernel.vehicle import Coefficients, VehicleParams, attitude_trig, ned_rates
 from plant.disturbance import Amplitudes, disturbance_forces, profile_stages
 from plant.environment import body_current
@@ -67,7 +67,7 @@ def state_derivative(s: StateLike, tau: Control, tau_e: Disturbance, p: Model,
     )
 
 
-@compiled
+@compiled_inline
 def as_state(s: StateLike) -> State:
     """The 10 values of `s` (a VehicleState, a tuple or an array row) as a plain tuple of floats."""
     return (float(s[0]), float(s[1]), float(s[2]), float(s[3]), float(s[4]),
@@ -138,14 +138,14 @@ def substep_times(t: float, t0: float, steps: int, h: float, n: int) -> np.ndarr
     return times
 
 
-@compiled
+@compiled_inline
 def _stage_currents(currents: np.ndarray, i: int) -> tuple[NED, NED, NED]:
     """Row i of `currents` (n, 3, 3): v_c at the three stage times of the i-th RK4 step."""
     c = currents[i]
     return ((c[0, 0], c[0, 1], c[0, 2]), (c[1, 0], c[1, 1], c[1, 2]), (c[2, 0], c[2, 1], c[2, 2]))
 
 
-@compiled
+@compiled_inline
 def _integrate(s: StateLike, h: float, tau: Control, amplitudes: Amplitudes, profile: np.ndarray, p: Coefficients,
                currents: np.ndarray) -> State:
     """One `rk4_step` of h [s] per row of `profile` (n, 3), the disturbance profile d at each step's

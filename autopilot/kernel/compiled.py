@@ -20,6 +20,10 @@ very same function), so a batch vehicle is bit-identical to that vehicle flown a
   ones it starts). Any edit starts a fresh folder; when one starts, the folders of older sources
   not written for a day are removed (`prune`).
 - `nogil=True`: a compiled call releases the GIL, so the Rerun sender thread runs meanwhile.
+- `compiled_inline` is the same compiler for the functions that take arrays (the gains, surface
+  and memory rows of a vehicle) and are called once per vehicle: numba merges them into their
+  caller. A call that passes an array otherwise counts a reference to it up and down, each an
+  atomic instruction, and a batch's step spent a fifth of its time on those (docs/benchmarks.md).
 - The error model is Python's: a float division by zero raises ZeroDivisionError, as the
   interpreted source would.
 - `NUMBA_DISABLE_JIT=1` in the environment runs the same source interpreted (for a debugger);
@@ -92,3 +96,4 @@ from numba import config, njit  # noqa: E402
 config.CACHE_DIR = str(CACHE_DIR)  # in case numba was imported before this module
 
 compiled = njit(cache=True, nogil=True)
+compiled_inline = njit(cache=True, nogil=True, inline="always")  # see the module docstring
