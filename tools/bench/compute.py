@@ -52,10 +52,16 @@ def bench_helix_inprocess(repeats: int) -> list[Figure]:
     return [make_figure("in-process 300 s helix", "s", samples, 1.0, "<= 2 s")]
 
 
+#: Issue 15's batch goal per core, in calibration units: 50 x the single-vehicle in-process throughput
+#: it measured, 416.8 vehicle-seconds a second at 1 cal = 10.42 us (the interpreted control step and
+#: plant; docs/benchmarks.md, "The compiled maths").
+BATCH_GOAL_CAL = 50 * 416.8 * 10.42e-6
+
+
 def bench_batch_helix(repeats: int, vehicles: int = 1000, duration: float = 60.0) -> list[Figure]:
     """The paper helix flown by `vehicles` vehicles at once for `duration` simulated seconds, each
     vehicle with its own sigma and lambda (as in a sweep): vehicle-seconds per wall-second. The
-    batch is one process doing element-wise numpy, so this is also the figure per core. Each
+    batch is one compiled loop in one thread, so this is also the figure per core. Each
     round also flies one vehicle in-process (`tools.simulate`, recording every step, as
     `in-process 300 s helix`) for as long, and the ratio of the two throughputs is reported:
     both are measured in the same round, so the machine's load cancels out of it."""
@@ -63,6 +69,8 @@ def bench_batch_helix(repeats: int, vehicles: int = 1000, duration: float = 60.0
 
     gains = batch_gains(vehicles, sigma=np.linspace(-0.15, 0.15, vehicles), lam=np.linspace(0.5, 1.5, vehicles))
     samples, single, ratio = [], [], []
+    simulate(helix_case(), gains, duration=1.0, vehicles=vehicles)  # machine code loaded (or compiled) untimed
+    simulate(helix_case(), duration=1.0)
     for _ in range(max(1, repeats // 3)):
         t0 = time.perf_counter()
         simulate(helix_case(), gains, duration=duration, vehicles=vehicles)
@@ -72,10 +80,11 @@ def bench_batch_helix(repeats: int, vehicles: int = 1000, duration: float = 60.0
         single.append(duration / (time.perf_counter() - t0))
         ratio.append(samples[-1] / single[-1])
     note = f"{duration:g} s of the helix per vehicle, 1 process (1 core)"
-    return [make_figure(f"batch helix, {vehicles} vehicles", "veh-s/s", samples, 1.0, ">= 5000 per core", note),
+    return [make_figure(f"batch helix, {vehicles} vehicles", "veh-s/s", samples, 1.0,
+                        f">= {BATCH_GOAL_CAL:.3g} veh-s/cal per core (issue 15)", note),
             make_figure("in-process helix, 1 vehicle", "veh-s/s", single, 1.0, "", note),
             make_figure(f"batch helix, {vehicles} vehicles vs 1 in-process", "x", ratio, 1.0,
-                    ">= 50 per core (issue 15)", "throughput ratio, same round")]
+                        "50 in issue 15: see \"The compiled maths\"", "throughput ratio, same round")]
 
 
 def _sweep_plan(runs: int, duration: float) -> tuple[Any, Any]:

@@ -40,22 +40,32 @@ Issue 15 (2026-12-16, 1 cal = 10.5-11 us, load average 1-2): every equation of t
 and the plant step is one plain function of floats compiled by numba (`autopilot/kernel/compiled.py`);
 a batch is a compiled loop calling the very same function per vehicle. Interpreted, the control step
 cost 9.9 us (0.90 cal), one RK4 step 11.1 us (1.01 cal), the batch of 1000 vehicles 13.3k vehicle-seconds
-per second and one vehicle in-process 417; compiled, in the full runs of this page's date, about
-4.1 us (0.34-0.39 cal), 2.2 us (0.21 cal), 20k and 1500-1700, and the sweep does about 190 line runs a
-second on one worker instead of 57. The lockstep flight over CAN went from 41x to 49-63x real time
-(the medians of three full runs an hour apart: it moves with the machine's other load). What is left
-of a control step is Python around one compiled call: unpacking the state and the virtual target
-into it (~1.5 us), the path's position and hand-over, and the `ControlOutput`.
+per second and one vehicle in-process 417; compiled, about 4 us (0.34-0.39 cal), 2.2 us (0.21 cal), 20k
+and 1500-1700, and the sweep did about 190 line runs a second on one worker instead of 57. The lockstep
+flight over CAN went from 41x to 49-63x real time (medians of three full runs an hour apart: it moves
+with the machine's other load). What is left of a control step is Python around one compiled call:
+unpacking the state and the virtual target into it (~1.5 us), the path's position and hand-over, and the
+`ControlOutput`.
 
-The batch-to-single ratio fell (32x -> 12x) because the single vehicle gained most: its whole
-step is now ~12 us, nearly all of it Python (the control step's call ~4 us, the plant's ~3 us, the
-record of 50 columns, the loop) around ~1 us of compiled maths, while a batch vehicle costs the
-compiled maths alone, ~1 us (~0.5 us for the control step's ~30 transcendental functions and its
-arithmetic, ~0.25 us for two RK4 steps, the rest the path signals and the loop). 50x would need a
-batch vehicle at ~0.23 us, a quarter of what its ~60 scalar libm calls per step take; vector math
-(SVML) would round differently from the scalar code one vehicle runs, and a batch vehicle must stay
-bit-identical to that vehicle flown alone. Absolute batch throughput per core is 1.5x what it was,
-48x the single vehicle as issue 15 measured it (416 vehicle-seconds per second).
+2026-12-17, from `perf` profiles of a batch (what a batch vehicle's step is made of, with nothing
+else to hide it): the scalar libm calls took 40 % of it (`sincos` 24 %, `atan2` 12 %), the atomic
+reference counts of the arrays each per-vehicle call was passed 17 %, `fmod` 4 %, the first touch of
+the recorded arrays' pages 3-6 %. So: the guidance takes each angle's cosine and sine once, or reads
+them off the vector the angle is the direction of (23 sin/cos calls a step became 9); `wrap_angle`
+returns an angle already inside (-pi, pi] without the modulo; the functions that take a vehicle's
+arrays are merged into their caller (`compiled_inline`: optimised as one, and the counts fall to 13 %;
+numba keeps those of a merged function's arrays where its body branches and loops); the batch reads
+the plant's state columns where they are. A batch vehicle-step went from ~1.15 us to ~0.75 us: 26-28k
+vehicle-seconds a second, 0.28-0.30 veh-s/cal; the sweep went to ~260 runs a second on one worker.
+
+Issue 15 asked for a batch at 50x the single-vehicle throughput per core, when the single vehicle was
+interpreted: 416.8 vehicle-seconds a second at 1 cal = 10.42 us, so 50x is 0.217 veh-s/cal, and the
+batch is above it (the target beside the batch figure). Against today's single vehicle, compiled too,
+the ratio is 14-17x, and 50x cannot be had that way: one vehicle's step is ~12 us, nearly all Python
+(the control step's call ~4 us, the plant's ~3 us, the record of 50 columns, the loop) around ~1 us of
+compiled maths, and 50x would put a batch vehicle-step at ~0.24 us, less than its ~45 scalar libm calls
+alone take (~0.35 us). Vector maths (SVML) would round differently from the scalar code one vehicle
+runs, and a batch vehicle must stay bit-identical to that vehicle flown alone (tests/test_batch.py).
 """
 
 
