@@ -3,8 +3,9 @@ fixed control period on sampled state, for one vehicle or a batch.
 
 The maths of a step is one compiled function (`autopilot.law.control_law`; a batch is a compiled
 loop calling it per vehicle, `control_law_batch`). `Controller` is the Python side around it: the
-gains as rows of constants (rebuilt by `set_gains`), the memories, the path (the virtual target's
-position and hand-overs), missed samples, and the `ControlOutput` the rest of the autopilot reads.
+table of a row per vehicle the compiled step reads and updates (memory, then the constants that
+`set_gains` rebuilds), the path (the virtual target's position and hand-overs), missed samples,
+and the `ControlOutput` the rest of the autopilot reads.
 """
 
 from __future__ import annotations
@@ -15,22 +16,24 @@ from typing import NamedTuple
 
 import numpy as np
 
-from autopilot.fuzzy import FuzzySurface, fuzzy_surface
+from autopilot.fuzzy import FuzzySurface, fuzzy_surface, surface_row
 from autopilot.guidance import Guidance
 from autopilot.kernel.vehicle import TABLE7, VehicleParams
 from autopilot.law import (
     BATCH_ROWS,
     GAIN_ORDER,
+    GAINS_AT,
     GUIDANCE_ROWS,
     INTEGRALS,
     MEMORY_SIZE,
     RATES,
     STARTED,
+    TABLE_SIZE,
     WRENCH_ROW,
     control_law,
     control_law_batch,
     filter_coefficients,
-    model_vector,
+    vehicle_constants,
 )
 from autopilot.params import Gains
 from autopilot.path import PathSequence, clamp_to_domain_start
@@ -75,14 +78,21 @@ class ControlOutput(NamedTuple):
 
 @dataclass(slots=True)
 class ControllerState:
-    """Mutable state of the discrete controller: the path position, kept here, and the memory
-    `control_law` updates, one row of MEMORY_SIZE (see STARTED .. LAW_COUNT) per vehicle; `vehicles`
-    is None for one vehicle (one row, read as floats) or N for a batch (arrays of N)."""
+    """Mutable state of the discrete controller: the path position, kept here, and the table
+    `control_law` reads and updates, a row of TABLE_SIZE per vehicle whose first MEMORY_SIZE
+    columns are the memory (`memory`, see STARTED .. LAW_COUNT; the rest are the vehicle's gains,
+    surface and model, `autopilot.law`); `vehicles` is None for one vehicle (one row, read as
+    floats) or N for a batch (arrays of N)."""
 
     path_index: int = 0
     w: float | np.ndarray = 0.0
     vehicles: int | None = None
-    memory: np.ndarray = field(default_factory=lambda: np.zeros((1, MEMORY_SIZE)))
+    table: np.ndarray = field(default_factory=lambda: np.zeros((1, TABLE_SIZE)))
+
+    @property
+    def memory(self) -> np.ndarray:
+        """The memory columns of the table (a view: writing it writes the table)."""
+        return self.table[:, :MEMORY_SIZE]
 
     def _column(self, index: int) -> float | np.ndarray:
         column = self.memory[:, index]
@@ -111,8 +121,8 @@ class ControllerState:
         return self._column(INTEGRALS + 2)
 
 
-def _vectors(values: list, n: int | None) -> np.ndarray:
-    """Rows of constants, one per vehicle: one row, or for a batch of n one row per vehicle
+def _columns(values: list, n: int | None) -> np.ndarray:
+    """Columns of values, a row per vehicle: one row, or for a batch of n one row per vehicle
     (values broadcast)."""
     if n is None:
         return np.array([[float(v) for v in values]])
@@ -144,25 +154,28 @@ class Controller:
         self.path = path
         self.dt = float(dt)
         self.model = model
-        self._model = model_vector(model)
         self.kind = controller
         self._double_input = controller == DOUBLE_INPUT
         self.batch = batch
+        self._constants: np.ndarray | None = None  # the table's constant columns (`set_gains`)
         self.state = self._fresh_state(0, 0.0)
         self.set_gains(gains or Gains())
 
     def _fresh_state(self, path_index: int, w: float | np.ndarray) -> ControllerState:
+        """Path position `w` on segment `path_index`, memory zero, the constants of the gains in use."""
         if self.batch is not None:
             w = np.broadcast_to(np.asarray(w, dtype=float), (self.batch,)).copy()
-        return ControllerState(path_index, w, self.batch, np.zeros((self.batch or 1, MEMORY_SIZE)))
+        table = np.zeros((self.batch or 1, TABLE_SIZE))
+        if self._constants is not None:
+            table[:, GAINS_AT:] = self._constants
+        return ControllerState(path_index, w, self.batch, table)
 
     def set_gains(self, gains: Gains) -> None:
         self.gains = gains
         self.surface: FuzzySurface = fuzzy_surface(gains.sigma, gains.lam, gains.a)
-        n = self.batch
-        self._gains = _vectors([getattr(gains, name) for name in GAIN_ORDER], n)
-        self._surface = tuple(_vectors(list(values), n) for values in
-                              (self.surface.x, self.surface.kappa, self.surface.gamma))
+        self._constants = _columns(vehicle_constants([getattr(gains, name) for name in GAIN_ORDER],
+                                                     list(surface_row(self.surface)), self.model), self.batch)
+        self.state.table[:, GAINS_AT:] = self._constants  # the memory is kept
         self._keep, self._gain = self._filter_vectors(1)
 
     def _filter_vectors(self, periods: int) -> tuple:
@@ -213,8 +226,7 @@ class Controller:
         keep, gain = (self._keep, self._gain) if periods == 1 else self._filter_vectors(periods)
         dt = self.dt * periods
         g, signals, wrench = control_law(*state, *segment.point_and_tangent(w), float(speed_d), keep, gain, dt,
-                                         periods, self._double_input, self._gains, self._model, *self._surface,
-                                         cs.memory, 0)
+                                         periods, self._double_input, cs.table, 0)
         cs.path_index, cs.w = self.path.advance(index, w + g[9] * dt)                # eq (10): w_dot
         return _new_tuple(ControlOutput, (_new_tuple(Guidance, g), index, w, *signals,  # = ControlOutput(...)
                                           _new_tuple(Wrench, wrench), speed_d, self.path, item))
@@ -232,7 +244,7 @@ class Controller:
         targets = segment.points(w)  # p_P(w) and p_P'(w) of each vehicle
         control_law_batch(*np.broadcast_arrays(*state), targets[:3], targets[3:],
                           np.broadcast_to(np.asarray(speed_d, dtype=float), (n,)), keep, gain, dt, periods,
-                          self._gains, self._model, *self._surface, cs.memory, out)
+                          cs.table, out)
         guidance = Guidance(*out[:GUIDANCE_ROWS])
         cs.w = clamp_to_domain_start(w + guidance.w_dot * dt, np.maximum)                   # eq (10)
         return ControlOutput(guidance, 0, w, *out[GUIDANCE_ROWS:WRENCH_ROW], Wrench(*out[WRENCH_ROW:]), speed_d,

@@ -76,28 +76,30 @@ def fuzzy_surface(sigma: float, lam: float, a: float = 0.2) -> FuzzySurface:
     return FuzzySurface(sigma, lam, a, x, tuple(kappa), tuple(gamma))
 
 
+#: A surface as a row of floats (`surface_row`): its 7 breakpoints x, the 8 slopes kappa, the 8 intercepts gamma.
+SURFACE_SIZE = 23
+
+
+def surface_row(surface: FuzzySurface) -> tuple[float, ...]:
+    """`surface` as the SURFACE_SIZE floats `surface_value` reads: x, kappa, gamma."""
+    return (*surface.x, *surface.kappa, *surface.gamma)
+
+
 @compiled_inline
-def surface_value(x: np.ndarray, kappa: np.ndarray, gamma: np.ndarray, row: int, d: float) -> float:
+def surface_value(table: np.ndarray, row: int, start: int, d: float) -> float:
     """Eq (32): f(d) = kappa_k d + gamma_k on the interval k that contains d, k = the number of
-    breakpoints x below d, for the surface in row `row` of the arrays (one row per vehicle, as
-    `surface_arrays` gives them for one)."""
+    breakpoints x below d, for the surface stored as `surface_row` from column `start` of row
+    `row` of `table` (one row per vehicle)."""
     k = 0
-    for i in range(x.shape[1]):
-        if x[row, i] < d:
+    for i in range(7):
+        if table[row, start + i] < d:
             k += 1
-    return kappa[row, k] * d + gamma[row, k]
-
-
-def surface_arrays(surface: FuzzySurface) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The breakpoints, slopes and intercepts of `surface` as float arrays of one row (for
-    `surface_value`)."""
-    return (np.array([surface.x], dtype=float), np.array([surface.kappa], dtype=float),
-            np.array([surface.gamma], dtype=float))
+    return table[row, start + 7 + k] * d + table[row, start + 15 + k]
 
 
 def surface_output(surface: FuzzySurface, d: float) -> float:
     """Eq (32) of `surface` at d (`surface_value`)."""
-    return surface_value(*surface_arrays(surface), 0, float(d))
+    return surface_value(np.array([surface_row(surface)]), 0, 0, float(d))
 
 
 def memberships(x: tuple[float, ...], d: float) -> tuple[float, ...]:

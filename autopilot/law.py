@@ -26,10 +26,13 @@ larger than the continuous law's; now every drop of Tables 8 and 9 is within 3.5
 
 Angle differences are wrapped so psi_d crossing +-pi does not kick the derivative.
 
-Compiled (`autopilot.kernel.compiled`), the step takes floats and float arrays: the gains, the
-nominal model and the fuzzy surface as rows of constants built once per set of gains (GAIN_ORDER,
-MODEL_ORDER, `autopilot.fuzzy.surface_arrays`), the memories (filters, integrals, the law's last
-values) as one row of MEMORY_SIZE floats it updates in place, one row per vehicle.
+Compiled (`autopilot.kernel.compiled`), the step takes floats and one array, a row per vehicle
+(`TABLE_SIZE` columns): the vehicle's memory (filters, integrals, the law's last values; MEMORY_SIZE
+columns, updated in place), then its constants, rebuilt once per set of gains (`vehicle_constants`):
+the gains (GAIN_ORDER), the fuzzy surface (`autopilot.fuzzy.surface_row`) and the nominal model
+(MODEL_ORDER). One array rather than one per kind: numba counts the references of the arrays a
+merged function takes with atomic instructions, and it can drop those counts when there is one
+array but not when there are several (`autopilot.kernel.compiled`).
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from autopilot.fuzzy import double_input_output, signed_distance, surface_value
+from autopilot.fuzzy import SURFACE_SIZE, double_input_output, signed_distance, surface_value
 from autopilot.guidance import Guidance, guidance_values
 from autopilot.kernel.compiled import compiled, compiled_inline
 from autopilot.kernel.geometry import wrap_angle
@@ -147,16 +150,31 @@ LAW_COUNT = LAW_PREVIOUS + 6
 MEMORY_SIZE = LAW_COUNT + 1
 
 
+#: Where a vehicle's constants sit in its row of the table, after its memory: gains, surface, model.
+GAINS_AT = MEMORY_SIZE
+SURFACE_AT = GAINS_AT + len(GAIN_ORDER)
+MODEL_AT = SURFACE_AT + SURFACE_SIZE
+TABLE_SIZE = MODEL_AT + len(MODEL_ORDER)
+
+
+def vehicle_constants(gains: list, surface: list, model: VehicleParams) -> list:
+    """The constants of a vehicle's row (columns GAINS_AT on): `gains` in GAIN_ORDER, the
+    `surface_row` and the model's coefficients, each value a float or, for a batch, an array
+    with a value per vehicle."""
+    return [*gains, *surface, *coefficients(model)]
+
+
 @compiled_inline
 def _fuzzy_channels(e_u: float, e_q: float, e_r: float, e_u_dot: float, e_q_dot: float, e_r_dot: float,
-                    gains: np.ndarray, double_input: bool, surface_x: np.ndarray, surface_kappa: np.ndarray,
-                    surface_gamma: np.ndarray, row: int) -> tuple:
+                    double_input: bool, table: np.ndarray, row: int) -> tuple:
     """The three channels' fuzzy inputs and outputs (d_u, d_q, d_r, f_u, f_q, f_r): the signed
     distances of eq (25) and the surface of eq (32), or for the double-input controller the
-    scaled errors and Fig. 3's output (gains and surface of vehicle `row`)."""
-    k_e_u, k_e_q, k_e_r = gains[row, GAIN.k_e_u], gains[row, GAIN.k_e_q], gains[row, GAIN.k_e_r]
-    k_edot_u, k_edot_q, k_edot_r = gains[row, GAIN.k_edot_u], gains[row, GAIN.k_edot_q], gains[row, GAIN.k_edot_r]
-    a, lam = gains[row, GAIN.a], gains[row, GAIN.lam]
+    scaled errors and Fig. 3's output (gains and surface of vehicle `row` of the table)."""
+    k_e_u, k_e_q, k_e_r = (table[row, GAINS_AT + GAIN.k_e_u], table[row, GAINS_AT + GAIN.k_e_q],
+                           table[row, GAINS_AT + GAIN.k_e_r])
+    k_edot_u, k_edot_q, k_edot_r = (table[row, GAINS_AT + GAIN.k_edot_u], table[row, GAINS_AT + GAIN.k_edot_q],
+                                    table[row, GAINS_AT + GAIN.k_edot_r])
+    a, lam = table[row, GAINS_AT + GAIN.a], table[row, GAINS_AT + GAIN.lam]
     if double_input:                                                                # Fig. 3
         return (k_e_u * e_u, k_e_q * e_q, k_e_r * e_r,
                 double_input_output(k_e_u * e_u, k_edot_u * e_u_dot, a, lam),
@@ -165,48 +183,50 @@ def _fuzzy_channels(e_u: float, e_q: float, e_r: float, e_u_dot: float, e_q_dot:
     d_u = signed_distance(k_e_u * e_u, k_edot_u * e_u_dot, lam)                      # eq (25)
     d_q = signed_distance(k_e_q * e_q, k_edot_q * e_q_dot, lam)
     d_r = signed_distance(k_e_r * e_r, k_edot_r * e_r_dot, lam)
-    return (d_u, d_q, d_r, surface_value(surface_x, surface_kappa, surface_gamma, row, d_u),  # eq (32)
-            surface_value(surface_x, surface_kappa, surface_gamma, row, d_q),
-            surface_value(surface_x, surface_kappa, surface_gamma, row, d_r))
+    return (d_u, d_q, d_r, surface_value(table, row, SURFACE_AT, d_u),               # eq (32)
+            surface_value(table, row, SURFACE_AT, d_q), surface_value(table, row, SURFACE_AT, d_r))
 
 
 @compiled_inline
 def _law(body: tuple, fuzzy: tuple, u_d_dot: float, q_d_dot: float, r_d_dot: float, dt: float, periods: int,
-         gains: np.ndarray, model: np.ndarray, memory: np.ndarray, row: int) -> tuple[float, float, float]:
+         table: np.ndarray, row: int) -> tuple[float, float, float]:
     """Eq (26) for vehicle `row` at pitch and body speeds `body` = (theta, u, v, w, q, r):
     integrate the fuzzy outputs (trapezoidal rule), add the feedforward terms and the desired
     rates' derivatives, and hold the law's predicted mean over the next period, saturated."""
-    k_f_u, k_f_q, k_f_r = gains[row, GAIN.k_f_u], gains[row, GAIN.k_f_q], gains[row, GAIN.k_f_r]
-    started = memory[row, STARTED] != 0.0
+    k_f_u, k_f_q, k_f_r = (table[row, GAINS_AT + GAIN.k_f_u], table[row, GAINS_AT + GAIN.k_f_q],
+                           table[row, GAINS_AT + GAIN.k_f_r])
+    started = table[row, STARTED] != 0.0
     f_u, f_q, f_r = fuzzy
-    f_u0, f_q0, f_r0 = (memory[row, FUZZY_PREVIOUS], memory[row, FUZZY_PREVIOUS + 1],
-                        memory[row, FUZZY_PREVIOUS + 2]) if started else fuzzy
-    memory[row, FUZZY_PREVIOUS], memory[row, FUZZY_PREVIOUS + 1], memory[row, FUZZY_PREVIOUS + 2] = fuzzy
-    integral_u = memory[row, INTEGRALS] + k_f_u * (f_u + f_u0) * (0.5 * dt)           # eq (26)
-    integral_q = memory[row, INTEGRALS + 1] + k_f_q * (f_q + f_q0) * (0.5 * dt)
-    integral_r = memory[row, INTEGRALS + 2] + k_f_r * (f_r + f_r0) * (0.5 * dt)
-    memory[row, INTEGRALS], memory[row, INTEGRALS + 1], memory[row, INTEGRALS + 2] = integral_u, integral_q, integral_r
+    f_u0, f_q0, f_r0 = (table[row, FUZZY_PREVIOUS], table[row, FUZZY_PREVIOUS + 1],
+                        table[row, FUZZY_PREVIOUS + 2]) if started else fuzzy
+    table[row, FUZZY_PREVIOUS], table[row, FUZZY_PREVIOUS + 1], table[row, FUZZY_PREVIOUS + 2] = fuzzy
+    integral_u = table[row, INTEGRALS] + k_f_u * (f_u + f_u0) * (0.5 * dt)            # eq (26)
+    integral_q = table[row, INTEGRALS + 1] + k_f_q * (f_q + f_q0) * (0.5 * dt)
+    integral_r = table[row, INTEGRALS + 2] + k_f_r * (f_r + f_r0) * (0.5 * dt)
+    table[row, INTEGRALS], table[row, INTEGRALS + 1], table[row, INTEGRALS + 2] = integral_u, integral_q, integral_r
     theta, u, v, w, q, r = body
+    model = table[row, MODEL_AT:TABLE_SIZE]
     tau_u0, tau_q0, tau_r0 = feedforward_terms(model, theta, u, v, w, q, r)
     law = (tau_u0 + model[MODEL.m11] * (u_d_dot + integral_u),                       # eq (26)
            tau_q0 + model[MODEL.m55] * (q_d_dot + integral_q),
            tau_r0 + model[MODEL.m66] * (r_d_dot + integral_r))
-    count = int(memory[row, LAW_COUNT]) if started else 0
-    previous = (memory[row, LAW_PREVIOUS], memory[row, LAW_PREVIOUS + 1], memory[row, LAW_PREVIOUS + 2])
-    before = (memory[row, LAW_PREVIOUS + 3], memory[row, LAW_PREVIOUS + 4], memory[row, LAW_PREVIOUS + 5])
+    count = int(table[row, LAW_COUNT]) if started else 0
+    previous = (table[row, LAW_PREVIOUS], table[row, LAW_PREVIOUS + 1], table[row, LAW_PREVIOUS + 2])
+    before = (table[row, LAW_PREVIOUS + 3], table[row, LAW_PREVIOUS + 4], table[row, LAW_PREVIOUS + 5])
     held = law_mean_over_hold(law, previous, before, count, periods)
     keep_previous = count > 0 and periods == 1
     if keep_previous:
-        memory[row, LAW_PREVIOUS + 3], memory[row, LAW_PREVIOUS + 4], memory[row, LAW_PREVIOUS + 5] = previous
-    memory[row, LAW_COUNT] = 2.0 if keep_previous else 1.0
-    memory[row, LAW_PREVIOUS], memory[row, LAW_PREVIOUS + 1], memory[row, LAW_PREVIOUS + 2] = law
-    return (saturate_float(held[0], gains[row, GAIN.tau_u_max]), saturate_float(held[1], gains[row, GAIN.tau_q_max]),
-            saturate_float(held[2], gains[row, GAIN.tau_r_max]))
+        table[row, LAW_PREVIOUS + 3], table[row, LAW_PREVIOUS + 4], table[row, LAW_PREVIOUS + 5] = previous
+    table[row, LAW_COUNT] = 2.0 if keep_previous else 1.0
+    table[row, LAW_PREVIOUS], table[row, LAW_PREVIOUS + 1], table[row, LAW_PREVIOUS + 2] = law
+    return (saturate_float(held[0], table[row, GAINS_AT + GAIN.tau_u_max]),
+            saturate_float(held[1], table[row, GAINS_AT + GAIN.tau_q_max]),
+            saturate_float(held[2], table[row, GAINS_AT + GAIN.tau_r_max]))
 
 
 @compiled_inline
 def _filtered_signals(new: tuple, theta_d_dot: float, psi_d_dot: float, started: bool, keep: float, gain: float,
-                      memory: np.ndarray, row: int) -> tuple[float, float, float, float, float, float]:
+                      table: np.ndarray, row: int) -> tuple[float, float, float, float, float, float]:
     """Store the new samples of the FILTERED signals of vehicle `row` and their filtered
     derivatives (the first two, angles, given wrapped; 0 on a first sample); returns the
     derivatives of e_u, e_q, e_r, u_d, q_d, r_d."""
@@ -214,58 +234,58 @@ def _filtered_signals(new: tuple, theta_d_dot: float, psi_d_dot: float, started:
         rate = 0.0
         if started:
             rate = theta_d_dot if k == 0 else (psi_d_dot if k == 1 else
-                                               filtered_rate(memory[row, RATES + k], new[k] - memory[row, SAMPLES + k],
+                                               filtered_rate(table[row, RATES + k], new[k] - table[row, SAMPLES + k],
                                                              keep, gain))
-        memory[row, RATES + k] = rate
-        memory[row, SAMPLES + k] = new[k]
-    return (memory[row, RATES + 2], memory[row, RATES + 3], memory[row, RATES + 4], memory[row, RATES + 5],
-            memory[row, RATES + 6], memory[row, RATES + 7])
+        table[row, RATES + k] = rate
+        table[row, SAMPLES + k] = new[k]
+    return (table[row, RATES + 2], table[row, RATES + 3], table[row, RATES + 4], table[row, RATES + 5],
+            table[row, RATES + 6], table[row, RATES + 7])
 
 
 @compiled_inline
 def control_law(x: float, y: float, z: float, theta: float, psi: float, u: float, v: float, w: float, q: float,
                 r: float, x_p: float, y_p: float, z_p: float, tx: float, ty: float, tz: float, speed_d: float,
-                keep: float, gain: float, dt: float, periods: int, double_input: bool, gains: np.ndarray,
-                model: np.ndarray, surface_x: np.ndarray, surface_kappa: np.ndarray, surface_gamma: np.ndarray,
-                memory: np.ndarray, row: int) -> tuple:
+                keep: float, gain: float, dt: float, periods: int, double_input: bool, table: np.ndarray,
+                row: int) -> tuple:
     """One control period of vehicle `row`: guidance (eqs 4-18) on the sampled state (x, y, z,
     theta, psi, u, v, w, q, r, as `VehicleState`) and the virtual target p_P(w) = (x_p, y_p, z_p)
     with tangent p_P'(w) = (tx, ty, tz), the attitude errors (20), desired rates (21), speed
     errors (22), the fuzzy channels (25, 32 or Fig. 3) and the law (26), over `dt` = `periods`
     control periods with the filter coefficients `keep`, `gain` of that span.
 
-    Row `row` of `gains` (GAIN_ORDER), of the surface arrays (`surface_arrays`) and of `memory`
-    (MEMORY_SIZE, updated) is the vehicle's; `model` is in MODEL_ORDER. Returns (the 16 values of
-    `Guidance`, the 13 LAW_SIGNALS, the saturated wrench). The first sample after a (re)start
-    (memory STARTED = 0) has no previous one: derivatives 0, integrals advance by k_f f dt, the
-    wrench is not extrapolated. The state and target come as separate floats: a call from Python
-    unpacks them faster than tuples."""
+    Row `row` of `table` (TABLE_SIZE columns: memory, updated, then gains, surface and model, see
+    the module docstring) is the vehicle's. Returns (the 16 values of `Guidance`, the 13
+    LAW_SIGNALS, the saturated wrench). The first sample after a (re)start (memory STARTED = 0)
+    has no previous one: derivatives 0, integrals advance by k_f f dt, the wrench is not
+    extrapolated. The state and target come as separate floats: a call from Python unpacks them
+    faster than tuples."""
     g = guidance_values(x, y, z, u, v, w, x_p, y_p, z_p, tx, ty, tz, speed_d,
-                        gains[row, GAIN.k_chi], gains[row, GAIN.k_y], gains[row, GAIN.delta_y],
-                        gains[row, GAIN.k_ups], gains[row, GAIN.k_z], gains[row, GAIN.delta_z], gains[row, GAIN.k_x],
-                        gains[row, GAIN.flow_max], gains[row, GAIN.pitch_max])
+                        table[row, GAINS_AT + GAIN.k_chi], table[row, GAINS_AT + GAIN.k_y],
+                        table[row, GAINS_AT + GAIN.delta_y], table[row, GAINS_AT + GAIN.k_ups],
+                        table[row, GAINS_AT + GAIN.k_z], table[row, GAINS_AT + GAIN.delta_z],
+                        table[row, GAINS_AT + GAIN.k_x], table[row, GAINS_AT + GAIN.flow_max],
+                        table[row, GAINS_AT + GAIN.pitch_max])
     u_d, theta_d, psi_d = g[13], g[14], g[15]
     e_theta = wrap_angle(theta_d - theta)                                            # eq (20)
     e_psi = wrap_angle(psi_d - psi)
-    started = memory[row, STARTED] != 0.0
+    started = table[row, STARTED] != 0.0
     theta_d_dot = psi_d_dot = 0.0
     if started:
-        theta_d_dot = filtered_rate(memory[row, RATES], wrap_angle(theta_d - memory[row, SAMPLES]), keep, gain)
-        psi_d_dot = filtered_rate(memory[row, RATES + 1], wrap_angle(psi_d - memory[row, SAMPLES + 1]), keep, gain)
+        theta_d_dot = filtered_rate(table[row, RATES], wrap_angle(theta_d - table[row, SAMPLES]), keep, gain)
+        psi_d_dot = filtered_rate(table[row, RATES + 1], wrap_angle(psi_d - table[row, SAMPLES + 1]), keep, gain)
     q_d, r_d = desired_rates(theta_d_dot, psi_d_dot, e_theta, e_psi, theta, r,       # eq (21)
-                             gains[row, GAIN.k_theta], gains[row, GAIN.k_psi])
+                             table[row, GAINS_AT + GAIN.k_theta], table[row, GAINS_AT + GAIN.k_psi])
     # not in the paper: a turn-back (e_psi near pi) asks for a yaw rate the vehicle cannot
     # follow without sliding sideways into the flow limits; the paper's cases stay inside
-    rate_max = gains[row, GAIN.rate_max]
+    rate_max = table[row, GAINS_AT + GAIN.rate_max]
     q_d, r_d = saturate_float(q_d, rate_max), saturate_float(r_d, rate_max)
     e_u, e_q, e_r = u_d - u, q_d - q, r_d - r                                        # eq (22)
     e_u_dot, e_q_dot, e_r_dot, u_d_dot, q_d_dot, r_d_dot = _filtered_signals(
-        (theta_d, psi_d, e_u, e_q, e_r, u_d, q_d, r_d), theta_d_dot, psi_d_dot, started, keep, gain, memory, row)
-    d_u, d_q, d_r, f_u, f_q, f_r = _fuzzy_channels(e_u, e_q, e_r, e_u_dot, e_q_dot, e_r_dot, gains, double_input,
-                                                   surface_x, surface_kappa, surface_gamma, row)
-    wrench = _law((theta, u, v, w, q, r), (f_u, f_q, f_r), u_d_dot, q_d_dot, r_d_dot, dt, periods, gains, model,
-                  memory, row)
-    memory[row, STARTED] = 1.0
+        (theta_d, psi_d, e_u, e_q, e_r, u_d, q_d, r_d), theta_d_dot, psi_d_dot, started, keep, gain, table, row)
+    d_u, d_q, d_r, f_u, f_q, f_r = _fuzzy_channels(e_u, e_q, e_r, e_u_dot, e_q_dot, e_r_dot, double_input, table,
+                                                   row)
+    wrench = _law((theta, u, v, w, q, r), (f_u, f_q, f_r), u_d_dot, q_d_dot, r_d_dot, dt, periods, table, row)
+    table[row, STARTED] = 1.0
     return g, (e_theta, e_psi, q_d, r_d, e_u, e_q, e_r, d_u, d_q, d_r, f_u, f_q, f_r), wrench
 
 
@@ -280,17 +300,16 @@ def control_law_batch(x: np.ndarray, y: np.ndarray, z: np.ndarray, theta: np.nda
                       u: np.ndarray, v: np.ndarray, w: np.ndarray, q: np.ndarray, r: np.ndarray,
                       targets: np.ndarray, tangents: np.ndarray, speeds: np.ndarray,
                       keeps: np.ndarray, filter_gains: np.ndarray, dt: float, periods: int,
-                      gains: np.ndarray, model: np.ndarray, surface_x: np.ndarray, surface_kappa: np.ndarray,
-                      surface_gamma: np.ndarray, memory: np.ndarray, out: np.ndarray) -> None:
+                      table: np.ndarray, out: np.ndarray) -> None:
     """`control_law` (single-input) for each vehicle i of a batch: its state x[i] .. r[i] (arrays
     of N, strided or not: the columns of the plant's (N, 10) states are read where they are),
     target targets[:, i], tangent tangents[:, i], speed, filter coefficients and row i of the
-    gains, surface and memory; its output (BATCH_ROWS) goes to out[:, i]."""
+    table; its output (BATCH_ROWS) goes to out[:, i]."""
     for i in range(x.shape[0]):
         g, signals, wrench = control_law(x[i], y[i], z[i], theta[i], psi[i], u[i], v[i], w[i], q[i], r[i],
                                          targets[0, i], targets[1, i], targets[2, i], tangents[0, i], tangents[1, i],
                                          tangents[2, i], speeds[i], keeps[i], filter_gains[i], dt, periods, False,
-                                         gains, model, surface_x, surface_kappa, surface_gamma, memory, i)
+                                         table, i)
         for k in range(GUIDANCE_ROWS):
             out[k, i] = g[k]
         for k in range(WRENCH_ROW - GUIDANCE_ROWS):

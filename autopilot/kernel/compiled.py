@@ -20,12 +20,14 @@ very same function), so a batch vehicle is bit-identical to that vehicle flown a
   ones it starts). Any edit starts a fresh folder; when one starts, the folders of older sources
   not written for a day are removed (`prune`).
 - `nogil=True`: a compiled call releases the GIL, so the Rerun sender thread runs meanwhile.
-- `compiled_inline` is the same compiler for the functions that take arrays (the gains, surface
-  and memory rows of a vehicle) and are called once per vehicle: numba merges them into their
-  caller, and the merged code is optimised as one. A call that passes an array counts a reference
-  to it up and down, each an atomic instruction; a batch step spent 17 % of its time on those,
-  13 % once merged (numba keeps the counts of the arrays a merged function takes, where its body
-  branches and loops; docs/benchmarks.md, "The compiled maths").
+- `compiled_inline` is the same compiler for the functions that take arrays (a vehicle's row of
+  the control law's table, its state) and are called once per vehicle: numba merges them into
+  their caller, and the merged code is optimised as one. A call that passes an array counts a
+  reference to it up and down, each an atomic instruction; numba drops those counts in merged
+  code where one array is passed, not where several are and the body branches and loops. So
+  the control law takes one table (`autopilot.law`) rather than an array each for the gains,
+  surface, model and memory: a batch step spent 17 % of its time on the counts, now 7 %
+  (docs/benchmarks.md, "The compiled maths").
 - The error model is Python's: a float division by zero raises ZeroDivisionError, as the
   interpreted source would.
 - `NUMBA_DISABLE_JIT=1` in the environment runs the same source interpreted (for a debugger);
