@@ -58,8 +58,7 @@ LAW_SIGNALS = ("e_theta", "e_psi", "q_d", "r_d", "e_u", "e_q", "e_r", "d_u", "d_
 GAIN_ORDER = tuple(f.name for f in fields(Gains))
 #: The order of the model vector: every field of `VehicleParams` (Table 7).
 MODEL_ORDER = VehicleParams._fields
-#: Where each gain and model coefficient sits in its vector (`gains[GAIN.k_theta]` in compiled code).
-GAIN = IntEnum("GAIN", {name: i for i, name in enumerate(GAIN_ORDER)})
+#: Where each model coefficient sits in a model vector (`model[MODEL.m11]` in compiled code).
 MODEL = IntEnum("MODEL", {name: i for i, name in enumerate(MODEL_ORDER)})
 
 
@@ -155,6 +154,8 @@ GAINS_AT = MEMORY_SIZE
 SURFACE_AT = GAINS_AT + len(GAIN_ORDER)
 MODEL_AT = SURFACE_AT + SURFACE_SIZE
 TABLE_SIZE = MODEL_AT + len(MODEL_ORDER)
+#: The column of each gain in the table (`table[row, GAIN.k_theta]` in compiled code).
+GAIN = IntEnum("GAIN", {name: GAINS_AT + i for i, name in enumerate(GAIN_ORDER)})
 
 
 def vehicle_constants(gains: list, surface: list, model: VehicleParams) -> list:
@@ -170,11 +171,9 @@ def _fuzzy_channels(e_u: float, e_q: float, e_r: float, e_u_dot: float, e_q_dot:
     """The three channels' fuzzy inputs and outputs (d_u, d_q, d_r, f_u, f_q, f_r): the signed
     distances of eq (25) and the surface of eq (32), or for the double-input controller the
     scaled errors and Fig. 3's output (gains and surface of vehicle `row` of the table)."""
-    k_e_u, k_e_q, k_e_r = (table[row, GAINS_AT + GAIN.k_e_u], table[row, GAINS_AT + GAIN.k_e_q],
-                           table[row, GAINS_AT + GAIN.k_e_r])
-    k_edot_u, k_edot_q, k_edot_r = (table[row, GAINS_AT + GAIN.k_edot_u], table[row, GAINS_AT + GAIN.k_edot_q],
-                                    table[row, GAINS_AT + GAIN.k_edot_r])
-    a, lam = table[row, GAINS_AT + GAIN.a], table[row, GAINS_AT + GAIN.lam]
+    k_e_u, k_e_q, k_e_r = table[row, GAIN.k_e_u], table[row, GAIN.k_e_q], table[row, GAIN.k_e_r]
+    k_edot_u, k_edot_q, k_edot_r = table[row, GAIN.k_edot_u], table[row, GAIN.k_edot_q], table[row, GAIN.k_edot_r]
+    a, lam = table[row, GAIN.a], table[row, GAIN.lam]
     if double_input:                                                                # Fig. 3
         return (k_e_u * e_u, k_e_q * e_q, k_e_r * e_r,
                 double_input_output(k_e_u * e_u, k_edot_u * e_u_dot, a, lam),
@@ -193,8 +192,7 @@ def _law(body: tuple, fuzzy: tuple, u_d_dot: float, q_d_dot: float, r_d_dot: flo
     """Eq (26) for vehicle `row` at pitch and body speeds `body` = (theta, u, v, w, q, r):
     integrate the fuzzy outputs (trapezoidal rule), add the feedforward terms and the desired
     rates' derivatives, and hold the law's predicted mean over the next period, saturated."""
-    k_f_u, k_f_q, k_f_r = (table[row, GAINS_AT + GAIN.k_f_u], table[row, GAINS_AT + GAIN.k_f_q],
-                           table[row, GAINS_AT + GAIN.k_f_r])
+    k_f_u, k_f_q, k_f_r = table[row, GAIN.k_f_u], table[row, GAIN.k_f_q], table[row, GAIN.k_f_r]
     started = table[row, STARTED] != 0.0
     f_u, f_q, f_r = fuzzy
     f_u0, f_q0, f_r0 = (table[row, FUZZY_PREVIOUS], table[row, FUZZY_PREVIOUS + 1],
@@ -219,9 +217,8 @@ def _law(body: tuple, fuzzy: tuple, u_d_dot: float, q_d_dot: float, r_d_dot: flo
         table[row, LAW_PREVIOUS + 3], table[row, LAW_PREVIOUS + 4], table[row, LAW_PREVIOUS + 5] = previous
     table[row, LAW_COUNT] = 2.0 if keep_previous else 1.0
     table[row, LAW_PREVIOUS], table[row, LAW_PREVIOUS + 1], table[row, LAW_PREVIOUS + 2] = law
-    return (saturate_float(held[0], table[row, GAINS_AT + GAIN.tau_u_max]),
-            saturate_float(held[1], table[row, GAINS_AT + GAIN.tau_q_max]),
-            saturate_float(held[2], table[row, GAINS_AT + GAIN.tau_r_max]))
+    return (saturate_float(held[0], table[row, GAIN.tau_u_max]), saturate_float(held[1], table[row, GAIN.tau_q_max]),
+            saturate_float(held[2], table[row, GAIN.tau_r_max]))
 
 
 @compiled_inline
@@ -260,11 +257,9 @@ def control_law(x: float, y: float, z: float, theta: float, psi: float, u: float
     extrapolated. The state and target come as separate floats: a call from Python unpacks them
     faster than tuples."""
     g = guidance_values(x, y, z, u, v, w, x_p, y_p, z_p, tx, ty, tz, speed_d,
-                        table[row, GAINS_AT + GAIN.k_chi], table[row, GAINS_AT + GAIN.k_y],
-                        table[row, GAINS_AT + GAIN.delta_y], table[row, GAINS_AT + GAIN.k_ups],
-                        table[row, GAINS_AT + GAIN.k_z], table[row, GAINS_AT + GAIN.delta_z],
-                        table[row, GAINS_AT + GAIN.k_x], table[row, GAINS_AT + GAIN.flow_max],
-                        table[row, GAINS_AT + GAIN.pitch_max])
+                        table[row, GAIN.k_chi], table[row, GAIN.k_y], table[row, GAIN.delta_y],
+                        table[row, GAIN.k_ups], table[row, GAIN.k_z], table[row, GAIN.delta_z],
+                        table[row, GAIN.k_x], table[row, GAIN.flow_max], table[row, GAIN.pitch_max])
     u_d, theta_d, psi_d = g[13], g[14], g[15]
     e_theta = wrap_angle(theta_d - theta)                                            # eq (20)
     e_psi = wrap_angle(psi_d - psi)
@@ -274,10 +269,10 @@ def control_law(x: float, y: float, z: float, theta: float, psi: float, u: float
         theta_d_dot = filtered_rate(table[row, RATES], wrap_angle(theta_d - table[row, SAMPLES]), keep, gain)
         psi_d_dot = filtered_rate(table[row, RATES + 1], wrap_angle(psi_d - table[row, SAMPLES + 1]), keep, gain)
     q_d, r_d = desired_rates(theta_d_dot, psi_d_dot, e_theta, e_psi, theta, r,       # eq (21)
-                             table[row, GAINS_AT + GAIN.k_theta], table[row, GAINS_AT + GAIN.k_psi])
+                             table[row, GAIN.k_theta], table[row, GAIN.k_psi])
     # not in the paper: a turn-back (e_psi near pi) asks for a yaw rate the vehicle cannot
     # follow without sliding sideways into the flow limits; the paper's cases stay inside
-    rate_max = table[row, GAINS_AT + GAIN.rate_max]
+    rate_max = table[row, GAIN.rate_max]
     q_d, r_d = saturate_float(q_d, rate_max), saturate_float(r_d, rate_max)
     e_u, e_q, e_r = u_d - u, q_d - q, r_d - r                                        # eq (22)
     e_u_dot, e_q_dot, e_r_dot, u_d_dot, q_d_dot, r_d_dot = _filtered_signals(

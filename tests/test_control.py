@@ -8,6 +8,7 @@ from autopilot.control import Controller, ControlOutput
 from autopilot.kernel.limits import saturate_float
 from autopilot.kernel.vehicle import TABLE7
 from autopilot.law import (
+    INTEGRALS,
     LAW_SIGNALS,
     desired_rates,
     feedforward_terms,
@@ -155,6 +156,22 @@ def test_controller_saturates_to_the_parameter_limits():
     ctl = Controller(PathSequence((Line((0, 0, 10), (100, 0, 10)),)), gains)
     out = ctl.step(VehicleState(0, 0, 10, 0, 0, 0.0, 0, 0, 0, 0))
     assert out.wrench.tau_u == 5.0
+
+
+def test_new_gains_act_on_the_next_step_and_keep_the_memory_and_a_reset_keeps_the_gains():
+    path = PathSequence((Line((0, 0, 10), (1000, 0, 10)),))
+    state = VehicleState(0, 3, 12, 0.1, 0.2, 3.0, 0.1, 0.05, 0.02, -0.03)
+    ctl = Controller(path)
+    for _ in range(3):
+        ctl.step(state)
+    memory = ctl.state.memory.copy()
+    ctl.set_gains(Gains(tau_r_max=1.0, k_f_u=0.0))
+    assert (ctl.state.memory == memory).all()                                 # what the law has learnt stays
+    out = ctl.step(state)
+    assert abs(out.wrench.tau_r) <= 1.0 and ctl.state.integral_u == memory[0, INTEGRALS]  # k_f_u = 0: no change
+    ctl.reset()
+    assert not ctl.state.memory.any()
+    assert abs(ctl.step(state).wrench.tau_r) <= 1.0                            # the gains in use survive a reset
 
 
 def test_controller_rejects_bad_configuration():
