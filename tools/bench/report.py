@@ -56,9 +56,10 @@ returns an angle already inside (-pi, pi] without the modulo; the functions that
 arrays are merged into their caller (`compiled_inline`), and the control law takes one table, a row
 per vehicle, instead of six arrays (numba drops the counts of one array in merged code, not of
 several): the counts fall to 7 %; the batch reads the plant's state columns where they are. A batch
-vehicle-step went from ~1.15 us to ~0.75 us: 26-28k vehicle-seconds a second, 0.28-0.29 veh-s/cal
+vehicle-step went from ~1.15 us to ~0.77 us: 25-27k vehicle-seconds a second, 0.28-0.29 veh-s/cal
 (recording the path signals is a fifth of it); the sweep went to ~250 runs a second on one worker.
-One vehicle's control step went from 4.0 to 3.5 us (0.32 cal): one array to pass instead of six.
+One vehicle's control step went from 4.0 to 3.5-3.9 us (0.29-0.32 cal): one array to pass instead
+of six. The lockstep flight over CAN: 54-59x real time (the medians of the day's three full runs).
 
 Issue 15 asked for a batch at 50x the single-vehicle throughput per core, when the single vehicle was
 interpreted: 416.8 vehicle-seconds a second at 1 cal = 10.42 us, so 50x is 0.217 veh-s/cal, and the
