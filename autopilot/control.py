@@ -129,6 +129,21 @@ def _columns(values: list, n: int | None) -> np.ndarray:
     return np.column_stack([np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in values])
 
 
+def _batch_columns(values: tuple, n: int) -> list[np.ndarray]:
+    """Each of `values` as an array of n floats: an array of n as it is (a column of the plant's
+    (N, 10) states is read where it is, strided), a float repeated."""
+    columns = []
+    for value in values:
+        if np.ndim(value) == 0:
+            columns.append(np.full(n, float(value)))
+        elif np.shape(value) == (n,):
+            columns.append(np.asarray(value, dtype=float))
+        else:
+            raise ValueError(f"a batch of {n} takes a float or an array of {n} per state element, "
+                             f"not one of shape {np.shape(value)}")
+    return columns
+
+
 class Controller:
     """Guidance + three fuzzy channels + law, stepped once per control period `dt` [s].
 
@@ -242,7 +257,7 @@ class Controller:
         w = cs.w
         out = np.empty((BATCH_ROWS, n))
         targets = segment.points(w)  # p_P(w) and p_P'(w) of each vehicle
-        control_law_batch(*np.broadcast_arrays(*state), targets[:3], targets[3:],
+        control_law_batch(*_batch_columns(state, n), targets[:3], targets[3:],
                           np.broadcast_to(np.asarray(speed_d, dtype=float), (n,)), keep, gain, dt, periods,
                           cs.table, out)
         guidance = Guidance(*out[:GUIDANCE_ROWS])

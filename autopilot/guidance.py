@@ -95,13 +95,19 @@ def desired_pitch_yaw(desired_trig: Trig, alpha: float, cos_beta: float, sin_bet
     with A = cos(beta) cos(theta_d - alpha), B = sin(beta), psi_dy = cos(ups_d)(A sin(chi_d)
     - B cos(chi_d)), psi_dx = cos(ups_d)(A cos(chi_d) + B sin(chi_d)); `desired_trig` is
     (cos chi_d, sin chi_d, cos ups_d, sin ups_d) (`desired_azimuth_elevation`). Radians.
-    cos(theta_d - alpha) = sqrt(1 - s^2) for theta_d - alpha = asin(s)."""
-    cc_d, sc_d, cu_d, su_d = desired_trig
+    cos(theta_d - alpha) = sqrt(1 - s^2) for theta_d - alpha = asin(s).
+
+    cos(ups_d) >= 0 is a factor of both atan2 arguments and is left out: at a vertical desired
+    direction it is 0 and would leave psi_d to atan2(0, 0). Where A and B are both 0 as well (no
+    sideslip, theta_d - alpha at +-90 deg), psi_d is the limit as A -> 0+: chi_d."""
+    cc_d, sc_d, _, su_d = desired_trig
     pitch_sine = clip(su_d / cos_beta, -1.0, 1.0)
     theta_d = math.asin(pitch_sine) + alpha
     big_a = cos_beta * math.sqrt(1.0 - pitch_sine * pitch_sine)
-    psi_d = math.atan2(cu_d * (big_a * sc_d - sin_beta * cc_d), cu_d * (big_a * cc_d + sin_beta * sc_d))
-    return theta_d, psi_d
+    psi_dy, psi_dx = big_a * sc_d - sin_beta * cc_d, big_a * cc_d + sin_beta * sc_d
+    if psi_dy == 0.0 and psi_dx == 0.0:
+        return theta_d, math.atan2(sc_d, cc_d)
+    return theta_d, math.atan2(psi_dy, psi_dx)
 
 
 _new_tuple = tuple.__new__

@@ -1,4 +1,5 @@
 import os
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -6,7 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from autopilot.control import Controller
 from autopilot.params import Gains, sigma_limit
+from link.wire import VehicleState
 from tools.cases import helix_case, line_case
 from tools.criteria import batch_steady
 from tools.metrics import steady_figures
@@ -33,6 +36,19 @@ def test_batch_varies_initial_conditions_per_vehicle():
     batch = simulate(case, duration=60.0, initial=initial, vehicles=2)
     single = simulate(replace(case, initial=case.initial._replace(y=17.0, psi=0.2)), duration=60.0)
     np.testing.assert_allclose(batch["off_track"][:, 1], single["off_track"], rtol=0, atol=1e-9)
+
+
+def test_a_batch_state_element_may_be_one_float_for_all_and_a_wrong_shape_is_refused():
+    path = line_case().path
+    state = VehicleState(0.0, 3.0, 12.0, 0.1, 0.2, 3.0, 0.1, 0.05, 0.02, -0.03)
+    columns = VehicleState(*(np.full(3, v) for v in state))
+    mixed = columns._replace(x=0.0, r=-0.03)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's warning on writeable broadcast views among them
+        outputs = [Controller(path, batch=3).step(s) for s in (columns, mixed)]
+    np.testing.assert_array_equal(np.array(outputs[0].wrench), np.array(outputs[1].wrench))
+    with pytest.raises(ValueError, match="shape"):
+        Controller(path, batch=3).step(columns._replace(y=np.zeros(2)))
 
 
 def test_batch_of_paper_helices_has_the_steady_figures_of_the_single_helix():

@@ -60,7 +60,8 @@ def test_rotations_match_matrices_and_transpose_inverts():
 def test_direction_angles_trig_is_that_of_the_angles_even_vertical_or_zero():
     rng = random.Random(3)
     vectors = [tuple(rng.uniform(-5, 5) for _ in range(3)) for _ in range(200)]
-    vectors += [(0.0, 0.0, 2.0), (0.0, 0.0, -1.0), (0.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (1e-300, 0.0, 1.0)]
+    vectors += [(0.0, 0.0, 2.0), (0.0, 0.0, -1.0), (0.0, 0.0, 0.0), (-1.0, 0.0, 0.0), (1e-300, 0.0, 1.0),
+                (1e200, -1e200, 3e199)]
     for v in vectors:
         chi, ups, trig = direction_angles(*v)
         assert (chi, ups) == azimuth_elevation(*v)
@@ -95,6 +96,16 @@ def test_eq18_satisfies_the_rotation_identity_of_eq17():
         lhs = rz(psi_d) @ ry(theta_d) @ ry(-alpha) @ rz(beta) @ EX
         rhs = rz(chi_d) @ ry(ups_d) @ EX
         assert np.allclose(lhs, rhs, atol=1e-12)
+
+
+def test_eq18_heading_at_a_vertical_desired_direction_is_the_limit_of_the_nearly_vertical_one():
+    for chi_d in (1.0, -2.0, 3.0):
+        for beta in (0.0, 0.1, -0.3):
+            nearly = desired_pitch_yaw(rotation_trig(chi_d, math.pi / 2 - 1e-9), 0.0, math.cos(beta), math.sin(beta))
+            vertical = desired_pitch_yaw((math.cos(chi_d), math.sin(chi_d), 0.0, 1.0), 0.0, math.cos(beta),
+                                         math.sin(beta))
+            assert vertical[0] == pytest.approx(nearly[0], abs=1e-6)
+            assert wrap_angle(vertical[1] - nearly[1]) == pytest.approx(0.0, abs=1e-6)
 
 
 def test_attack_and_sideslip_follow_remark2_and_vanish_at_rest():

@@ -48,11 +48,12 @@ def direction_angles(dx: float, dy: float, dz: float) -> tuple[float, float, tup
     """`azimuth_elevation` of (dx, dy, dz) and its `rotation_trig`, the latter from the vector
     itself (cos chi = dx / |(dx, dy)|, cos ups = |(dx, dy)| / |(dx, dy, dz)|, ...): the same
     values to rounding, without four more libm calls. A vertical or zero vector, whose azimuth
-    is atan2's convention, takes the trigonometric functions of the angles."""
+    is atan2's convention, and one too long for its squares (about 1e154), take the trigonometric
+    functions of the angles."""
     chi, ups = azimuth_elevation(dx, dy, dz)
     horizontal = math.sqrt(dx * dx + dy * dy)
     length = math.sqrt(horizontal * horizontal + dz * dz)
-    if horizontal > 0.0 and length > 0.0:
+    if horizontal > 0.0 and 0.0 < length < math.inf:
         return chi, ups, (dx / horizontal, dy / horizontal, horizontal / length, -dz / length)
     return chi, ups, rotation_trig(chi, ups)
 
