@@ -18,7 +18,7 @@ import numpy as np
 
 from autopilot.fuzzy import FuzzySurface, fuzzy_surface, surface_row
 from autopilot.guidance import Guidance
-from autopilot.kernel.vehicle import TABLE7, VehicleParams
+from autopilot.kernel.vehicle import TABLE7, VehicleParams, vehicle_rows
 from autopilot.law import (
     BATCH_ROWS,
     GAIN_ORDER,
@@ -121,14 +121,6 @@ class ControllerState:
         return self._column(INTEGRALS + 2)
 
 
-def _columns(values: list, n: int | None) -> np.ndarray:
-    """Columns of values, a row per vehicle: one row, or for a batch of n one row per vehicle
-    (values broadcast)."""
-    if n is None:
-        return np.array([[float(v) for v in values]])
-    return np.column_stack([np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in values])
-
-
 def _batch_columns(values: tuple, n: int) -> list[np.ndarray]:
     """Each of `values` as an array of n floats: an array of n as it is (a column of the plant's
     (N, 10) states is read where it is, strided), a float repeated."""
@@ -188,8 +180,8 @@ class Controller:
     def set_gains(self, gains: Gains) -> None:
         self.gains = gains
         self.surface: FuzzySurface = fuzzy_surface(gains.sigma, gains.lam, gains.a)
-        self._constants = _columns(vehicle_constants([getattr(gains, name) for name in GAIN_ORDER],
-                                                     list(surface_row(self.surface)), self.model), self.batch)
+        self._constants = vehicle_rows(vehicle_constants([getattr(gains, name) for name in GAIN_ORDER],
+                                                         list(surface_row(self.surface)), self.model), self.batch)
         self.state.table[:, GAINS_AT:] = self._constants  # the memory is kept
         self._keep, self._gain = self._filter_vectors(1)
 

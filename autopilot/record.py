@@ -12,7 +12,7 @@ import numpy as np
 from autopilot.control import ControlOutput
 from autopilot.kernel.compiled import compiled
 from autopilot.kernel.geometry import azimuth_elevation, wrap_angle
-from autopilot.kernel.vehicle import ned_rates
+from autopilot.kernel.vehicle import attitude_trig, ned_rates
 from autopilot.path import PathSequence
 from link.wire import VehicleState
 
@@ -39,8 +39,7 @@ def path_signals(theta: float, psi: float, u: float, v: float, w: float, x_e: fl
     azimuth chi and elevation ups of the vehicle's velocity (eq 19, from eq 1 at pitch theta and
     heading psi with body speeds u, v, w [m/s]) and how far they are from the path's chi_p, ups_p
     (chi_p - chi wrapped, ups_p - ups) [rad]."""
-    x_dot, y_dot, z_dot, _, _ = ned_rates((math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)),
-                                          u, v, w, 0.0, 0.0)
+    x_dot, y_dot, z_dot, _, _ = ned_rates(attitude_trig(theta, psi), u, v, w, 0.0, 0.0)
     chi, ups = azimuth_elevation(x_dot, y_dot, z_dot)                                # eq (19)
     return (math.sqrt(x_e * x_e + y_e * y_e + z_e * z_e), chi, ups, wrap_angle(chi_p - chi), ups_p - ups)
 

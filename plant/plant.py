@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from autopilot.kernel.vehicle import TABLE7, VehicleParams, coefficients
+from autopilot.kernel.vehicle import TABLE7, VehicleParams, coefficients, vehicle_rows
 from link.wire import VehicleState, Wrench
 from plant.disturbance import Disturbance, NoProfile, Profile
 from plant.dynamics import advance_batch, advance_vehicle, substep_times
@@ -66,7 +66,7 @@ class Plant:
         # the disturbance as compiled code takes it: profile kind, parameters, amplitudes (5 floats, or (N, 5))
         self._kind, self._parameters = self.forces.profile.kind, self.forces.profile.parameters
         self._amplitudes = (tuple(float(a) for a in self.forces.amplitudes) if vehicles is None
-                            else _rows(self.forces.amplitudes, vehicles))
+                            else vehicle_rows(self.forces.amplitudes, vehicles))
         self.state = initial
         self.t0 = float(t0)
         self.t = self.t0
@@ -84,7 +84,7 @@ class Plant:
             self._s = tuple(float(v) for v in value)
             self._state = VehicleState._make(self._s)
         else:
-            self._x = _rows(value, self.vehicles)
+            self._x = vehicle_rows(value, self.vehicles)
             self._state = VehicleState(*self._x.T)
 
     @property
@@ -133,12 +133,7 @@ class Plant:
                                          self._parameters, self._amplitudes, self._p, currents)
             self._state = VehicleState._make(self._s)
         else:
-            self._x, t = advance_batch(self._x, self.t, self.t0, self.steps, h, n, _rows(wrench, self.vehicles),
+            self._x, t = advance_batch(self._x, self.t, self.t0, self.steps, h, n, vehicle_rows(wrench, self.vehicles),
                                        self._kind, self._parameters, self._amplitudes, self._p, currents)
             self._state = VehicleState(*self._x.T)
         return t
-
-def _rows(columns: tuple, vehicles: int) -> np.ndarray:
-    """K values per vehicle (a state, a wrench, the disturbance amplitudes: each a float for all
-    or an array of N) as a new (N, K) array, a vehicle a row."""
-    return np.stack([np.broadcast_to(np.asarray(c, dtype=float), (vehicles,)) for c in columns], axis=1)

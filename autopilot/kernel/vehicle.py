@@ -104,3 +104,12 @@ def kinematics(s: Sequence[float] | np.ndarray) -> tuple[float, float, float, fl
     """Eq (1) (`ned_rates`) of the state `s` = (x, y, z, theta, psi, u, v, w, q, r): a
     `VehicleState`, a tuple or an array row of 10 floats."""
     return ned_rates(attitude_trig(s[3], s[4]), s[5], s[6], s[7], s[8], s[9])
+
+
+def vehicle_rows(values: Sequence, vehicles: int | None) -> np.ndarray:
+    """K values (a state, a wrench, amplitudes, constants: each a float for every vehicle or, for a
+    batch, an array of one per vehicle) as a new float array of a row per vehicle: (1, K) for one
+    vehicle (`vehicles` None), (N, K) for a batch of N."""
+    if vehicles is None:
+        return np.array([[float(v) for v in values]])
+    return np.stack([np.broadcast_to(np.asarray(v, dtype=float), (vehicles,)) for v in values], axis=1)
